@@ -34,6 +34,39 @@ def kahan_add(total, compensation, increment):
     return new_total, new_compensation
 
 
+def sums_over_last_axis(arrays):
+    """The sums over the last axis of several arrays of one shape, as a tuple.
+
+    Under JAX it is one variadic `lax.reduce`, which XLA compiles into a single pass that
+    computes every sum, with the arrays' elementwise producers fused in; separate `sum`s would
+    each be a kernel that reads its inputs again (the 6×6 bond stiffness needs 37 sums over the
+    slots: docs/performance.md). NumPy sums each array."""
+    xp = namespace(*arrays)
+    if xp is np:
+        return tuple(np.sum(array, axis=-1) for array in arrays)
+    import jax
+
+    arrays = tuple(arrays)
+    zeros = tuple(xp.zeros((), array.dtype) for array in arrays)
+
+    def add(left, right):
+        return tuple(a + b for a, b in zip(left, right, strict=True))
+
+    return tuple(jax.lax.reduce(arrays, zeros, add, (arrays[0].ndim - 1,)))
+
+
+def running_count(mask):
+    """Inclusive running count of true entries along the last axis (int32), exact.
+
+    Computed as a product with an upper-triangular matrix of ones in float32 (exact below
+    2²⁴ entries), which XLA's CPU backend runs 2–3× faster than `cumsum`'s reduce-window
+    (docs/performance.md)."""
+    xp = namespace(mask)
+    size = mask.shape[-1]
+    upper = xp.triu(xp.ones((size, size), xp.float32))
+    return xp.matmul(mask.astype(xp.float32), upper).astype(xp.int32)
+
+
 def solve_symmetric_positive_definite(matrix, rhs):
     """Solve A x = b for a small symmetric positive-definite A (n ≤ ~8) by unrolled Cholesky.
 

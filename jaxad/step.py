@@ -31,7 +31,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .numerics import kahan_add, solve_symmetric_positive_definite
+from .numerics import kahan_add, running_count, solve_symmetric_positive_definite
 from .physics import forces, formation, hydrodynamics, kinetics
 from .state import SPECIES
 
@@ -64,7 +64,7 @@ MAX_BELL_EXPONENT = 80.0
 """Cap on γ|F|/kT, below float32's exp overflow at 88."""
 
 UNROLLED_FORMATIONS = 2
-"""Up to this many formations per step are unrolled; more run in a `fori_loop` (compile time)."""
+"""Up to this many formations per step are unrolled; more run in a `lax.scan` (compile time)."""
 
 HISTOGRAM_UPPER_RATIO = 1.25
 """Upper edge of the window-velocity histogram in units of V_H (lower edge 0)."""
@@ -398,12 +398,16 @@ def _form_bonds(static, kinetics_rule, name, clock, breakage, motion, species, p
     the next pre-drawn event's Exp(1) gap, a vertical bond forms at a sampled separation and
     angle in the first free slot (cumulative rank, never a sort). Returns the new slot values,
     the slots' formation progress (None in the exact mode), the new clock, formations that found
-    a slot and those that did not, and the flags."""
+    a slot and those that did not, and the flags.
+
+    The events are decided per cell first (`_formation_events`: a few scalars per possible
+    formation), then written into the slots in one pass: the k-th formation goes to the free
+    slot of rank k. Each slot array is read and written once per step, however many formations
+    the step allows (docs/performance.md)."""
     dtype = motion.new_gap.dtype
-    new_gap = motion.new_gap
     # the on rate's Gaussian pieces at the new gap, shared by rate and sampler
     pieces = formation.gaussian_pieces(
-        new_gap, species.reactive_compliance_um, p.spring_constant, p.rest_length_um,
+        motion.new_gap, species.reactive_compliance_um, p.spring_constant, p.rest_length_um,
         p.thermal_energy,
     )
     rate = _formation_rate(static, name, breakage.values, motion, species, pieces, p)
@@ -413,43 +417,21 @@ def _form_bonds(static, kinetics_rule, name, clock, breakage, motion, species, p
     progress = breakage.progress
     if progress is not None:
         progress = kinetics_rule.advance_progress(progress, ~free, rate * static.dt_s)
-    rank = jnp.cumsum(free) - 1
+    (clock_hazard, clock_compensation, event_count), events = _formation_events(
+        static, kinetics_rule, clock, (clock_hazard, clock_compensation), motion, species, p,
+        pieces)
+    fired = jnp.sum(events.fire, dtype=jnp.int32)  # the fired events are a prefix
+    free_slots = jnp.sum(free, dtype=jnp.int32)
+    formed = jnp.minimum(fired, free_slots)
+    overflowed = fired - formed
+    rank = running_count(free) - 1
+    assigned = free & (rank < fired)
+    values = _place(breakage.values, assigned, _by_rank(events.anchor_x, rank),
+                    _by_rank(events.anchor_y, rank), _by_rank(events.threshold, rank).astype(dtype))
+    if progress is not None:
+        progress = kinetics_rule.place_progress(progress, assigned,
+                                                _by_rank(events.overshoot, rank))
     supply = clock.events.shape[0]
-
-    def form(k, carry):
-        """The k-th formation of this step, if the formation hazard has reached it."""
-        clock_hazard, clock_compensation, event_count, formed, overflowed, values, progress = \
-            carry
-        index = event_count - clock.events_start
-        available = index < supply
-        event = clock.events[jnp.minimum(index, supply - 1)]
-        gap_to_event = exponential_from_uniform(event[0])
-        fire = available & kinetics_rule.fires(clock_hazard, gap_to_event)
-        clock_hazard, clock_compensation = kahan_add(
-            clock_hazard, clock_compensation, jnp.where(fire, -gap_to_event, 0.0))
-        separation = formation.sample_separation(
-            event[1], event[2], new_gap, species.reactive_compliance_um,
-            p.spring_constant, p.rest_length_um, p.thermal_energy, pieces=pieces,
-        )
-        anchor_xy = formation.anchor_from_separation(separation, new_gap, p.tip_radius_um,
-                                                     event[3])
-        slot = fire & free & (rank == k)
-        has_slot = jnp.any(slot)
-        values = _place(values, slot, anchor_xy,
-                        exponential_from_uniform(event[4]).astype(dtype))
-        if progress is not None:
-            progress = kinetics_rule.place_progress(progress, slot, clock_hazard)
-        return (clock_hazard, clock_compensation, event_count + fire,
-                formed + (fire & has_slot), overflowed + (fire & ~has_slot), values, progress)
-
-    carry = (clock_hazard, clock_compensation, clock.event_count,
-             jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), breakage.values, progress)
-    if static.max_formations_per_step <= UNROLLED_FORMATIONS:
-        for k in range(static.max_formations_per_step):
-            carry = form(k, carry)
-    else:
-        carry = jax.lax.fori_loop(0, static.max_formations_per_step, form, carry)
-    clock_hazard, clock_compensation, event_count, formed, overflowed, values, progress = carry
     index = event_count - clock.events_start
     flags = flags | jnp.where(index >= supply, FLAG_EVENTS_EXHAUSTED, 0)
     next_gap = exponential_from_uniform(clock.events[jnp.minimum(index, supply - 1), 0])
@@ -461,6 +443,63 @@ def _form_bonds(static, kinetics_rule, name, clock, breakage, motion, species, p
         event_count=event_count, events_start=clock.events_start, events=clock.events,
     )
     return values, progress, new_clock, formed, overflowed, flags
+
+
+def _by_rank(per_event, rank):
+    """Per slot, the value (K,) `per_event` of the event whose index is the slot's `rank` (C,)
+    (the last event's where the rank is beyond it): a chain of selects, which XLA fuses into
+    one pass over the slots, where a gather would not fuse."""
+    chosen = jnp.broadcast_to(per_event[-1], rank.shape)
+    for k in range(per_event.shape[0] - 1):
+        chosen = jnp.where(rank == k, per_event[k], chosen)
+    return chosen
+
+
+class FormationEvents(eqx.Module):
+    """The step's possible formations of one species, each array (K,), K =
+    `max_formations_per_step`: whether the k-th fired (a prefix), its wall anchor (x, y) in µm
+    relative to the centre, its breakage threshold Exp(1), and the formation clock's overshoot
+    past it (the smoothed kinetics' starting progress)."""
+
+    fire: jax.Array
+    anchor_x: jax.Array
+    anchor_y: jax.Array
+    threshold: jax.Array
+    overshoot: jax.Array
+
+
+def _formation_events(static, kinetics_rule, clock, clock_state, motion, species, p, pieces):
+    """Decide the step's formations in order (per-cell scalars only): the k-th fires if the
+    formation clock has passed its pre-drawn Exp(1) gap, which is then subtracted (Kahan).
+    Returns the final (clock hazard, compensation, event count) and the `FormationEvents`."""
+    supply = clock.events.shape[0]
+
+    def event(carry, _):
+        clock_hazard, clock_compensation, event_count = carry
+        index = event_count - clock.events_start
+        uniforms = clock.events[jnp.minimum(index, supply - 1)]
+        gap_to_event = exponential_from_uniform(uniforms[0])
+        fire = (index < supply) & kinetics_rule.fires(clock_hazard, gap_to_event)
+        clock_hazard, clock_compensation = kahan_add(
+            clock_hazard, clock_compensation, jnp.where(fire, -gap_to_event, 0.0))
+        separation = formation.sample_separation(
+            uniforms[1], uniforms[2], motion.new_gap, species.reactive_compliance_um,
+            p.spring_constant, p.rest_length_um, p.thermal_energy, pieces=pieces,
+        )
+        anchor_x, anchor_y = formation.anchor_from_separation(
+            separation, motion.new_gap, p.tip_radius_um, uniforms[3])
+        outputs = FormationEvents(fire, anchor_x, anchor_y,
+                                  exponential_from_uniform(uniforms[4]), clock_hazard)
+        return (clock_hazard, clock_compensation, event_count + fire), outputs
+
+    carry = (*clock_state, clock.event_count)
+    if static.max_formations_per_step <= UNROLLED_FORMATIONS:
+        outputs = []
+        for _ in range(static.max_formations_per_step):
+            carry, output = event(carry, None)
+            outputs.append(output)
+        return carry, jax.tree.map(lambda *leaves: jnp.stack(leaves), *outputs)
+    return jax.lax.scan(event, carry, None, length=static.max_formations_per_step)
 
 
 def _species_reducers(reducer, active, breakage, formed, overflowed):
@@ -589,17 +628,18 @@ def first_nonfinite_step(state, finite):
     return jnp.where((recorded < 0) & ~finite, state.step_index, recorded)
 
 
-def _place(values, slot, anchor_xy, threshold):
-    """Write a new vertical bond into the slot(s) where `slot` is true."""
+def _place(values, assigned, anchor_x, anchor_y, threshold):
+    """Write new vertical bonds into the slots where `assigned` is true (per-slot anchors and
+    thresholds already chosen)."""
     wall_x, wall_y, extension_x, extension_y, hazard, compensation, thresholds, age, active = values
     return (
-        jnp.where(slot, anchor_xy[0], wall_x),
-        jnp.where(slot, anchor_xy[1], wall_y),
-        jnp.where(slot, 0.0, extension_x),
-        jnp.where(slot, 0.0, extension_y),
-        jnp.where(slot, 0.0, hazard),
-        jnp.where(slot, 0.0, compensation),
-        jnp.where(slot, threshold, thresholds),
-        jnp.where(slot, 0, age),
-        active | slot,
+        jnp.where(assigned, anchor_x, wall_x),
+        jnp.where(assigned, anchor_y, wall_y),
+        jnp.where(assigned, 0.0, extension_x),
+        jnp.where(assigned, 0.0, extension_y),
+        jnp.where(assigned, 0.0, hazard),
+        jnp.where(assigned, 0.0, compensation),
+        jnp.where(assigned, threshold, thresholds),
+        jnp.where(assigned, 0, age),
+        active | assigned,
     )

@@ -22,7 +22,7 @@ Units: µm, pN, pN·µm, pN/µm.
 
 from typing import NamedTuple
 
-from ..numerics import namespace
+from ..numerics import namespace, sums_over_last_axis
 from ..units import G_PER_CM3_TIMES_GRAVITY
 
 
@@ -88,8 +88,7 @@ def _bond_forces(geometry, active, spring_constant, rest_length_um):
     tension = xp.where(active, bond_tension(safe_length, spring_constant, rest_length_um), 0.0)
     force = tuple(-tension * component for component in direction)
     torque = cross(geometry.anchor, force)
-    load = xp.stack([xp.sum(component, axis=-1) for component in (*force, *torque)], axis=-1)
-    return load, tension, direction, inverse_length
+    return (*force, *torque), tension, direction, inverse_length
 
 
 def bond_load(geometry, active, spring_constant, rest_length_um):
@@ -97,8 +96,10 @@ def bond_load(geometry, active, spring_constant, rest_length_um):
     (C,) in pN: each bond pulls its sphere anchor towards its wall anchor with
     F = −σ (L − λ) d/L and torque p × F about the centre (Hammer & Apte 1992). For explicit
     Euler, which needs no stiffness (`jaxad.reference`)."""
-    load, tension, _, _ = _bond_forces(geometry, active, spring_constant, rest_length_um)
-    return load, tension
+    generalized_force, tension, _, _ = _bond_forces(geometry, active, spring_constant,
+                                                    rest_length_um)
+    xp = namespace(geometry.length)
+    return xp.stack(sums_over_last_axis(generalized_force), axis=-1), tension
 
 
 def bond_load_and_stiffness(geometry, active, spring_constant, rest_length_um):
@@ -121,25 +122,32 @@ def bond_load_and_stiffness(geometry, active, spring_constant, rest_length_um):
     Returns `(load (6,), stiffness (6, 6), tension (C,))`, tension in pN (0 in empty slots).
     """
     xp = namespace(geometry.length)
-    load, tension, direction, inverse_length = _bond_forces(
+    generalized_force, tension, direction, inverse_length = _bond_forces(
         geometry, active, spring_constant, rest_length_um)
     weight = xp.where(active, spring_constant, 0.0)
     transverse = weight * xp.maximum(1.0 - rest_length_um * inverse_length, 0.0)
     axial = weight - transverse
     generalized = (*direction, *cross(geometry.anchor, direction))
     position = geometry.anchor
+    # every sum over the slots in one pass (`sums_over_last_axis`): the 6 load components,
+    # 21 axial products, the transverse weight and its 3 first and 6 second moments of the
+    # anchor positions
+    axial_pairs = [(a, b) for a in range(6) for b in range(a, 6)]
+    position_pairs = [(i, j) for i in range(3) for j in range(i, 3)]
+    sums = iter(sums_over_last_axis(
+        list(generalized_force)
+        + [axial * generalized[a] * generalized[b] for a, b in axial_pairs]
+        + [transverse] + [transverse * position[i] for i in range(3)]
+        + [transverse * position[i] * position[j] for i, j in position_pairs]))
+    load = xp.stack([next(sums) for _ in range(6)], axis=-1)
     axial_part = [[None] * 6 for _ in range(6)]
-    for a in range(6):
-        weighted = axial * generalized[a]
-        for b in range(a, 6):
-            axial_part[a][b] = axial_part[b][a] = xp.sum(weighted * generalized[b], axis=-1)
-    total = xp.sum(transverse, axis=-1)
-    first = [xp.sum(transverse * position[i], axis=-1) for i in range(3)]
+    for a, b in axial_pairs:
+        axial_part[a][b] = axial_part[b][a] = next(sums)
+    total = next(sums)
+    first = [next(sums) for _ in range(3)]
     second = [[None] * 3 for _ in range(3)]
-    for i in range(3):
-        weighted = transverse * position[i]
-        for j in range(i, 3):
-            second[i][j] = second[j][i] = xp.sum(weighted * position[j], axis=-1)
+    for i, j in position_pairs:
+        second[i][j] = second[j][i] = next(sums)
     trace = second[0][0] + second[1][1] + second[2][2]
     zero = xp.zeros_like(total)
     skew = [[zero, -first[2], first[1]], [first[2], zero, -first[0]],
