@@ -224,36 +224,40 @@ def _rate_bounds(static, parameters):
     the disk at once; bonds whose wall anchors have left the disk can add to them, so this is an
     estimate, not a bound, and overflow reruns handle the rest.
     """
-    use_slip = static.has("slip_on_rate")
-
-    def bounds(p):
-        gap = p.equilibrium_tip_gap_um()
-        slip_factor = jnp.ones(())
-        if use_slip:
-            velocity, angular_velocity = hydrodynamics.free_motion(
-                p.smooth_gap_um(gap), p.radius_um, p.viscosity, p.shear_rate_per_s)
-            slip_speed = SLIP_SPEED_MARGIN * jnp.abs(velocity - p.radius_um * angular_velocity)
-            slip_factor = jnp.maximum(1.0, kinetics.slip_on_rate_factor(
-                slip_speed, p.slip_encounter_length_um, p.slip_diffusivity_um2_per_s,
-                form=static.slip_form, max_enhancement=p.slip_max_enhancement))
-        rates, molecules = [jnp.zeros(())], [jnp.zeros(())]
-        for name, side in static.species:
-            species = p.species[name]
-            density = species.limiting_density_per_um2(side)
-            on_rate = species.on_rate_per_limiting_molecule(side, static.on_rate)
-            rates.append(slip_factor * density * formation.formation_rate_integral(
-                gap, p.tip_radius_um, on_rate, species.reactive_compliance_um,
-                p.spring_constant, p.rest_length_um, p.thermal_energy,
-            ))
-            cutoff = formation.cutoff_separation(p.rest_length_um,
-                                                 species.reactive_compliance_um,
-                                                 p.spring_constant, p.thermal_energy)
-            molecules.append(density * formation.contact_disk_area(0.0, p.tip_radius_um,
-                                                                   cutoff))
-        return jnp.max(jnp.stack(rates)), jnp.max(jnp.stack(molecules))
-
-    rate, molecules = jax.vmap(bounds)(parameters)
+    rate, molecules = _rate_bounds_batched(static, parameters)
     return float(jnp.max(rate)), float(jnp.max(molecules))
+
+
+def _cell_rate_bounds(static, p):
+    """`_rate_bounds` of one cell (jitted and vmapped as `_rate_bounds_batched`)."""
+    use_slip = static.has("slip_on_rate")
+    gap = p.equilibrium_tip_gap_um()
+    slip_factor = jnp.ones(())
+    if use_slip:
+        velocity, angular_velocity = hydrodynamics.free_motion(
+            p.smooth_gap_um(gap), p.radius_um, p.viscosity, p.shear_rate_per_s)
+        slip_speed = SLIP_SPEED_MARGIN * jnp.abs(velocity - p.radius_um * angular_velocity)
+        slip_factor = jnp.maximum(1.0, kinetics.slip_on_rate_factor(
+            slip_speed, p.slip_encounter_length_um, p.slip_diffusivity_um2_per_s,
+            form=static.slip_form, max_enhancement=p.slip_max_enhancement))
+    rates, molecules = [jnp.zeros(())], [jnp.zeros(())]
+    for name, side in static.species:
+        species = p.species[name]
+        density = species.limiting_density_per_um2(side)
+        on_rate = species.on_rate_per_limiting_molecule(side, static.on_rate)
+        rates.append(slip_factor * density * formation.formation_rate_integral(
+            gap, p.tip_radius_um, on_rate, species.reactive_compliance_um,
+            p.spring_constant, p.rest_length_um, p.thermal_energy,
+        ))
+        cutoff = formation.cutoff_separation(p.rest_length_um,
+                                             species.reactive_compliance_um,
+                                             p.spring_constant, p.thermal_energy)
+        molecules.append(density * formation.contact_disk_area(0.0, p.tip_radius_um,
+                                                               cutoff))
+    return jnp.max(jnp.stack(rates)), jnp.max(jnp.stack(molecules))
+
+
+_rate_bounds_batched = jax.jit(jax.vmap(_cell_rate_bounds, in_axes=(None, 0)), static_argnums=0)
 
 
 def _sized(static, parameters, total_steps):
@@ -426,7 +430,10 @@ def _checked_parameters(scene, parameters):
     return parameters
 
 
+@jax.jit
 def _take(tree, index):
+    """The rows `index` of every leaf of `tree` (one compiled gather, not one dispatch per
+    leaf)."""
     return jax.tree_util.tree_map(lambda leaf: leaf[index], tree)
 
 

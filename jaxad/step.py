@@ -63,8 +63,8 @@ MAX_HAZARD_INCREMENT = 1e6
 MAX_BELL_EXPONENT = 80.0
 """Cap on γ|F|/kT, below float32's exp overflow at 88."""
 
-UNROLLED_FORMATIONS = 2
-"""Up to this many formations per step are unrolled; more run in a `lax.scan` (compile time)."""
+UNROLLED_FORMATIONS = 4
+"""Up to this many formation decisions per step are unrolled; more run in a `lax.scan`."""
 
 HISTOGRAM_UPPER_RATIO = 1.25
 """Upper edge of the window-velocity histogram in units of V_H (lower edge 0)."""
@@ -469,37 +469,46 @@ class FormationEvents(eqx.Module):
 
 
 def _formation_events(static, kinetics_rule, clock, clock_state, motion, species, p, pieces):
-    """Decide the step's formations in order (per-cell scalars only): the k-th fires if the
-    formation clock has passed its pre-drawn Exp(1) gap, which is then subtracted (Kahan).
+    """Decide the step's formations (per-cell work only). The k-th possible formation uses
+    the pre-drawn event `event_count + k` (fired events are consecutive); it fires if the
+    formation clock has passed its Exp(1) gap, which is then subtracted (Kahan, in order).
+    Separations, anchors and thresholds of all K candidates are computed at once.
     Returns the final (clock hazard, compensation, event count) and the `FormationEvents`."""
     supply = clock.events.shape[0]
+    count = static.max_formations_per_step
+    index = clock.event_count - clock.events_start + jnp.arange(count)
+    uniforms = clock.events[jnp.minimum(index, supply - 1)].T  # (5, K)
+    gaps = exponential_from_uniform(uniforms[0])
+    available = index < supply
 
-    def event(carry, _):
-        clock_hazard, clock_compensation, event_count = carry
-        index = event_count - clock.events_start
-        uniforms = clock.events[jnp.minimum(index, supply - 1)]
-        gap_to_event = exponential_from_uniform(uniforms[0])
-        fire = (index < supply) & kinetics_rule.fires(clock_hazard, gap_to_event)
+    def decide(carry, candidate):
+        clock_hazard, clock_compensation, firing = carry
+        gap_to_event, is_available = candidate
+        # once one candidate does not fire, no later one does: the clock waits for it
+        fire = firing & is_available & kinetics_rule.fires(clock_hazard, gap_to_event)
         clock_hazard, clock_compensation = kahan_add(
             clock_hazard, clock_compensation, jnp.where(fire, -gap_to_event, 0.0))
-        separation = formation.sample_separation(
-            uniforms[1], uniforms[2], motion.new_gap, species.reactive_compliance_um,
-            p.spring_constant, p.rest_length_um, p.thermal_energy, pieces=pieces,
-        )
-        anchor_x, anchor_y = formation.anchor_from_separation(
-            separation, motion.new_gap, p.tip_radius_um, uniforms[3])
-        outputs = FormationEvents(fire, anchor_x, anchor_y,
-                                  exponential_from_uniform(uniforms[4]), clock_hazard)
-        return (clock_hazard, clock_compensation, event_count + fire), outputs
+        return (clock_hazard, clock_compensation, fire), (fire, clock_hazard)
 
-    carry = (*clock_state, clock.event_count)
-    if static.max_formations_per_step <= UNROLLED_FORMATIONS:
-        outputs = []
-        for _ in range(static.max_formations_per_step):
-            carry, output = event(carry, None)
-            outputs.append(output)
-        return carry, jax.tree.map(lambda *leaves: jnp.stack(leaves), *outputs)
-    return jax.lax.scan(event, carry, None, length=static.max_formations_per_step)
+    carry = (*clock_state, jnp.ones((), bool))
+    if count <= UNROLLED_FORMATIONS:
+        decisions = []
+        for k in range(count):
+            carry, decision = decide(carry, (gaps[k], available[k]))
+            decisions.append(decision)
+        fire, overshoot = (jnp.stack(parts) for parts in zip(*decisions, strict=True))
+    else:
+        carry, (fire, overshoot) = jax.lax.scan(decide, carry, (gaps, available))
+    separation = formation.sample_separation(
+        uniforms[1], uniforms[2], motion.new_gap, species.reactive_compliance_um,
+        p.spring_constant, p.rest_length_um, p.thermal_energy, pieces=pieces,
+    )
+    anchor_x, anchor_y = formation.anchor_from_separation(
+        separation, motion.new_gap, p.tip_radius_um, uniforms[3])
+    events = FormationEvents(fire, anchor_x, anchor_y, exponential_from_uniform(uniforms[4]),
+                             overshoot)
+    event_count = clock.event_count + jnp.sum(fire, dtype=clock.event_count.dtype)
+    return (*carry[:2], event_count), events
 
 
 def _species_reducers(reducer, active, breakage, formed, overflowed):
