@@ -55,14 +55,21 @@ def sums_over_last_axis(arrays):
     return tuple(jax.lax.reduce(arrays, zeros, add, (arrays[0].ndim - 1,)))
 
 
+RUNNING_COUNT_PRODUCT_UP_TO = 128
+"""Up to this many entries `running_count` multiplies by a triangular matrix (C² work, C²
+memory); beyond, it uses `cumsum`."""
+
+
 def running_count(mask):
     """Inclusive running count of true entries along the last axis (int32), exact.
 
-    Computed as a product with an upper-triangular matrix of ones in float32 (exact below
-    2²⁴ entries), which XLA's CPU backend runs 2–3× faster than `cumsum`'s reduce-window
-    (docs/performance.md)."""
+    For up to `RUNNING_COUNT_PRODUCT_UP_TO` entries it is a product with an upper-triangular
+    matrix of ones in float32 (exact below 2²⁴), which XLA's CPU backend runs 2–3× faster than
+    `cumsum`'s reduce-window at 64 slots (docs/performance.md); longer axes use `cumsum`."""
     xp = namespace(mask)
     size = mask.shape[-1]
+    if size > RUNNING_COUNT_PRODUCT_UP_TO:
+        return xp.cumsum(mask, axis=-1).astype(xp.int32)
     upper = xp.triu(xp.ones((size, size), xp.float32))
     return xp.matmul(mask.astype(xp.float32), upper).astype(xp.int32)
 

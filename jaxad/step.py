@@ -27,6 +27,8 @@ The error bitmask `state.flags` records what must never be silent (jax-md's over
 `state.first_nonfinite_step` records when a cell first went NaN or infinite (docs/stability.md).
 """
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -68,6 +70,17 @@ UNROLLED_FORMATIONS = 4
 
 HISTOGRAM_UPPER_RATIO = 1.25
 """Upper edge of the window-velocity histogram in units of V_H (lower edge 0)."""
+
+
+def _phase(function):
+    """Run `function` under a `jax.named_scope` of its name, so that profiles attribute the
+    compiled step's kernels to its phases (benchmarks/step_profile.py); no effect on the
+    computation."""
+    @functools.wraps(function)
+    def scoped(*arguments, **keywords):
+        with jax.named_scope(function.__name__.lstrip("_")):
+            return function(*arguments, **keywords)
+    return scoped
 
 
 def capacity_flag(species_name):
@@ -247,6 +260,7 @@ class Motion(eqx.Module):
     slip_factor: jax.Array
 
 
+@_phase
 def _mechanics(static, kinetics_rule, state, p):
     """Resistance (6, 6), load (6,), stiffness (6, 6) and, per species, (anchors, tensions) at
     the current gap: bond springs with each species' force-law stiffness (times each slot's
@@ -289,6 +303,7 @@ def _mechanics(static, kinetics_rule, state, p):
     return resistance, load, stiffness, geometry
 
 
+@_phase
 def _move(static, integrator, state, p, resistance, load, stiffness):
     """The integrator's displacement, guarded (non-finite frozen; the gap moved by the
     integrator's `moved_gap`), as a `Motion`, with the new compensated distance and flags."""
@@ -325,6 +340,7 @@ class Breakage(eqx.Module):
     progress: jax.Array | None = None
 
 
+@_phase
 def _break_bonds(static, kinetics_rule, bonds, anchors, tension, motion, species, p):
     """Move one species' anchors with the sphere, then break bonds by integrated hazard.
 
@@ -360,6 +376,7 @@ def _break_bonds(static, kinetics_rule, bonds, anchors, tension, motion, species
     return Breakage(values, broken, broken_lifetime_s, bonds.formation_progress)
 
 
+@_phase
 def _formation_rate(static, name, values, motion, species, pieces, p):
     """Bonds of one species formed per second at the new gap (`jaxad.physics.formation`): the
     free molecules of the contact disk times the disk-averaged on rate, with the scene's
@@ -393,6 +410,7 @@ def _formation_rate(static, name, values, motion, species, pieces, p):
     return rate
 
 
+@_phase
 def _form_bonds(static, kinetics_rule, name, clock, breakage, motion, species, p, flags):
     """Form one species' bonds: the formation hazard integrates the rate; each time it passes
     the next pre-drawn event's Exp(1) gap, a vertical bond forms at a sampled separation and
@@ -445,10 +463,16 @@ def _form_bonds(static, kinetics_rule, name, clock, breakage, motion, species, p
     return values, progress, new_clock, formed, overflowed, flags
 
 
+SELECTED_BY_RANK_UP_TO = 8
+"""Up to this many placeable formations per step, `_by_rank` selects; beyond, it gathers."""
+
+
 def _by_rank(per_event, rank):
-    """Per slot, the value (K,) `per_event` of the event whose index is the slot's `rank` (C,)
-    (the last event's where the rank is beyond it): a chain of selects, which XLA fuses into
-    one pass over the slots, where a gather would not fuse."""
+    """Per slot, the value (n,) `per_event` of the event whose index is the slot's `rank` (C,)
+    (the last event's where the rank is beyond it). For few events a chain of selects, which
+    XLA fuses into one pass over the slots where a gather would not; for many, a gather."""
+    if per_event.shape[0] > SELECTED_BY_RANK_UP_TO:
+        return per_event[jnp.clip(rank, 0, per_event.shape[0] - 1)]
     chosen = jnp.broadcast_to(per_event[-1], rank.shape)
     for k in range(per_event.shape[0] - 1):
         chosen = jnp.where(rank == k, per_event[k], chosen)
@@ -456,10 +480,11 @@ def _by_rank(per_event, rank):
 
 
 class FormationEvents(eqx.Module):
-    """The step's possible formations of one species, each array (K,), K =
-    `max_formations_per_step`: whether the k-th fired (a prefix), its wall anchor (x, y) in µm
-    relative to the centre, its breakage threshold Exp(1), and the formation clock's overshoot
-    past it (the smoothed kinetics' starting progress)."""
+    """The step's possible formations of one species: whether the k-th fired (K,), K =
+    `max_formations_per_step`, a prefix; and for the first min(K, capacity), the ones that
+    can find a slot, (n,) arrays of the wall anchor (x, y) in µm relative to the centre, the
+    breakage threshold Exp(1), and the formation clock's overshoot past it (the smoothed
+    kinetics' starting progress)."""
 
     fire: jax.Array
     anchor_x: jax.Array
@@ -468,6 +493,7 @@ class FormationEvents(eqx.Module):
     overshoot: jax.Array
 
 
+@_phase
 def _formation_events(static, kinetics_rule, clock, clock_state, motion, species, p, pieces):
     """Decide the step's formations (per-cell work only). The k-th possible formation uses
     the pre-drawn event `event_count + k` (fired events are consecutive); it fires if the
@@ -499,18 +525,21 @@ def _formation_events(static, kinetics_rule, clock, clock_state, motion, species
         fire, overshoot = (jnp.stack(parts) for parts in zip(*decisions, strict=True))
     else:
         carry, (fire, overshoot) = jax.lax.scan(decide, carry, (gaps, available))
+    # only the first C candidates can find a slot (C the capacity): place only those
+    placeable = uniforms[:, :min(count, static.capacity)]
     separation = formation.sample_separation(
-        uniforms[1], uniforms[2], motion.new_gap, species.reactive_compliance_um,
+        placeable[1], placeable[2], motion.new_gap, species.reactive_compliance_um,
         p.spring_constant, p.rest_length_um, p.thermal_energy, pieces=pieces,
     )
     anchor_x, anchor_y = formation.anchor_from_separation(
-        separation, motion.new_gap, p.tip_radius_um, uniforms[3])
-    events = FormationEvents(fire, anchor_x, anchor_y, exponential_from_uniform(uniforms[4]),
-                             overshoot)
+        separation, motion.new_gap, p.tip_radius_um, placeable[3])
+    events = FormationEvents(fire, anchor_x, anchor_y, exponential_from_uniform(placeable[4]),
+                             overshoot[:placeable.shape[1]])
     event_count = clock.event_count + jnp.sum(fire, dtype=clock.event_count.dtype)
     return (*carry[:2], event_count), events
 
 
+@_phase
 def _species_reducers(reducer, active, breakage, formed, overflowed):
     """One species' chunk sums after this step (`jaxad.state.SpeciesReducers`)."""
     count = jnp.sum(active).astype(jnp.int32)
@@ -524,6 +553,7 @@ def _species_reducers(reducer, active, breakage, formed, overflowed):
     )
 
 
+@_phase
 def _motion_reducers(static, reducers, shift_x, hydrodynamic_velocity, species_reducers):
     """Pause windows and the window-velocity histogram after this step's move `shift_x` (µm)."""
     window_steps, bins = static.pause_window_steps, static.histogram_bins
@@ -620,13 +650,18 @@ def _balance_gap(gap, downward_load_pn, parameters):
     return jnp.where(pulled & (balance < gap), balance, 0.0).astype(gap.dtype)
 
 
+@_phase
 def state_is_finite(tip_gap_um, distance_um, bonds):
     """Whether the continuous state of a cell is finite: gap, distance, and every slot's
-    extension and hazard (a few O(capacity) reductions per step, no host callback)."""
-    parts = [jnp.isfinite(tip_gap_um), jnp.isfinite(distance_um)]
+    extension and hazard (one O(capacity) reduction per species and step, no host callback).
+
+    The slot values are checked through their sum, which is NaN or infinite if any of them is
+    (or if the sum overflowed, which at extensions of µm and hazards ≤ `MAX_HAZARD_INCREMENT`
+    per step would itself be a fault worth flagging)."""
+    parts = [jnp.isfinite(tip_gap_um + distance_um)]
     for arrays in bonds.values():
-        parts += [jnp.all(jnp.isfinite(x))
-                  for x in (arrays.extension_x, arrays.extension_y, arrays.hazard)]
+        parts.append(jnp.all(jnp.isfinite(
+            arrays.extension_x + arrays.extension_y + arrays.hazard)))
     return jnp.all(jnp.stack(parts))
 
 

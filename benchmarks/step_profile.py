@@ -1,0 +1,128 @@
+"""Where a step's time goes: XLA kernels per step, attributed to the step's phases (JSON).
+
+Compiles one chunk of the step (`jaxad.simulate`'s vmapped, scanned program) for a scene,
+runs it once under `jax.profiler` (a Perfetto trace, which on CPU records every XLA kernel,
+"thunk", with its duration), and maps each kernel to the step phase of its root operation
+through the compiled program's metadata. Prints one JSON object:
+
+- `kernels_per_step`, `traced_microseconds_per_step`: kernel launches and their summed
+  durations per step (the trace adds a little time per kernel, so the sum exceeds an
+  untraced step; compare shares, not absolute times);
+- `by_phase`: per phase of the step (`jaxad.step`'s `_mechanics`, `_move`, `_break_bonds`,
+  `_formation_rate`, `_formation_events`, `_form_bonds`, the reducers; each runs under a
+  `jax.named_scope`), its kernels per step and share of the traced time, largest first;
+- `top_kernels`: the largest kernels, with their output shape and phase.
+
+One device (one core), so that kernels do not overlap in the trace.
+
+    JAXAD_CPU_DEVICES=1 python benchmarks/step_profile.py [--batch 128] [--steps 200]
+        [--density 100] [--capacity 64]
+
+Findings that shaped the step are in docs/performance.md.
+"""
+
+import argparse
+import collections
+import glob
+import gzip
+import json
+import re
+import tempfile
+
+import jax
+import numpy as np
+
+from jaxad import simulate as simulate_module
+from jaxad.scene import parse_scene
+
+SCENE = """
+[scene]
+duration_s = {duration}
+dt_s = 1e-5
+capacity = {capacity}
+chunk_steps = {steps}
+[species.selectin]
+wall_density_per_um2 = {density}
+"""
+
+
+PHASES = ("mechanics", "move", "break_bonds", "formation_rate", "formation_events",
+          "form_bonds", "species_reducers", "motion_reducers", "state_is_finite")
+"""The step's phases (`jaxad.step`'s functions under `jax.named_scope`), innermost first."""
+
+
+def _phase_of_kernels(hlo_text):
+    """Kernel name → (the step phase of its root operation, output shape) from compiled HLO."""
+    phases = {}
+    for line in hlo_text.splitlines():
+        match = re.match(r"\s*(?:ROOT )?%([\w.\-]+) = (\S+?)(?:\{[^}]*\})? "
+                         r"(fusion|copy|custom-call)", line)
+        if not match:
+            continue
+        name = re.search(r'op_name="([^"]*)"', line)
+        scopes = name.group(1).split("/") if name else []
+        phase = next((part for part in reversed(scopes) if part in PHASES),
+                     "step (other)" if "while" in scopes else "outside the step")
+        phases[match.group(1)] = (phase, match.group(2))
+    return phases
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, default=128)
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--density", type=float, default=100.0,
+                        help="selectin wall density (1/µm²)")
+    parser.add_argument("--capacity", type=int, default=64)
+    arguments = parser.parse_args(argv)
+    scene = parse_scene(SCENE.format(duration=arguments.steps * 1e-5, steps=arguments.steps,
+                                     capacity=arguments.capacity, density=arguments.density))
+    batch = arguments.batch
+    parameters = simulate_module._as_batch(scene, scene.parameters(), batch)
+    static = simulate_module.sized_static(scene, parameters)
+    seeds = np.arange(batch, dtype=np.uint32)
+    state = simulate_module._initial_batched(static, parameters)
+    velocity = simulate_module._hydrodynamic_velocity(parameters)
+    chunk = simulate_module._chunk_batched
+    compiled = chunk.lower(static, arguments.steps, state, parameters, seeds, velocity).compile()
+    sources = _phase_of_kernels(compiled.as_text())
+    jax.block_until_ready(chunk(static, arguments.steps, state, parameters, seeds, velocity))
+    with tempfile.TemporaryDirectory() as trace_dir:
+        jax.profiler.start_trace(trace_dir, create_perfetto_trace=True)
+        jax.block_until_ready(chunk(static, arguments.steps, state, parameters, seeds, velocity))
+        jax.profiler.stop_trace()
+        trace_file = sorted(glob.glob(f"{trace_dir}/**/*.json.gz", recursive=True))[-1]
+        with gzip.open(trace_file) as handle:
+            events = json.load(handle)["traceEvents"]
+    durations, counts = collections.Counter(), collections.Counter()
+    for event in events:
+        name = event.get("name", "")
+        if event.get("ph") == "X" and name in sources:
+            durations[name] += event.get("dur", 0.0)
+            counts[name] += 1
+    steps = arguments.steps
+    in_step = {name for name, count in counts.items() if count >= steps}
+    total = sum(durations[name] for name in in_step)
+    by_phase = collections.defaultdict(lambda: [0.0, 0.0])
+    for name in in_step:
+        by_phase[sources[name][0]][0] += counts[name] / steps
+        by_phase[sources[name][0]][1] += durations[name]
+    print(json.dumps({
+        "batch": batch, "capacity": static.capacity, "steps": steps,
+        "max_formations_per_step": static.max_formations_per_step,
+        "kernels_per_step": sum(counts[name] for name in in_step) / steps,
+        "traced_microseconds_per_step": total / steps,
+        "by_phase": [
+            {"phase": phase, "kernels_per_step": round(kernels, 2),
+             "share": round(time / total, 4)}
+            for phase, (kernels, time) in sorted(by_phase.items(), key=lambda x: -x[1][1])],
+        "top_kernels": [
+            {"kernel": name, "shape": sources[name][1], "phase": sources[name][0],
+             "microseconds_per_step": round(durations[name] / steps, 2)}
+            for name in sorted(in_step, key=lambda n: -durations[n])[:15]],
+        "jax": jax.__version__, "devices": len(jax.devices()),
+    }, indent=1))
+
+
+if __name__ == "__main__":
+    main()
