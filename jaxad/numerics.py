@@ -18,6 +18,18 @@ def namespace(*arrays):
     return np
 
 
+def safe_sqrt(x):
+    """sqrt(x) for x > 0 and 0 for x ≤ 0, with a finite derivative everywhere (0 at x ≤ 0).
+
+    Double where (the JAX FAQ's pattern): where x ≤ 0 the root is taken of 1, not of 0, so
+    sqrt's infinite derivative at 0 never meets a zero cotangent as 0 × ∞ = NaN, e.g. in a
+    masked slot or a discarded `where` branch (docs/gradients.md, "The NaN gradient"). Its
+    values are those of sqrt(max(x, 0)), so forward results do not change."""
+    xp = namespace(x)
+    positive = x > 0.0
+    return xp.where(positive, xp.sqrt(xp.where(positive, x, 1.0)), 0.0)
+
+
 def kahan_add(total, compensation, increment):
     """One step of Kahan compensated summation (Kahan 1965).
 

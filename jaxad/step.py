@@ -31,7 +31,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .numerics import kahan_add, solve_symmetric_positive_definite
+from .numerics import kahan_add, safe_sqrt, solve_symmetric_positive_definite
 from .physics import forces, formation, hydrodynamics, kinetics
 from .state import SPECIES
 
@@ -307,7 +307,7 @@ def _move(static, integrator, state, p, resistance, load, stiffness):
     if static.has("slip_on_rate"):
         contact_velocity = shift + p.radius_um * jnp.stack([-rotation[1], rotation[0]])
         slip_factor = kinetics.slip_on_rate_factor(
-            jnp.sqrt(jnp.sum(contact_velocity**2)) / dt,
+            safe_sqrt(jnp.sum(contact_velocity**2)) / dt,  # finite derivative at rest
             p.slip_encounter_length_um, p.slip_diffusivity_um2_per_s,
             form=static.slip_form, max_enhancement=p.slip_max_enhancement,
         )

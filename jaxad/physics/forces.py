@@ -22,7 +22,7 @@ Units: µm, pN, pN·µm, pN/µm.
 
 from typing import NamedTuple
 
-from ..numerics import namespace
+from ..numerics import namespace, safe_sqrt
 from ..units import G_PER_CM3_TIMES_GRAVITY
 
 
@@ -41,10 +41,14 @@ class BondGeometry(NamedTuple):
 
 
 def anchor_height(anchor_x, anchor_y, tip_radius_um):
-    """Height u (µm) of a lower-hemisphere anchor above the sphere's lowest tip point."""
+    """Height u (µm) of a lower-hemisphere anchor above the sphere's lowest tip point.
+
+    An anchor at or beyond the tip sphere's rim (ρ ≥ a_tip: the stale anchor of a freed slot,
+    which keeps moving with the sphere) sits at u = a_tip, with a finite derivative
+    (`safe_sqrt`)."""
     xp = namespace(anchor_x, anchor_y)
     radial_squared = xp.minimum(anchor_x**2 + anchor_y**2, tip_radius_um**2)
-    return radial_squared / (tip_radius_um + xp.sqrt(tip_radius_um**2 - radial_squared))
+    return radial_squared / (tip_radius_um + safe_sqrt(tip_radius_um**2 - radial_squared))
 
 
 def bond_geometry(wall_anchor_x, wall_anchor_y, extension_x, extension_y, tip_gap_um,

@@ -33,7 +33,7 @@ Units: µm, 1/s, pN/µm, pN·µm. These functions take uniforms; they hold no ra
 import math
 from typing import NamedTuple
 
-from ..numerics import namespace
+from ..numerics import namespace, safe_sqrt
 
 CUTOFF_WIDTHS = 5.0
 """Cutoff of the contact disk in Gaussian widths sqrt(kT/σ) beyond λ + |γ|."""
@@ -207,10 +207,11 @@ def anchor_from_separation(separation_um, tip_gap_um, tip_radius_um, angle_unifo
 
     The anchor sits where the tip sphere's height above its lowest point, a_tip − sqrt(a_tip²
     − r²), equals s − ε: r² = (s − ε)(2 a_tip − (s − ε)). Its polar angle is 2π·`angle_uniform`.
+    A separation clipped to the gap (s = ε) gives r = 0 with a finite derivative (`safe_sqrt`).
     """
     xp = namespace(separation_um, angle_uniform)
     height = xp.maximum(separation_um - tip_gap_um, 0.0)
-    radius = xp.sqrt(height * (2.0 * tip_radius_um - height))
+    radius = safe_sqrt(height * (2.0 * tip_radius_um - height))
     angle = 2.0 * math.pi * angle_uniform
     return radius * xp.cos(angle), radius * xp.sin(angle)
 
