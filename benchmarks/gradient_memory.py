@@ -1,9 +1,12 @@
 """Peak memory and wall time of a differentiable run, forward and gradient (prints JSON).
 
-    python benchmarks/gradient_memory.py [--quick] [--batch 16]
+    python benchmarks/gradient_memory.py [--quick] [--batch 16] [--steps N ...]
 
 Cases: batch 16 cells over 1e5 and 1e6 steps (--quick: 1e4 and 1e5) of the two-receptor scene
-with smoothed kinetics (`jaxad.differentiable`, checkpointed segments). Each (case, mode) runs
+with smoothed kinetics (`jaxad.differentiable`, checkpointed segments), d(V/V_H)/dk_f0 of the
+selectin in reverse mode ("gradient": the checkpointed backward sweep, what `jax.grad` does) and
+in forward mode ("forward_mode_gradient": `jax.jacfwd`, what `jaxad.fit` uses for up to
+`FORWARD_MODE_MAX_PARAMETERS` parameters). Each (case, mode) runs
 in its own subprocess, so that the peak resident memory (`resource.getrusage` maxrss, which
 on CPU includes JAX's buffers) belongs to that run alone; JAX's own `memory_stats()` is used
 where the device reports it (GPU). Times exclude compilation (a first call compiles, the second
@@ -12,10 +15,13 @@ is timed). Targets (issue 7): gradient ≤ 5× forward time, peak < 4 GiB.
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
 import time
+
+MODES = ("forward", "gradient", "forward_mode_gradient")
 
 
 def _case(steps, batch, mode):
@@ -35,7 +41,9 @@ def _case(steps, batch, mode):
         parameters = differentiable_parameters(base, kf0)
         return jnp.mean(differentiable.run_cells(run_plan, parameters, seeds).velocity_ratio)
 
-    function = jax.jit(velocity if mode == "forward" else jax.grad(velocity))
+    transforms = {"forward": lambda f: f, "gradient": jax.grad,
+                  "forward_mode_gradient": jax.jacfwd}
+    function = jax.jit(transforms[mode](velocity))
     kf0 = jnp.float32(84.0)
     compile_start = time.perf_counter()
     jax.block_until_ready(function(kf0))
@@ -50,6 +58,7 @@ def _case(steps, batch, mode):
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "device_peak_mib": stats.get("peak_bytes_in_use", 0) / 2**20 or None,
         "segment_steps": run_plan.segment_steps, "capacity": run_plan.static.capacity,
+        "load_average_1min": os.getloadavg()[0],
     }
 
 
@@ -63,15 +72,17 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="1e4 and 1e5 steps")
     parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--steps", type=int, nargs="+", help="run these lengths instead")
     parser.add_argument("--case", nargs=2, help=argparse.SUPPRESS)
     arguments = parser.parse_args()
     if arguments.case:
         print(json.dumps(_case(int(arguments.case[0]), arguments.batch, arguments.case[1])))
         return
     cases = []
-    for steps in ((10_000, 100_000) if arguments.quick else (100_000, 1_000_000)):
+    lengths = (10_000, 100_000) if arguments.quick else (100_000, 1_000_000)
+    for steps in arguments.steps or lengths:
         pair = {}
-        for mode in ("forward", "gradient"):
+        for mode in MODES:
             output = subprocess.run(
                 [sys.executable, __file__, "--batch", str(arguments.batch),
                  "--case", str(steps), mode],
@@ -80,8 +91,10 @@ def main():
             print(json.dumps(pair[mode]), file=sys.stderr)
         cases.append({
             "steps": steps, "batch": arguments.batch, "forward": pair["forward"],
-            "gradient": pair["gradient"],
+            "gradient": pair["gradient"], "forward_mode_gradient": pair["forward_mode_gradient"],
             "gradient_over_forward_time": pair["gradient"]["wall_s"] / pair["forward"]["wall_s"],
+            "forward_mode_gradient_over_forward_time":
+                pair["forward_mode_gradient"]["wall_s"] / pair["forward"]["wall_s"],
             "peak_rss_gib": max(pair[m]["peak_rss_mib"] for m in pair) / 1024,
         })
     print(json.dumps({"cases": cases}, indent=1))

@@ -57,6 +57,7 @@ from jaxad.analysis import (  # noqa: E402
     classify,
     standard_error,
 )
+from jaxad.numerics import namespace  # noqa: E402
 from jaxad.scene import parse_scene  # noqa: E402
 from jaxad.simulate import simulate  # noqa: E402
 
@@ -235,14 +236,16 @@ def _log_loss(ratios, targets, errors=None):
     the mean squared log ratio, plus `STATE_WEIGHT` × the squared log distance of each point
     from its published state's interval, so that the fit keeps the published states first and
     then matches the means. With `errors` (standard errors, like `ratios`) a point must lie in
-    its state by `STATE_CONFIDENCE` standard errors."""
+    its state by `STATE_CONFIDENCE` standard errors. NumPy or JAX arrays (differentiable in
+    `ratios`: experiments/calibration_gradient.py)."""
+    xp = namespace(ratios)
     margin = 0.0 if errors is None else STATE_CONFIDENCE * errors
-    log_ratio = np.log(np.maximum(ratios, 1e-6))
+    log_ratio = xp.log(xp.maximum(ratios, 1e-6))
     low, high = np.log(np.array([_state_interval(t) for t in targets])).T
-    pessimistic_low = np.log(np.maximum(ratios - margin, 1e-6))
-    pessimistic_high = np.log(np.maximum(ratios + margin, 1e-6))
-    outside = np.maximum(low - pessimistic_low, 0.0) + np.maximum(pessimistic_high - high, 0.0)
-    return np.mean((log_ratio - np.log(targets)) ** 2 + STATE_WEIGHT * outside**2, axis=-1)
+    pessimistic_low = xp.log(xp.maximum(ratios - margin, 1e-6))
+    pessimistic_high = xp.log(xp.maximum(ratios + margin, 1e-6))
+    outside = xp.maximum(low - pessimistic_low, 0.0) + xp.maximum(pessimistic_high - high, 0.0)
+    return xp.mean((log_ratio - np.log(targets)) ** 2 + STATE_WEIGHT * outside**2, axis=-1)
 
 
 def _parabola_minimum(log_grid, loss):

@@ -180,6 +180,39 @@ def run_cells(run_plan, parameters, seeds, temperature=DEFAULT_TEMPERATURE,
                                      seeds, pause_smoothing_um_per_s))
 
 
+FORWARD_MODE_MAX_PARAMETERS = 3
+"""`value_and_gradient` and `jacobian` differentiate in forward mode (one tangent per
+parameter, pushed through the run with the primal: no recomputation, memory of a forward run)
+up to this many parameters, in reverse mode (the checkpointed backward sweep) beyond. Measured
+on the two-receptor benchmark (batch 16, 1e4 steps; docs/gradients.md): forward mode 3.8× the
+forward time for one parameter and 8.2× for three, reverse mode 9.0× and 10.4×."""
+
+
+def _uses_forward_mode(values):
+    return jnp.size(values) <= FORWARD_MODE_MAX_PARAMETERS
+
+
+def value_and_gradient(function, values):
+    """(function(values), ∇function(values), aux) for a scalar `function` of a 1-d array
+    `values` that returns (scalar, aux); forward or reverse mode by the number of values
+    (`FORWARD_MODE_MAX_PARAMETERS`). The gradient has the dtype and shape of `values`."""
+    if not _uses_forward_mode(values):
+        (value, aux), gradient = jax.value_and_grad(function, has_aux=True)(values)
+        return value, gradient, aux
+    basis = jnp.eye(jnp.size(values), dtype=values.dtype)
+    value, gradient, aux = jax.vmap(
+        lambda tangent: jax.jvp(function, (values,), (tangent,), has_aux=True),
+        out_axes=(None, 0, None))(basis)
+    return value, gradient, aux
+
+
+def jacobian(function, values):
+    """(∂function/∂values, aux) for `function(values)` → (array, aux), `values` 1-d: forward
+    mode (`jax.jacfwd`) up to `FORWARD_MODE_MAX_PARAMETERS` values, reverse mode beyond."""
+    transform = jax.jacfwd if _uses_forward_mode(values) else jax.jacrev
+    return transform(function, has_aux=True)(values)
+
+
 def mean_velocity_ratio(scene, parameters, seeds, temperature=DEFAULT_TEMPERATURE,
                         run_plan=None):
     """Mean over `seeds` of V/V_H for `scene` at `parameters`, differentiable (`jax.grad`).

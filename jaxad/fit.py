@@ -10,9 +10,10 @@
   error over seeds)², with `DEFAULT_RELATIVE_ERROR` × V_measured where the row gives no sem.
 - Optimiser: optax Adam in log-parameter space, clipped to each parameter's box, from several
   starts (the first at the given start, the others log-uniform in the box, seeded).
-- Gradients: "pathwise" (smoothed kinetics, `jaxad.differentiable`) or "spsa" (simultaneous
-  perturbation of the exact stochastic model with common random numbers: the same seeds on both
-  sides; Spall 1992, IEEE TAC 37:332), chosen by `estimator`.
+- Gradients: "pathwise" (smoothed kinetics, `jaxad.differentiable`; forward mode for up to
+  `jaxad.differentiable.FORWARD_MODE_MAX_PARAMETERS` parameters, reverse mode beyond) or
+  "spsa" (simultaneous perturbation of the exact stochastic model with common random numbers:
+  the same seeds on both sides; Spall 1992, IEEE TAC 37:332), chosen by `estimator`.
 - Uncertainty: Gauss–Newton curvature at the optimum, cov(log θ) = (Jᵀ W J)⁺ with J = ∂V_sim/∂
   log θ (pathwise) and W = diag(1/σ²); a direction the data do not constrain is reported as
   unidentified (eigenvalue of Jᵀ W J below `IDENTIFIABLE_CURVATURE`).
@@ -349,12 +350,9 @@ class Problem:
 def _gradient_function(problem):
     """(log θ, key) → (loss, gradient, overflowed) for the problem's estimator, jitted."""
     if problem.settings.estimator == "pathwise":
-        value_and_grad = jax.value_and_grad(problem.loss, has_aux=True)
-
         def pathwise(log_values, key):
             del key
-            (value, overflowed), gradient = value_and_grad(log_values)
-            return value, gradient, overflowed
+            return differentiable.value_and_gradient(problem.loss, log_values)
         return jax.jit(pathwise)
 
     perturbation = problem.settings.spsa_perturbation
@@ -369,13 +367,13 @@ def _gradient_function(problem):
 
 
 def _optimise(problem, gradient_function, start, key, progress):
-    """One start's Adam run; returns ((best loss, best log θ), loss history, the gradient
-    function, rebuilt if an overflow grew the plans)."""
+    """One start's Adam run; returns ((best loss, best log θ), loss history, log θ history)
+    and the gradient function, rebuilt if an overflow grew the plans."""
     low, high = problem.box
     optimiser = optax.adam(problem.settings.learning_rate)
     log_values = jnp.asarray(start, jnp.float32)
     state = optimiser.init(log_values)
-    history, best = [], (np.inf, np.asarray(start))
+    history, path, best = [], [], (np.inf, np.asarray(start))
     for iteration in range(problem.settings.steps):
         key, subkey = jax.random.split(key)
         value, gradient, overflowed = gradient_function(log_values, subkey)
@@ -390,6 +388,7 @@ def _optimise(problem, gradient_function, start, key, progress):
             value, gradient, overflowed = gradient_function(log_values, subkey)
         value = float(value)
         history.append(value)
+        path.append(np.asarray(log_values))
         if value < best[0]:
             best = (value, np.asarray(log_values))
         gradient = jnp.where(jnp.isfinite(gradient), gradient, 0.0)
@@ -397,7 +396,7 @@ def _optimise(problem, gradient_function, start, key, progress):
         log_values = jnp.clip(optax.apply_updates(log_values, updates), low, high)
         if progress:
             progress(iteration, value)
-    return (best, history), gradient_function
+    return (best, history, path), gradient_function
 
 
 def _curvature(problem, log_values):
@@ -409,7 +408,7 @@ def _curvature(problem, log_values):
                              for _ in group["rows"]])
         return per_row, (means, errors)
 
-    jacobian, (means, errors) = jax.jit(jax.jacrev(simulated, has_aux=True))(
+    jacobian, (means, errors) = jax.jit(lambda v: differentiable.jacobian(simulated, v))(
         jnp.asarray(log_values, jnp.float32))
     jacobian = np.asarray(jacobian, np.float64)
     noise = np.concatenate([np.full(len(group["rows"]), float(errors[g]))
@@ -439,7 +438,7 @@ def fit(rows, fit_parameters=E10_PARAMETERS, settings=Settings(), species_values
                                                jax.random.key(settings.start_seed + number),
                                                report)
         outcomes.append(outcome)
-    (best_loss, best_log), history = min(outcomes, key=lambda outcome: outcome[0][0])
+    (best_loss, best_log), history, path = min(outcomes, key=lambda outcome: outcome[0][0])
     covariance, eigenvalues, means, errors = _curvature(problem, best_log)
     log_sigma = np.sqrt(np.maximum(np.diag(covariance), 0.0))
     identified = eigenvalues.min() > IDENTIFIABLE_CURVATURE if len(eigenvalues) else True
@@ -455,6 +454,8 @@ def fit(rows, fit_parameters=E10_PARAMETERS, settings=Settings(), species_values
         "curvature_eigenvalues": [float(e) for e in eigenvalues],
         "loss": float(best_loss),
         "loss_history": history,
+        "parameter_history": {p.name: [float(np.exp(v[i])) for v in path]
+                              for i, p in enumerate(problem.fit_parameters)},
         "restart_losses": [float(outcome[0][0]) for outcome in outcomes],
         "groups": problem.report(means, errors),
         "rows_not_used": {str(line): reason for line, reason in skipped.items()},

@@ -120,6 +120,34 @@ def test_calibration_loss_keeps_published_states_first():
     assert calibration._parabola_minimum(grid, (grid - minimum) ** 2) == pytest.approx(minimum)
 
 
+def test_calibration_loss_is_differentiable_in_jax():
+    """The same loss on JAX arrays (the gradient cross-check, calibration_gradient.py): equal
+    to NumPy's, with a finite gradient that lowers a too-slow (10, 0) point's ratio."""
+    import jax
+    import jax.numpy as jnp
+
+    calibration = load("calibration")
+    targets = np.array([0.60, 0.04])
+    ratios, errors = np.array([0.55, 0.08]), np.array([0.02, 0.004])
+    expected = calibration._log_loss(ratios, targets, errors)
+    assert float(calibration._log_loss(jnp.asarray(ratios), targets, errors)) == \
+        pytest.approx(float(expected), rel=1e-6)
+    gradient = jax.grad(lambda r: calibration._log_loss(r, targets, errors))(jnp.asarray(ratios))
+    assert np.all(np.isfinite(gradient)) and float(gradient[1]) > 0
+
+
+@pytest.mark.slow
+def test_calibration_gradient_fit_quick_brings_starts_together(tmp_path):
+    """Gradient fits of the selectin stiffness from 0.3 and 2.0 dyn/cm end closer together
+    than they started (quick settings: 2 seeds × 0.2 s, 6 Adam steps each)."""
+    result = load("calibration_gradient").main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "calibration_gradient.json").exists()
+    low, high = (f["final_dyn_per_cm"] for f in result["fits"])
+    assert abs(np.log(high / low)) < 0.5 * np.log(2.0 / 0.3)
+    for fit in result["fits"]:
+        assert len(fit["loss_history"]) == 6 and np.isfinite(fit["log_sigma"])
+
+
 @pytest.mark.slow
 def test_calibration_quick_writes_tables_and_figure(tmp_path):
     report = load("calibration").main(["--quick", "--out", str(tmp_path)])

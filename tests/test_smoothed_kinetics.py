@@ -100,6 +100,42 @@ def test_gradients_reach_every_parameter_with_physical_signs():
     assert kf0 < 0 and density < 0 and kr0 > 0
 
 
+@pytest.mark.parametrize("size", [2, differentiable.FORWARD_MODE_MAX_PARAMETERS + 2])
+def test_value_and_gradient_and_jacobian_in_either_mode(size):
+    """Forward mode up to FORWARD_MODE_MAX_PARAMETERS values, reverse beyond: the same
+    analytic value, gradient, Jacobian and aux either way."""
+    values = jnp.linspace(0.5, 2.0, size)
+    value, gradient, aux = differentiable.value_and_gradient(
+        lambda v: (jnp.sum(jnp.sin(v) * v), v.shape[0]), values)
+    assert aux == size and float(value) == pytest.approx(float(jnp.sum(jnp.sin(values) * values)))
+    np.testing.assert_allclose(gradient, jnp.sin(values) + values * jnp.cos(values), rtol=1e-6)
+    jacobian, aux = differentiable.jacobian(lambda v: (v[:2] ** 2, v[0]), values)
+    assert float(aux) == 0.5 and jacobian.shape == (2, size)
+    np.testing.assert_allclose(jacobian[:, :2], jnp.diag(2 * values[:2]), rtol=1e-6)
+
+
+@pytest.mark.slow
+def test_forward_and_reverse_mode_gradients_agree(monkeypatch):
+    """`differentiable.value_and_gradient` in forward mode (the default for few parameters)
+    and in reverse mode give the same value and gradient of a short run's loss."""
+    scene = _selectin_scene(0.004)
+    base, run_plan = scene.parameters(), differentiable.plan(scene)
+
+    def loss(log_values):
+        parameters = _with(base, unstressed_on_rate_per_s=jnp.exp(log_values[0]),
+                           wall_density_per_um2=jnp.exp(log_values[1]))
+        run = differentiable.run_cells(run_plan, parameters, SEEDS[:2])
+        return jnp.mean(run.velocity_ratio), run.flags
+
+    point = jnp.log(jnp.array([84.0, 10.0]))
+    value, forward, _ = jax.jit(lambda v: differentiable.value_and_gradient(loss, v))(point)
+    monkeypatch.setattr(differentiable, "FORWARD_MODE_MAX_PARAMETERS", 0)
+    reverse_value, reverse, _ = differentiable.value_and_gradient(loss, point)
+    assert float(value) == pytest.approx(float(reverse_value), rel=1e-6)
+    assert np.all(np.asarray(forward) != 0)
+    np.testing.assert_allclose(np.asarray(forward), np.asarray(reverse), rtol=1e-3, atol=1e-7)
+
+
 @pytest.mark.slow
 def test_gradients_finite_at_the_edges():
     """γ = 4 Å under G = 1000 1/s (off rates e^{γF/kT} at the Bell cap), k_f0 = 1e4 1/s, and

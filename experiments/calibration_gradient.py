@@ -1,0 +1,165 @@
+"""Calibration cross-check (issue 7 item 6): the selectin bond stiffness by a gradient fit.
+
+The grid calibration (experiments/calibration.py; docs/model.md "Calibration") fitted one
+constant, the selectin bond's force-law stiffness σ_b, to the published points (selectin 1,
+ICAM-1 0 /µm²) V/V_H = 0.60 and (10, 0) 0.04 at G = 100 1/s: σ_b = 0.73 dyn/cm, 68 % bootstrap
+interval 0.68–0.78 (8 seeds × 10 s, exact kinetics). Here the same constant is fitted by
+`jaxad.fit`'s optimiser (Adam in ln σ_b, clipped to a box; `jaxad.fit._optimise`) with pathwise
+gradients of the smoothed model (`jaxad.differentiable`, forward mode), on the calibration's
+own scenes (`calibration.scene_text`), from starts far from the grid's answer. Losses:
+
+- "state": the calibration's own loss (`calibration._log_loss`): the mean squared log ratio of
+  simulated to published V/V_H plus 100 × the squared log distance by which a point's mean,
+  2 standard errors (over seeds) towards the boundary, leaves its published state;
+- "log": the plain mean squared log ratio, without the states.
+
+Uncertainty: Gauss–Newton on the log ratios, var(ln σ_b) = 1 / Σ_i (∂ ln r_i/∂ ln σ_b)² / s_i²
+with s_i the standard error of ln r_i over seeds (the seeds' noise propagated to the fit; for
+the "state" loss, whose optimum sits on the state boundary, it is indicative only).
+
+Writes `calibration_gradient.json` under `--out` and prints it.
+
+    python experiments/calibration_gradient.py [--quick] [--seeds 4] [--duration 1]
+        [--steps 15] [--starts 0.3 2.0] [--loss state|log] [--out DIR]
+"""
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxad import differentiable, fit
+from jaxad.scene import parse_scene
+
+sys.path.insert(0, str(Path(__file__).parent))
+import calibration  # noqa: E402
+
+POINTS = ((1.0, 0.0), (10.0, 0.0))
+"""The selectin-only calibration points (selectin, ICAM-1) /µm² (`calibration.TARGETS`)."""
+
+PARAMETER = "selectin.bond_stiffness_dyn_per_cm"
+BOX_DYN_PER_CM = (0.04, 5.0)
+"""The stiffness's plausible range (docs/model.md "Calibration")."""
+
+GRID_RESULT = {"value": 0.73, "interval_68": [0.68, 0.78]}
+"""The grid calibration's answer (docs/model.md), for the report's comparison."""
+
+
+class CalibrationProblem(fit.Problem):
+    """`jaxad.fit.Problem` on the calibration's points instead of genotype rows: one group per
+    point, V/V_H instead of velocities, and the calibration's loss or the plain log loss."""
+
+    def __init__(self, start, settings, loss_name):
+        self.fit_parameters = (fit.FitParameter(PARAMETER, start, *BOX_DYN_PER_CM),)
+        self.settings, self.loss_name = settings, loss_name
+        self.targets = np.array([calibration.TARGETS[point] for point in POINTS])
+        self.groups = []
+        for selectin, icam in POINTS:
+            scene = parse_scene(calibration.scene_text(selectin, icam, settings.duration_s, {}))
+            self.groups.append(dict(scene=scene, point=(selectin, icam), plans={
+                "smoothed": self._plan(scene, "smoothed", fit.PLAN_HEADROOM)}))
+
+    def ratios(self, log_values):
+        """Per point: mean V/V_H over seeds, its standard error, and the overflow flag."""
+        means, errors, overflowed = self.simulate(log_values)
+        hydrodynamic = np.array([float(group["scene"].parameters()
+                                       .hydrodynamic_velocity_um_per_s())
+                                 for group in self.groups])
+        return means / hydrodynamic, errors / hydrodynamic, overflowed
+
+    def loss(self, log_values, kinetics="smoothed"):
+        ratios, errors, overflowed = self.ratios(log_values)
+        if self.loss_name == "state":
+            return calibration._log_loss(ratios, self.targets,
+                                         jax.lax.stop_gradient(errors)), overflowed
+        return jnp.mean((jnp.log(ratios) - np.log(self.targets)) ** 2), overflowed
+
+
+def gauss_newton_log_sigma(problem, log_value):
+    """Standard error of ln σ_b from the seeds' noise (module docstring) and the ratios."""
+    def log_ratios(values):
+        ratios, errors, _ = problem.ratios(values)
+        return jnp.log(ratios), (ratios, errors)
+
+    jacobian, (ratios, errors) = jax.jit(lambda v: differentiable.jacobian(log_ratios, v))(
+        jnp.asarray([log_value], jnp.float32))
+    slope = np.asarray(jacobian)[:, 0]
+    log_errors = np.asarray(errors) / np.asarray(ratios)
+    information = float(np.sum(slope**2 / log_errors**2))
+    return 1.0 / math.sqrt(information), np.asarray(ratios), np.asarray(errors), slope
+
+
+def fit_from(start, settings, loss_name, progress=print):
+    """One gradient fit of σ_b from `start` (dyn/cm): the JSON-ready result."""
+    problem = CalibrationProblem(start, settings, loss_name)
+
+    def report(iteration, value):
+        progress(f"  start {start:g}: step {iteration + 1}, loss {value:.4g}")
+    (best, history, path), _ = fit._optimise(
+        problem, fit._gradient_function(problem), np.log([start]), jax.random.key(0),
+        report if progress else None)
+    final = float(path[-1][0])
+    log_sigma, ratios, errors, slope = gauss_newton_log_sigma(problem, final)
+    return {
+        "start_dyn_per_cm": start,
+        "final_dyn_per_cm": math.exp(final),
+        "interval_68_dyn_per_cm": [math.exp(final - log_sigma), math.exp(final + log_sigma)],
+        "log_sigma": log_sigma,
+        "best_loss_dyn_per_cm": float(np.exp(best[1][0])),
+        "best_loss": float(best[0]),
+        "velocity_ratio_at_final": ratios.tolist(),
+        "velocity_ratio_se_at_final": errors.tolist(),
+        "dlog_ratio_dlog_stiffness": slope.tolist(),
+        "loss_history": history,
+        "stiffness_history_dyn_per_cm": [float(np.exp(v[0])) for v in path],
+    }
+
+
+QUICK = dict(seeds=2, duration=0.2, steps=6)
+"""`--quick`: a pipeline check on this project's CPU (its numbers are not converged)."""
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help=str(QUICK))
+    parser.add_argument("--seeds", type=int, default=4)
+    parser.add_argument("--duration", type=float, default=1.0, help="s per run")
+    parser.add_argument("--steps", type=int, default=15, help="Adam steps per start")
+    parser.add_argument("--learning-rate", type=float, default=0.15, help="per unit ln σ_b")
+    parser.add_argument("--starts", type=float, nargs="+", default=[0.3, 2.0],
+                        help="dyn/cm")
+    parser.add_argument("--loss", choices=("state", "log"), default="state")
+    parser.add_argument("--out", default="jaxad-output/calibration")
+    arguments = parser.parse_args(argv)
+    if arguments.quick:
+        for key, value in QUICK.items():
+            setattr(arguments, key, value)
+    settings = fit.Settings(duration_s=arguments.duration, seeds=tuple(range(arguments.seeds)),
+                            steps=arguments.steps, restarts=1,
+                            learning_rate=arguments.learning_rate)
+    result = {
+        "points": [list(point) for point in POINTS],
+        "targets": [calibration.TARGETS[point] for point in POINTS],
+        "loss": arguments.loss, "seeds": arguments.seeds, "duration_s": arguments.duration,
+        "adam_steps": arguments.steps, "learning_rate": arguments.learning_rate,
+        "temperature": settings.temperature, "grid_calibration": GRID_RESULT,
+        "fits": [fit_from(start, settings, arguments.loss) for start in arguments.starts],
+    }
+    out = Path(arguments.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "calibration_gradient.json").write_text(json.dumps(result, indent=1))
+    print(json.dumps({key: value for key, value in result.items() if key != "fits"}
+                     | {"fits": [{k: f[k] for k in ("start_dyn_per_cm", "final_dyn_per_cm",
+                                                    "interval_68_dyn_per_cm",
+                                                    "velocity_ratio_at_final")}
+                                 for f in result["fits"]]}, indent=1))
+    return result
+
+
+if __name__ == "__main__":
+    main()
