@@ -1,6 +1,6 @@
 """Peak memory and wall time of a differentiable run, forward and gradient (prints JSON).
 
-    python benchmarks/gradient_memory.py [--quick] [--batch 16] [--steps N ...]
+    python benchmarks/gradient_memory.py [--quick] [--batch 16] [--steps N ...] [--modes ...]
 
 Cases: batch 16 cells over 1e5 and 1e6 steps (--quick: 1e4 and 1e5) of the two-receptor scene
 with smoothed kinetics (`jaxad.differentiable`, checkpointed segments), d(V/V_H)/dk_f0 of the
@@ -10,7 +10,9 @@ in forward mode ("forward_mode_gradient": `jax.jacfwd`, what `jaxad.fit` uses fo
 in its own subprocess, so that the peak resident memory (`resource.getrusage` maxrss, which
 on CPU includes JAX's buffers) belongs to that run alone; JAX's own `memory_stats()` is used
 where the device reports it (GPU). Times exclude compilation (a first call compiles, the second
-is timed). Targets (issue 7): gradient ≤ 5× forward time, peak < 4 GiB.
+is timed). On a shared machine the load changes between processes, so each gradient process
+also times the forward right after its gradient (`forward_wall_s_same_process`, and the
+`*_same_process` ratios). Targets (issue 7): gradient ≤ 5× forward time, peak < 4 GiB.
 """
 
 import argparse
@@ -43,16 +45,10 @@ def _case(steps, batch, mode):
 
     transforms = {"forward": lambda f: f, "gradient": jax.grad,
                   "forward_mode_gradient": jax.jacfwd}
-    function = jax.jit(transforms[mode](velocity))
     kf0 = jnp.float32(84.0)
-    compile_start = time.perf_counter()
-    jax.block_until_ready(function(kf0))
-    compile_s = time.perf_counter() - compile_start
-    start = time.perf_counter()
-    value = jax.block_until_ready(function(kf0 * 1.01))
-    wall = time.perf_counter() - start
+    compile_s, wall, value = _timed(jax.jit(transforms[mode](velocity)), kf0)
     stats = jax.devices()[0].memory_stats() or {}
-    return {
+    result = {
         "steps": steps, "batch": batch, "mode": mode, "wall_s": wall,
         "first_call_s": compile_s, "value": float(value),
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -60,6 +56,21 @@ def _case(steps, batch, mode):
         "segment_steps": run_plan.segment_steps, "capacity": run_plan.static.capacity,
         "load_average_1min": os.getloadavg()[0],
     }
+    if mode != "forward":  # the machine is shared: the forward again, minutes apart at most
+        result["forward_wall_s_same_process"] = _timed(jax.jit(velocity), kf0)[1]
+    return result
+
+
+def _timed(function, kf0):
+    """(first call's seconds, with compilation; a second call's seconds; its value)."""
+    import jax
+
+    start = time.perf_counter()
+    jax.block_until_ready(function(kf0))
+    compile_s = time.perf_counter() - start
+    start = time.perf_counter()
+    value = jax.block_until_ready(function(kf0 * 1.01))
+    return compile_s, time.perf_counter() - start, value
 
 
 def differentiable_parameters(base, kf0):
@@ -73,6 +84,8 @@ def main():
     parser.add_argument("--quick", action="store_true", help="1e4 and 1e5 steps")
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--steps", type=int, nargs="+", help="run these lengths instead")
+    parser.add_argument("--modes", nargs="+", choices=MODES, default=MODES,
+                        help="which to run ('forward' always runs: the ratios need it)")
     parser.add_argument("--case", nargs=2, help=argparse.SUPPRESS)
     arguments = parser.parse_args()
     if arguments.case:
@@ -82,7 +95,8 @@ def main():
     lengths = (10_000, 100_000) if arguments.quick else (100_000, 1_000_000)
     for steps in arguments.steps or lengths:
         pair = {}
-        for mode in MODES:
+        modes = ["forward", *(m for m in arguments.modes if m != "forward")]
+        for mode in modes:
             output = subprocess.run(
                 [sys.executable, __file__, "--batch", str(arguments.batch),
                  "--case", str(steps), mode],
@@ -90,12 +104,13 @@ def main():
             pair[mode] = json.loads(output.strip().splitlines()[-1])
             print(json.dumps(pair[mode]), file=sys.stderr)
         cases.append({
-            "steps": steps, "batch": arguments.batch, "forward": pair["forward"],
-            "gradient": pair["gradient"], "forward_mode_gradient": pair["forward_mode_gradient"],
-            "gradient_over_forward_time": pair["gradient"]["wall_s"] / pair["forward"]["wall_s"],
-            "forward_mode_gradient_over_forward_time":
-                pair["forward_mode_gradient"]["wall_s"] / pair["forward"]["wall_s"],
-            "peak_rss_gib": max(pair[m]["peak_rss_mib"] for m in pair) / 1024,
+            "steps": steps, "batch": arguments.batch, **pair,
+            **{f"{mode}_over_forward_time": pair[mode]["wall_s"] / pair["forward"]["wall_s"]
+               for mode in modes[1:]},
+            **{f"{mode}_over_forward_time_same_process":
+               pair[mode]["wall_s"] / pair[mode]["forward_wall_s_same_process"]
+               for mode in modes[1:]},
+            "peak_rss_gib": {mode: pair[mode]["peak_rss_mib"] / 1024 for mode in modes},
         })
     print(json.dumps({"cases": cases}, indent=1))
 

@@ -63,14 +63,14 @@ class CalibrationProblem(fit.Problem):
             scene = parse_scene(calibration.scene_text(selectin, icam, settings.duration_s, {}))
             self.groups.append(dict(scene=scene, point=(selectin, icam), plans={
                 "smoothed": self._plan(scene, "smoothed", fit.PLAN_HEADROOM)}))
+        self.hydrodynamic = np.array([  # V_H (µm/s) does not depend on the bond stiffness
+            float(group["scene"].parameters().hydrodynamic_velocity_um_per_s())
+            for group in self.groups])
 
     def ratios(self, log_values):
         """Per point: mean V/V_H over seeds, its standard error, and the overflow flag."""
         means, errors, overflowed = self.simulate(log_values)
-        hydrodynamic = np.array([float(group["scene"].parameters()
-                                       .hydrodynamic_velocity_um_per_s())
-                                 for group in self.groups])
-        return means / hydrodynamic, errors / hydrodynamic, overflowed
+        return means / self.hydrodynamic, errors / self.hydrodynamic, overflowed
 
     def loss(self, log_values, kinetics="smoothed"):
         ratios, errors, overflowed = self.ratios(log_values)

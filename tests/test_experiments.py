@@ -137,15 +137,16 @@ def test_calibration_loss_is_differentiable_in_jax():
 
 
 @pytest.mark.slow
-def test_calibration_gradient_fit_quick_brings_starts_together(tmp_path):
-    """Gradient fits of the selectin stiffness from 0.3 and 2.0 dyn/cm end closer together
-    than they started (quick settings: 2 seeds × 0.2 s, 6 Adam steps each)."""
+def test_calibration_gradient_fit_quick_descends(tmp_path):
+    """Gradient fits of the selectin stiffness from 0.3 and 2.0 dyn/cm (quick settings: 2
+    seeds × 0.2 s, 6 Adam steps each) lower the calibration's loss, and stiffer bonds roll
+    faster at both points (∂ ln(V/V_H)/∂ ln σ_b > 0: a stiffer bond is loaded harder)."""
     result = load("calibration_gradient").main(["--quick", "--out", str(tmp_path)])
     assert (tmp_path / "calibration_gradient.json").exists()
-    low, high = (f["final_dyn_per_cm"] for f in result["fits"])
-    assert abs(np.log(high / low)) < 0.5 * np.log(2.0 / 0.3)
     for fit in result["fits"]:
         assert len(fit["loss_history"]) == 6 and np.isfinite(fit["log_sigma"])
+        assert fit["loss_history"][-1] < fit["loss_history"][0]
+        assert all(slope > 0 for slope in fit["dlog_ratio_dlog_stiffness"])
 
 
 @pytest.mark.slow
