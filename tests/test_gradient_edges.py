@@ -65,7 +65,7 @@ def test_freed_slot_beyond_the_rim_has_finite_load_gradient(precision, request):
     assert np.sum(anchor**2) > float(tip_radius) ** 2  # beyond the rim
     arguments = [jnp.asarray(v, dtype) for v in
                  (TIP_GAP_UM, STALE_WALL_ANCHOR_UM[0], STALE_EXTENSION_UM[0])]
-    gradient = jax.grad(load_and_stiffness, argnums=(0, 1, 2))(*arguments)
+    gradient = jax.jit(jax.grad(load_and_stiffness, argnums=(0, 1, 2)))(*arguments)
     assert all(np.isfinite(float(g)) for g in gradient)
     assert float(gradient[0]) != 0.0  # the active slot's dependence on the gap is still there
 
