@@ -24,6 +24,7 @@ Writes `calibration_gradient.json` under `--out` and prints it.
 """
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -94,7 +95,10 @@ def gauss_newton_log_sigma(problem, log_value):
     return 1.0 / math.sqrt(information), np.asarray(ratios), np.asarray(errors), slope
 
 
-def fit_from(start, settings, loss_name, progress=print):
+PRINT = functools.partial(print, flush=True)
+
+
+def fit_from(start, settings, loss_name, progress=PRINT):
     """One gradient fit of σ_b from `start` (dyn/cm): the JSON-ready result."""
     problem = CalibrationProblem(start, settings, loss_name)
 
