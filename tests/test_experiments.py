@@ -120,6 +120,35 @@ def test_calibration_loss_keeps_published_states_first():
     assert calibration._parabola_minimum(grid, (grid - minimum) ** 2) == pytest.approx(minimum)
 
 
+def test_calibration_loss_is_differentiable_in_jax():
+    """The same loss on JAX arrays (the gradient cross-check, calibration_gradient.py): equal
+    to NumPy's, with a finite gradient that lowers a too-slow (10, 0) point's ratio."""
+    import jax
+    import jax.numpy as jnp
+
+    calibration = load("calibration")
+    targets = np.array([0.60, 0.04])
+    ratios, errors = np.array([0.55, 0.08]), np.array([0.02, 0.004])
+    expected = calibration._log_loss(ratios, targets, errors)
+    assert float(calibration._log_loss(jnp.asarray(ratios), targets, errors)) == \
+        pytest.approx(float(expected), rel=1e-6)
+    gradient = jax.grad(lambda r: calibration._log_loss(r, targets, errors))(jnp.asarray(ratios))
+    assert np.all(np.isfinite(gradient)) and float(gradient[1]) > 0
+
+
+@pytest.mark.slow
+def test_calibration_gradient_fit_quick_descends(tmp_path):
+    """Gradient fits of the selectin stiffness from 0.3 and 2.0 dyn/cm (quick settings: 2
+    seeds × 0.2 s, 6 Adam steps each) lower the calibration's loss, and stiffer bonds roll
+    faster at both points (∂ ln(V/V_H)/∂ ln σ_b > 0: a stiffer bond is loaded harder)."""
+    result = load("calibration_gradient").main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "calibration_gradient.json").exists()
+    for fit in result["fits"]:
+        assert len(fit["loss_history"]) == 6 and np.isfinite(fit["log_sigma"])
+        assert fit["loss_history"][-1] < fit["loss_history"][0]
+        assert all(slope > 0 for slope in fit["dlog_ratio_dlog_stiffness"])
+
+
 @pytest.mark.slow
 def test_calibration_quick_writes_tables_and_figure(tmp_path):
     report = load("calibration").main(["--quick", "--out", str(tmp_path)])
