@@ -1,0 +1,311 @@
+"""Figures and Markdown tables of `accuracy_cost.py`'s report (its JSON object as a dict).
+
+    python benchmarks/accuracy_report.py [DIR]   # redraw from DIR/accuracy_cost.json
+"""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from accuracy_cost import STATISTIC_LABELS, STATISTICS, THRESHOLDS, cheapest
+
+FAMILY_STYLES = {
+    "implicit float32": dict(color="tab:blue", marker="o"),
+    "implicit float64": dict(color="tab:purple", marker="s"),
+    "explicit float32": dict(color="tab:red", marker="^"),
+    "smoothed": dict(color="tab:green", marker="D"),
+    "fixed capacity": dict(color="tab:orange", marker="P"),
+}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _valid_points(scene, statistic="velocity_ratio"):
+    return [p for p in scene["points"] if p["bias"] is not None
+            and math.isfinite(p["bias"][statistic]["relative_bias"])]
+
+
+def pareto_front(points, statistic="velocity_ratio"):
+    """Points not dominated in (cost, |bias| + CI): each cheaper point has a larger bound."""
+    ranked = sorted(points, key=lambda p: p["cost"]["wall_s_per_simulated_cell_s"])
+    front, best = [], math.inf
+    for point in ranked:
+        bias = point["bias"][statistic]
+        bound = abs(bias["relative_bias"]) + bias["relative_ci"]
+        if bound < best:
+            front.append(point)
+            best = bound
+    return front
+
+
+def _scene_axes(plt, count, width=4.6, height=3.8):
+    columns = min(count, 2)
+    rows = math.ceil(count / columns)
+    figure, axes = plt.subplots(rows, columns, figsize=(width * columns, height * rows),
+                                squeeze=False)
+    for axis in axes.flat[count:]:
+        axis.set_visible(False)
+    return figure, list(axes.flat[:count])
+
+
+def plot_pareto(report, path):
+    plt = _plt()
+    scenes = report["scenes"]
+    figure, axes = _scene_axes(plt, len(scenes))
+    for axis, scene in zip(axes, scenes.values(), strict=True):
+        points = _valid_points(scene)
+        for point in points:
+            bias = point["bias"]["velocity_ratio"]
+            size, ci = abs(bias["relative_bias"]) * 100, bias["relative_ci"] * 100
+            style = FAMILY_STYLES[point["family"]]
+            cost = point["cost"]["wall_s_per_simulated_cell_s"]
+            hollow = point["group"] == "short"
+            if size <= ci:  # not resolved from zero: plot the CI as an upper bound
+                axis.plot(cost, ci, marker="v", color=style["color"], linestyle="none",
+                          markerfacecolor="none" if hollow else style["color"])
+            else:
+                axis.errorbar(cost, size, yerr=ci, marker=style["marker"], color=style["color"],
+                              markerfacecolor="none" if hollow else style["color"], capsize=2)
+            axis.annotate(f"{point['setting']['dt_s']:g}", (cost, max(size, ci)), fontsize=6,
+                          xytext=(3, 3), textcoords="offset points")
+        front = pareto_front([p for p in points if p["group"] == "long"])
+        axis.plot([p["cost"]["wall_s_per_simulated_cell_s"] for p in front],
+                  [max(abs(p["bias"]["velocity_ratio"]["relative_bias"]),
+                       p["bias"]["velocity_ratio"]["relative_ci"]) * 100 for p in front],
+                  color="grey", linewidth=0.8, zorder=0)
+        statistical = scene["reference_summary"]["velocity_ratio"]
+        axis.axhline(100 * statistical["ci"] / abs(statistical["mean"]), color="grey",
+                     linestyle="--", linewidth=0.8,
+                     label=f"statistical 95% CI, {statistical['seeds']} seeds")
+        axis.axhline(2.0, color="black", linestyle=":", linewidth=0.8, label="2% bias")
+        axis.set_xscale("log")
+        axis.set_yscale("log")
+        axis.set_xlabel("cost (wall s per simulated cell-second)")
+        axis.set_ylabel("|bias of mean V/V_H| (% of reference)")
+        axis.set_title(scene["description"], fontsize=9)
+    for family, style in FAMILY_STYLES.items():
+        axes[0].plot([], [], linestyle="none", label=family, **style)
+    axes[0].plot([], [], marker="v", color="black", linestyle="none", label="below its CI")
+    axes[0].plot([], [], marker="o", color="black", markerfacecolor="none", linestyle="none",
+                 label=f"short run ({report['explicit_duration_s']:g} s)")
+    axes[0].legend(fontsize=6)
+    figure.suptitle("Error against cost of the velocity (labels: dt in s; error bars: 95% CI "
+                    "of the paired bias)", fontsize=10)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def plot_bias_against_dt(report, path):
+    plt = _plt()
+    figure, axes = plt.subplots(1, len(STATISTICS), figsize=(4.2 * len(STATISTICS), 3.6))
+    for axis, statistic in zip(axes, STATISTICS, strict=True):
+        for number, (name, scene) in enumerate(report["scenes"].items()):
+            color = f"C{number}"
+            for group, integrator, line in (("long", "implicit", "-"),
+                                            ("short", "explicit", "none")):
+                points = sorted((p for p in _valid_points(scene, statistic)
+                                 if p["group"] == group and p["family"] == f"{integrator} float32"),
+                                key=lambda p: p["setting"]["dt_s"])
+                if not points:
+                    continue
+                axis.errorbar([p["setting"]["dt_s"] for p in points],
+                              [100 * p["bias"][statistic]["relative_bias"] for p in points],
+                              yerr=[100 * p["bias"][statistic]["relative_ci"] for p in points],
+                              color=color, linestyle=line, capsize=2,
+                              marker="o" if integrator == "implicit" else "^",
+                              label=f"{name}, {integrator}")
+        axis.axhline(0.0, color="black", linewidth=0.6)
+        axis.set_xscale("log")
+        axis.set_xlabel("time step dt (s)")
+        axis.set_ylabel(f"bias of {STATISTIC_LABELS[statistic]} (% of reference)")
+        axis.set_title(STATISTIC_LABELS[statistic], fontsize=9)
+    axes[0].legend(fontsize=6)
+    figure.suptitle("Bias against dt (float32; explicit over the short runs)", fontsize=10)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def plot_statistical_error(report, path):
+    plt = _plt()
+    figure, (by_seeds, by_duration) = plt.subplots(1, 2, figsize=(9.5, 3.8))
+    seeds = np.geomspace(4, 1024, 30)
+    for number, (name, scene) in enumerate(report["scenes"].items()):
+        rows = scene["duration_study"]
+        at_duration = next(r for r in rows if r["duration_s"] == report["duration_s"])
+        spread = at_duration["velocity_ratio"]
+        by_seeds.plot(seeds, 100 * 1.96 * spread["seed_sd"] / abs(spread["mean"])
+                      / np.sqrt(seeds), color=f"C{number}", label=name)
+        by_duration.plot([r["duration_s"] for r in rows],
+                         [100 * r["velocity_ratio"]["relative_ci"] for r in rows],
+                         marker="o", color=f"C{number}", label=name)
+    by_seeds.set_title(f"Against seeds ({report['duration_s']:g} s runs)", fontsize=9)
+    by_seeds.set_xlabel("seeds (cells)")
+    by_duration.set_title(f"Against simulated duration ({report['seeds']} seeds)", fontsize=9)
+    by_duration.set_xlabel("simulated duration per cell (s)")
+    for axis in (by_seeds, by_duration):
+        axis.set_xscale("log")
+        axis.set_yscale("log")
+        axis.set_ylabel("95% CI half-width of mean V/V_H (%)")
+        axis.legend(fontsize=7)
+    figure.suptitle("Statistical error of the mean velocity (implicit, dt 1e-5 s, float32)",
+                    fontsize=10)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def write_figures(report, out):
+    plot_pareto(report, out / "pareto.png")
+    plot_bias_against_dt(report, out / "bias_vs_dt.png")
+    plot_statistical_error(report, out / "statistical_error.png")
+
+
+def _percent(bias):
+    if bias is None or not math.isfinite(bias["relative_bias"]):
+        return "–"
+    return f"{100 * bias['relative_bias']:+.2f} ± {100 * bias['relative_ci']:.2f}"
+
+
+def _points_table(name, scene):
+    lines = [f"**{name}**: {scene['description']}. Reference: "
+             + ", ".join(f"{STATISTIC_LABELS[s]} {v['mean']:.4g} ± {v['ci']:.2g}"
+                         for s, v in scene["reference_summary"].items()) + ".", "",
+             "| setting | run (s) | wall s per cell-s | cell-steps/s | roofline fraction | "
+             + " | ".join(f"{STATISTIC_LABELS[s]} bias (%)" for s in STATISTICS) + " |",
+             "|---|---|---|---|---|" + "---|" * len(STATISTICS)]
+    for point in scene["points"]:
+        cost = point["cost"]
+        if point["bias"] is None:
+            biases = [f"invalid: {point['invalid_cells']} of {point['seeds']} cells "
+                      f"(gap guard {point['gap_guard_cells']})"] + ["–"] * (len(STATISTICS) - 1)
+        else:
+            biases = [_percent(point["bias"][s]) for s in STATISTICS]
+        lines.append(f"| {point['label']} | {point['duration_s']:g} | "
+                     f"{cost['wall_s_per_simulated_cell_s']:.3g} | "
+                     f"{cost['cell_steps_per_s']:.3g} | {cost['fraction_of_roofline']:.3f} | "
+                     + " | ".join(biases) + " |")
+    return lines + [""]
+
+
+def _cheapest_cell(scene, statistic, threshold):
+    if not scene["reference_summary"][statistic]["mean"]:
+        return "reference is 0"
+    points = [p for p in scene["points"] if p["group"] == "long"]
+    confirmed, unresolved = cheapest(points, statistic, threshold)
+    parts = []
+    if confirmed is not None:
+        parts.append(f"{confirmed['label']} "
+                     f"({confirmed['cost']['wall_s_per_simulated_cell_s']:.2g} s)")
+    if unresolved is not None:
+        ci = 100 * unresolved["bias"][statistic]["relative_ci"]
+        parts.append(f"{'cheaper: ' if parts else ''}{unresolved['label']} "
+                     f"({unresolved['cost']['wall_s_per_simulated_cell_s']:.2g} s), "
+                     f"below the CI of ±{ci:.1f}%")
+    return "; ".join(parts) or "none measured"
+
+
+def _cheapest_table(report):
+    lines = ["| scene | statistic | " + " | ".join(f"bias < {100 * t:g}%" for t in THRESHOLDS)
+             + " |", "|---|---|" + "---|" * len(THRESHOLDS)]
+    for name, scene in report["scenes"].items():
+        for statistic in STATISTICS:
+            lines.append(f"| {name} | {STATISTIC_LABELS[statistic]} | "
+                         + " | ".join(_cheapest_cell(scene, statistic, t) for t in THRESHOLDS)
+                         + " |")
+    return lines + [""]
+
+
+def _seeds_table(report):
+    widths = [f"{t:g}" for t in THRESHOLDS]
+    lines = ["| scene | duration (s) | V/V_H | per-seed s.d. | "
+             + " | ".join(f"seeds for ±{100 * t:g}%" for t in THRESHOLDS)
+             + " | wall s per cell-s |", "|---|---|---|---|" + "---|" * (len(THRESHOLDS) + 1)]
+    for name, scene in report["scenes"].items():
+        for row in scene["duration_study"]:
+            spread = row["velocity_ratio"]
+            lines.append(f"| {name} | {row['duration_s']:g} | {spread['mean']:.4g} | "
+                         f"{spread['seed_sd']:.3g} | "
+                         + " | ".join(str(spread["seeds_for_relative_ci"][w]) for w in widths)
+                         + f" | {row['cost']['wall_s_per_simulated_cell_s']:.3g} |")
+    boundary = report.get("boundary")
+    if boundary and "seeds" in boundary:
+        seeds = boundary["seeds"]
+        lines += ["", f"Boundary position (ICAM-1 at V/V_H = 0.02, {boundary['icam_per_um2']:g} "
+                  f"/µm² at selectin 10): local slope d log(V/V_H)/d log(ICAM-1) = "
+                  f"{seeds['local_slope']:.2f}, per-seed s.d. of log10(V/V_H) "
+                  f"{seeds['log10_velocity_ratio_seed_sd']:.3f}; seeds for a 95% CI of "
+                  + ", ".join(f"±{100 * float(w):g}%: {n}"
+                              for w, n in seeds["seeds_for_relative_ci"].items())
+                  + f" ({report['duration_s']:g} s runs; ±"
+                  f"{100 * seeds['ci_at_reference_seeds_relative']:.0f}% at the reference's "
+                  f"{report['seeds']} seeds)."]
+    return lines + [""]
+
+
+def _summary_lines(report):
+    lines = []
+    for name, scene in report["scenes"].items():
+        difference = scene.get("precision_difference")
+        if difference:
+            lines.append(f"- {name}: float32 − float64 at the reference dt (unpaired, % of "
+                         "float64): " + ", ".join(
+                             f"{STATISTIC_LABELS[s]} {100 * d['relative_difference']:+.2f} ± "
+                             f"{100 * d['relative_ci']:.2f}" for s, d in difference.items()))
+    for name, row in report["implicit_versus_explicit"].items():
+        lines.append(f"- {name}: largest explicit dt with |bias of V/V_H| + CI ≤ 2%: "
+                     f"{row['largest_explicit_dt_s']}; implicit: {row['largest_implicit_dt_s']};"
+                     f" ratio {row['ratio']}; invalid (gap guard or non-finite) at dt "
+                     f"{row['invalid_dt_s']}")
+    chosen = report["defaults"]["chosen"]
+    lines.append(f"- cheapest implicit float32 exact setting with every statistic's bias under "
+                 f"2% on every scene: {chosen}")
+    return lines + [""]
+
+
+def write_tables(report, out):
+    machine = report["machine"]
+    lines = [f"Measured {machine['date_utc']} UTC on {machine['cpu_count']} CPU cores "
+             f"(load average {', '.join(f'{v:.1f}' for v in machine['load_average'])} at the "
+             f"end), jax {machine['jax']}; {report['seeds']} seeds × "
+             f"{report['duration_s']:g} s per setting, explicit comparison over "
+             f"{report['explicit_duration_s']:g} s; full run {report['wall_s'] / 60:.0f} min.",
+             "", "### Cheapest setting per bias level", ""]
+    lines += _cheapest_table(report)
+    lines += ["### Every setting", ""]
+    for name, scene in report["scenes"].items():
+        lines += _points_table(name, scene)
+    lines += ["### Statistical error: seeds for a CI width", ""]
+    lines += _seeds_table(report)
+    lines += ["### Implicit against explicit, and the defaults", ""]
+    lines += _summary_lines(report)
+    (out / "tables.md").write_text("\n".join(lines))
+
+
+FLOAT_KEYS = {"bias", "ci", "unpaired_ci", "relative_bias", "relative_ci", "mean", "seed_sd"}
+
+
+def _restored(value, key=None):
+    """A report read from JSON, with the None that stood for NaN back as NaN."""
+    if isinstance(value, dict):
+        return {k: _restored(v, k) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_restored(v) for v in value]
+    return math.nan if value is None and key in FLOAT_KEYS else value
+
+
+if __name__ == "__main__":
+    directory = Path(sys.argv[1] if len(sys.argv) > 1 else "jaxad-output/accuracy_cost")
+    loaded = _restored(json.loads((directory / "accuracy_cost.json").read_text()))
+    write_figures(loaded, directory)
+    write_tables(loaded, directory)
