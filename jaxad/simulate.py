@@ -118,6 +118,15 @@ def _draw_events(static, state, seed):
     return dataclasses.replace(state, formation=clocks)
 
 
+def _open_window_kept(static, reducers):
+    """Zeroed chunk reducers that keep the open pause window (its distance and steps), so that
+    windows span chunk boundaries: otherwise each chunk would drop its last, partial window,
+    and a chunk shorter than a window would close none."""
+    return dataclasses.replace(empty_reducers(static),
+                               window_distance_um=reducers.window_distance_um,
+                               window_steps=reducers.window_steps)
+
+
 def _record(state):
     """One trajectory sample: distance x (µm), tip gap (µm), bonds per species (the host adds
     the sample times)."""
@@ -132,7 +141,7 @@ def _record(state):
 def _chunk(static, steps, state, parameters, seed, hydrodynamic_velocity):
     step = step_module.make_step(static)
     state = _draw_events(static, state, seed)
-    state = dataclasses.replace(state, reducers=empty_reducers(static))
+    state = dataclasses.replace(state, reducers=_open_window_kept(static, state.reducers))
     advance = lambda s, _: (step(s, parameters, hydrodynamic_velocity), None)  # noqa: E731
     stride = static.trajectory_stride_steps
     if stride:

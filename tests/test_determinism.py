@@ -58,6 +58,10 @@ def test_results_do_not_depend_on_chunk_length():
     scene = parse_scene(SCENE)
     long_chunks = simulate(scene, progress=False)
     short_chunks = simulate(scene.with_static(chunk_steps=700), progress=False)
+    # pause windows (3300 steps) span chunks: every whole window closes, in both
+    whole_windows = scene.total_steps // scene.static.pause_window_steps
+    assert long_chunks.windows[0] == short_chunks.windows[0] == whole_windows > 0
+    np.testing.assert_array_equal(long_chunks.velocity_histogram, short_chunks.velocity_histogram)
     assert fingerprint(long_chunks)[0] == fingerprint(short_chunks)[0]
     np.testing.assert_allclose(fingerprint(long_chunks)[1], fingerprint(short_chunks)[1],
                                rtol=1e-5, atol=1e-7)

@@ -1,0 +1,111 @@
+"""The accuracy-cost and cost-scaling benchmarks: their statistics (fast) and their --quick runs
+(slow: each compiles several step programs)."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+
+import accuracy_cost  # noqa: E402
+from accuracy_report import pareto_front  # noqa: E402
+
+
+def _point(cost, relative_bias, relative_ci, dt=1e-5):
+    bias = dict(relative_bias=relative_bias, relative_ci=relative_ci)
+    return dict(cost=dict(wall_s_per_simulated_cell_s=cost), setting=dict(dt_s=dt),
+                bias={name: bias for name in accuracy_cost.STATISTICS}, group="long")
+
+
+def test_paired_bias_uses_the_shared_noise():
+    generator = np.random.default_rng(0)
+    reference = 1.0 + 0.3 * generator.standard_normal(64)  # per-seed spread 30%
+    setting = reference[:32] + 0.02 + 0.005 * generator.standard_normal(32)  # a 2% bias
+    bias = accuracy_cost.paired_bias(setting, reference)
+    assert bias["pairs"] == 32
+    assert abs(bias["bias"] - 0.02) < bias["ci"] < 0.01
+    assert bias["unpaired_ci"] > 10 * bias["ci"]
+    assert bias["relative_bias"] == pytest.approx(bias["bias"] / reference.mean())
+    # an invalid (NaN) cell drops out of the pairs, and of nothing else
+    setting[3] = np.nan
+    assert accuracy_cost.paired_bias(setting, reference)["pairs"] == 31
+
+
+def test_qualifies_distinguishes_confirmed_unresolved_and_biased():
+    assert accuracy_cost.qualifies(dict(relative_bias=0.005, relative_ci=0.004), 0.01) == "yes"
+    assert accuracy_cost.qualifies(dict(relative_bias=0.005, relative_ci=0.03),
+                                   0.01) == "unresolved"
+    assert accuracy_cost.qualifies(dict(relative_bias=0.05, relative_ci=0.01), 0.02) == "no"
+    assert accuracy_cost.qualifies(dict(relative_bias=math.nan, relative_ci=0.0), 0.02) == "no"
+    assert accuracy_cost.qualifies(None, 0.02) == "no"
+
+
+def test_cheapest_prefers_confirmed_and_names_a_cheaper_unresolved_point():
+    points = [_point(1.0, 0.001, 0.002, 1e-6), _point(0.1, 0.004, 0.003, 1e-5),
+              _point(0.05, 0.01, 0.05, 5e-5), _point(0.01, 0.2, 0.01, 1e-4)]
+    confirmed, unresolved = accuracy_cost.cheapest(points, "velocity_ratio", 0.01)
+    assert confirmed["setting"]["dt_s"] == 1e-5
+    assert unresolved["setting"]["dt_s"] == 5e-5
+    confirmed, unresolved = accuracy_cost.cheapest(points, "velocity_ratio", 0.05)
+    assert confirmed["setting"]["dt_s"] == 1e-5 and unresolved is None
+    assert [p["setting"]["dt_s"] for p in pareto_front(points)] == [1e-4, 5e-5, 1e-5, 1e-6]
+
+
+def test_passes_everywhere_needs_every_scene_and_statistic():
+    setting = dict(dt_s=1e-5)
+    good = dict(points=[dict(_point(0.1, 0.004, 0.003), setting=setting)])
+    biased = dict(points=[dict(_point(0.1, 0.03, 0.003), setting=setting)])
+    assert accuracy_cost.passes_everywhere({"a": good}, setting, 0.02)
+    assert not accuracy_cost.passes_everywhere({"a": good, "b": biased}, setting, 0.02)
+    assert not accuracy_cost.passes_everywhere({"a": good}, dict(dt_s=1e-4), 0.02)
+
+
+def test_seeds_for_a_ci_width_follow_the_square_law():
+    assert accuracy_cost.seeds_for_relative_ci(0.1, 1.0, 0.02) == math.ceil((1.96 * 5) ** 2)
+    assert (accuracy_cost.seeds_for_relative_ci(0.1, 1.0, 0.01)
+            == pytest.approx(4 * accuracy_cost.seeds_for_relative_ci(0.1, 1.0, 0.02), rel=0.01))
+    assert accuracy_cost.seeds_for_relative_ci(0.1, 0.0, 0.02) is None
+
+
+@pytest.mark.slow
+def test_accuracy_cost_quick(tmp_path, capsys):
+    report = accuracy_cost.main(["--quick", "--out", str(tmp_path)])
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["scenes"].keys() == {"rolling"} == report["scenes"].keys()
+    for name in ("pareto.png", "bias_vs_dt.png", "statistical_error.png"):
+        assert (tmp_path / name).stat().st_size > 20_000
+    assert "Cheapest setting per bias level" in (tmp_path / "tables.md").read_text()
+    scene = report["scenes"]["rolling"]
+    ratio = np.asarray(scene["reference"]["statistics"]["velocity_ratio"])
+    assert np.all((ratio > 0) & (ratio <= 1))
+    points = sorted(scene["points"], key=lambda p: p["setting"]["dt_s"])
+    assert all(p["invalid_cells"] == 0 and p["bias"] is not None for p in points)
+    velocity = [p["bias"]["velocity_ratio"] for p in points]
+    assert all(b["ci"] > 0 and b["ci"] < b["unpaired_ci"] for b in velocity)
+    assert abs(velocity[0]["relative_bias"]) < abs(velocity[1]["relative_bias"])
+    for point in points:
+        cost = point["cost"]
+        assert cost["wall_s_per_simulated_cell_s"] > 0
+        assert 0 < cost["fraction_of_roofline"] <= 1
+    assert points[0]["cost"]["cell_steps_per_s"] > 0
+    for row in scene["duration_study"]:
+        assert row["velocity_ratio"]["seed_sd"] > 0
+
+
+@pytest.mark.slow
+def test_cost_scaling_quick(tmp_path):
+    import cost_scaling
+
+    report = cost_scaling.main(["--quick", "--out", str(tmp_path), "--steps", "500"])
+    assert (tmp_path / "cost_scaling.png").stat().st_size > 20_000
+    assert [r["cells"] for r in report["batch"]] == [1, 16, 256]
+    rates = [r["cell_steps_per_s"] for r in report["batch"]]
+    assert rates[-1] > rates[0]  # batching pays
+    assert [r["capacity"] for r in report["capacity"]] == [16, 64]
+    assert all(0 < r["fraction_of_roofline"] <= 1 for r in report["batch"] + report["capacity"])
+    assert report["effects"].keys() == set(cost_scaling.EFFECTS)
+    assert len(report["duration"]) == 4
