@@ -81,6 +81,10 @@ IMPLICIT_DTS = (1e-5, 2e-5, 5e-5, 1e-4)
 EXPLICIT_DTS = (1e-7, 1e-6)
 SMOOTHING_TEMPERATURES = (0.1, 0.03)
 FIXED_CAPACITY = 128
+SECONDARY_SCENES = ("rolling", "firm")
+"""Scenes on which precision (float64 at 1e-5 s), smoothed kinetics and a fixed capacity are
+varied too: each setting costs a compilation (tens of seconds here), and on the others the
+time step and integrator matter most."""
 FLOAT64_SEED_SHARE = 0.5
 """float64 runs use this share of the seeds (their first ones): their figures are the precision
 term and the float64 reference, which costs as much as every float32 setting together."""
@@ -384,15 +388,17 @@ def duration_study(runner, reference_scene, durations, log):
     return rows
 
 
-def scene_settings(quick):
-    """(long-run settings, short-run explicit settings) of the sweep over settings."""
+def scene_settings(quick, name):
+    """(long-run settings, short-run explicit settings) of the sweep over settings for scene
+    `name`; precision, kinetics and capacity vary on `SECONDARY_SCENES` only."""
     if quick:
         return [Setting(dt_s=dt) for dt in (1e-5, 1e-4)], []
     long = [Setting(dt_s=dt) for dt in IMPLICIT_DTS]
-    long.append(Setting(dt_s=1e-5, precision="float64"))
-    long += [Setting(kinetics="smoothed", smoothing_temperature=t)
-             for t in SMOOTHING_TEMPERATURES]
-    long.append(Setting(capacity=FIXED_CAPACITY))
+    if name in SECONDARY_SCENES:
+        long.append(Setting(dt_s=1e-5, precision="float64"))
+        long += [Setting(kinetics="smoothed", smoothing_temperature=t)
+                 for t in SMOOTHING_TEMPERATURES]
+        long.append(Setting(capacity=FIXED_CAPACITY))
     short = [Setting(integrator="explicit", dt_s=dt) for dt in EXPLICIT_DTS]
     short += [Setting(dt_s=dt) for dt in IMPLICIT_DTS]
     return long, short
@@ -400,7 +406,7 @@ def scene_settings(quick):
 
 def run_scene(runner, scene, arguments, log):
     """The references, every setting and the duration study of one scene."""
-    long_settings, short_settings = scene_settings(arguments.quick)
+    long_settings, short_settings = scene_settings(arguments.quick, scene.name)
     references = {precision: runner.run(scene, Setting(**REFERENCE, precision=precision),
                                         arguments.duration)
                   for precision in reference_precisions(arguments.quick)}
@@ -507,6 +513,9 @@ def parse_arguments(argv):
                         help="simulated s of the explicit comparison")
     parser.add_argument("--scenes", nargs="*", default=None,
                         help="names of the scenes to run (rolling boundary firm high_shear)")
+    parser.add_argument("--reuse", default=None,
+                        help="a partial.json or accuracy_cost.json of an earlier run (same "
+                             "options): its scenes are taken from it instead of rerun")
     arguments = parser.parse_args(argv)
     if arguments.seeds is None:
         arguments.seeds = 8 if arguments.quick else 32
@@ -515,6 +524,16 @@ def parse_arguments(argv):
     if arguments.quick and arguments.scenes is None:
         arguments.scenes = ["rolling"]
     return arguments
+
+
+def reused_scenes(path):
+    """Scenes of an earlier run's JSON (`--reuse`), with the NaN that JSON holds as null back."""
+    if path is None:
+        return {}
+    from accuracy_report import restored
+
+    loaded = restored(json.loads(Path(path).read_text()))
+    return loaded.get("scenes", loaded)
 
 
 def use_compilation_cache():
@@ -541,11 +560,12 @@ def main(argv=None):
     icam = boundary["icam_per_um2"] if boundary else 1.0
     out = Path(arguments.out)
     out.mkdir(parents=True, exist_ok=True)
-    scenes = {}
+    scenes = reused_scenes(arguments.reuse)
     for scene in reference_scenes(icam):
-        if scene.name in wanted:
+        if scene.name in wanted and scene.name not in scenes:
             scenes[scene.name] = run_scene(runner, scene, arguments, log)
-            (out / "partial.json").write_text(json.dumps(_finite(scenes)))
+            (out / "partial.json").write_text(json.dumps(_finite(dict(scenes=scenes))))
+    scenes = {name: scenes[name] for name in wanted if name in scenes}
     if boundary:
         boundary["seeds"] = boundary_seeds(boundary, scenes["boundary"]["reference"])
     report = dict(

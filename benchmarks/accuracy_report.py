@@ -295,17 +295,17 @@ def write_tables(report, out):
 FLOAT_KEYS = {"bias", "ci", "unpaired_ci", "relative_bias", "relative_ci", "mean", "seed_sd"}
 
 
-def _restored(value, key=None):
+def restored(value, key=None):
     """A report read from JSON, with the None that stood for NaN back as NaN."""
     if isinstance(value, dict):
-        return {k: _restored(v, k) for k, v in value.items()}
+        return {k: restored(v, k) for k, v in value.items()}
     if isinstance(value, list):
-        return [_restored(v) for v in value]
+        return [restored(v) for v in value]
     return math.nan if value is None and key in FLOAT_KEYS else value
 
 
 if __name__ == "__main__":
     directory = Path(sys.argv[1] if len(sys.argv) > 1 else "jaxad-output/accuracy_cost")
-    loaded = _restored(json.loads((directory / "accuracy_cost.json").read_text()))
+    loaded = restored(json.loads((directory / "accuracy_cost.json").read_text()))
     write_figures(loaded, directory)
     write_tables(loaded, directory)
