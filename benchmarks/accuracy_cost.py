@@ -316,18 +316,23 @@ def cheapest(points, statistic, threshold):
     return confirmed, unresolved
 
 
-def passes_everywhere(scenes, setting, threshold):
-    """Whether `setting` (a dict) has every statistic's bias under `threshold` on every scene:
-    |bias| ≤ threshold, and confirmed by the CI where the CI is narrower than the threshold."""
+def passes_everywhere(scenes, setting, threshold, rule="confirmed"):
+    """Whether `setting` (a dict) has every statistic's bias under `threshold` on every scene.
+
+    rule "confirmed": `qualifies` says "yes" or "unresolved" (the 95% CI lies within
+    ±threshold, or is wider than it and holds zero); rule "point": |bias| ≤ threshold.
+    """
     for scene in scenes.values():
-        point = next((p for p in scene["points"] if p["setting"] == setting), None)
+        point = next((p for p in scene["points"]
+                      if p["setting"] == setting and p["group"] == "long"), None)
         if point is None or point["bias"] is None:
             return False
         for bias in point["bias"].values():
             if not math.isfinite(bias["relative_bias"]):
                 continue
-            size, ci = abs(bias["relative_bias"]), bias["relative_ci"]
-            if size > threshold or (ci <= threshold and size + ci > threshold):
+            if rule == "point" and abs(bias["relative_bias"]) > threshold:
+                return False
+            if rule == "confirmed" and qualifies(bias, threshold) == "no":
                 return False
     return True
 
@@ -477,8 +482,8 @@ def implicit_versus_explicit(scenes, threshold=0.02):
 
 
 def choose_defaults(scenes, threshold=0.02):
-    """The cheapest implicit float32 exact setting (dt, auto or fixed capacity) that
-    `passes_everywhere` at `threshold`, with the settings tried."""
+    """The cheapest implicit or explicit float32 exact setting (dt, auto or fixed capacity)
+    that `passes_everywhere` at `threshold`, by each rule, with the settings tried."""
     candidates = {}
     for scene in scenes.values():
         for point in scene["points"]:
@@ -488,11 +493,12 @@ def choose_defaults(scenes, threshold=0.02):
                 key = json.dumps(setting, sort_keys=True)
                 candidates.setdefault(key, []).append(point["cost"]["wall_s_per_simulated_cell_s"])
     ranked = sorted(candidates, key=lambda key: max(candidates[key]))
-    tried = [dict(setting=json.loads(key), passes=passes_everywhere(scenes, json.loads(key),
-                                                                     threshold))
-             for key in ranked]
-    chosen = next((row["setting"] for row in tried if row["passes"]), None)
-    return dict(threshold=threshold, chosen=chosen, tried=tried)
+    tried = [dict(setting=json.loads(key), **{
+        rule: passes_everywhere(scenes, json.loads(key), threshold, rule)
+        for rule in ("confirmed", "point")}) for key in ranked]
+    return dict(threshold=threshold, tried=tried, **{
+        f"chosen_{rule}": next((row["setting"] for row in tried if row[rule]), None)
+        for rule in ("confirmed", "point")})
 
 
 def machine():
@@ -564,7 +570,7 @@ def main(argv=None):
     for scene in reference_scenes(icam):
         if scene.name in wanted and scene.name not in scenes:
             scenes[scene.name] = run_scene(runner, scene, arguments, log)
-            (out / "partial.json").write_text(json.dumps(_finite(dict(scenes=scenes))))
+            (out / "partial.json").write_text(json.dumps(finite(dict(scenes=scenes))))
     scenes = {name: scenes[name] for name in wanted if name in scenes}
     if boundary:
         boundary["seeds"] = boundary_seeds(boundary, scenes["boundary"]["reference"])
@@ -575,20 +581,20 @@ def main(argv=None):
         scenes=scenes, implicit_versus_explicit=implicit_versus_explicit(scenes),
         defaults=choose_defaults(scenes), wall_s=time.perf_counter() - started,
     )
-    (out / "accuracy_cost.json").write_text(json.dumps(_finite(report), indent=1))
+    (out / "accuracy_cost.json").write_text(json.dumps(finite(report), indent=1))
     from accuracy_report import write_figures, write_tables
     write_figures(report, out)
     write_tables(report, out)
-    print(json.dumps(_finite(_printed(report)), indent=1))
+    print(json.dumps(finite(_printed(report)), indent=1))
     return report
 
 
-def _finite(value):
+def finite(value):
     """`value` with NaN and infinities replaced by None (strict JSON)."""
     if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
+        return {k: finite(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
+        return [finite(v) for v in value]
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value

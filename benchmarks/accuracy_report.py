@@ -1,6 +1,9 @@
 """Figures and Markdown tables of `accuracy_cost.py`'s report (its JSON object as a dict).
 
     python benchmarks/accuracy_report.py [DIR]   # redraw from DIR/accuracy_cost.json
+
+Redrawing recomputes the summaries derived from the scenes (`defaults`,
+`implicit_versus_explicit`) and writes them back into the JSON file.
 """
 
 import json
@@ -9,7 +12,15 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from accuracy_cost import STATISTIC_LABELS, STATISTICS, THRESHOLDS, cheapest
+from accuracy_cost import (
+    STATISTIC_LABELS,
+    STATISTICS,
+    THRESHOLDS,
+    cheapest,
+    choose_defaults,
+    finite,
+    implicit_versus_explicit,
+)
 
 FAMILY_STYLES = {
     "implicit float32": dict(color="tab:blue", marker="o"),
@@ -267,10 +278,19 @@ def _summary_lines(report):
                      f"{row['largest_explicit_dt_s']}; implicit: {row['largest_implicit_dt_s']};"
                      f" ratio {row['ratio']}; invalid (gap guard or non-finite) at dt "
                      f"{row['invalid_dt_s']}")
-    chosen = report["defaults"]["chosen"]
-    lines.append(f"- cheapest implicit float32 exact setting with every statistic's bias under "
-                 f"2% on every scene: {chosen}")
+    defaults = report["defaults"]
+    lines.append("- cheapest float32 exact setting with every statistic's bias under 2% on every "
+                 f"scene, its 95% CI within ±2% (or wider and holding 0): "
+                 f"{_setting_text(defaults['chosen_confirmed'])}; by the point estimate alone: "
+                 f"{_setting_text(defaults['chosen_point'])}")
     return lines + [""]
+
+
+def _setting_text(setting):
+    if setting is None:
+        return "none measured"
+    capacity = f"capacity {setting['capacity']}" if setting["capacity"] else "automatic capacity"
+    return f"{setting['integrator']}, dt {setting['dt_s']:g} s, {capacity}"
 
 
 def write_tables(report, out):
@@ -307,5 +327,8 @@ def restored(value, key=None):
 if __name__ == "__main__":
     directory = Path(sys.argv[1] if len(sys.argv) > 1 else "jaxad-output/accuracy_cost")
     loaded = restored(json.loads((directory / "accuracy_cost.json").read_text()))
+    loaded["defaults"] = choose_defaults(loaded["scenes"])
+    loaded["implicit_versus_explicit"] = implicit_versus_explicit(loaded["scenes"])
+    (directory / "accuracy_cost.json").write_text(json.dumps(finite(loaded), indent=1))
     write_figures(loaded, directory)
     write_tables(loaded, directory)

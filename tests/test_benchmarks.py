@@ -62,6 +62,9 @@ def test_passes_everywhere_needs_every_scene_and_statistic():
     assert accuracy_cost.passes_everywhere({"a": good}, setting, 0.02)
     assert not accuracy_cost.passes_everywhere({"a": good, "b": biased}, setting, 0.02)
     assert not accuracy_cost.passes_everywhere({"a": good}, dict(dt_s=1e-4), 0.02)
+    noisy = dict(points=[dict(_point(0.1, 0.015, 0.01), setting=setting)])
+    assert not accuracy_cost.passes_everywhere({"a": noisy}, setting, 0.02)
+    assert accuracy_cost.passes_everywhere({"a": noisy}, setting, 0.02, rule="point")
 
 
 def test_seeds_for_a_ci_width_follow_the_square_law():
