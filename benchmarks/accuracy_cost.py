@@ -319,8 +319,8 @@ def cheapest(points, statistic, threshold):
 def passes_everywhere(scenes, setting, threshold, rule="confirmed"):
     """Whether `setting` (a dict) has every statistic's bias under `threshold` on every scene.
 
-    rule "confirmed": `qualifies` says "yes" or "unresolved" (the 95% CI lies within
-    ±threshold, or is wider than it and holds zero); rule "point": |bias| ≤ threshold.
+    rule "confirmed": `qualifies` says "yes" (the whole 95% CI lies within ±threshold; a bias
+    not resolved by a wider CI does not pass); rule "point": |bias| ≤ threshold.
     """
     for scene in scenes.values():
         point = next((p for p in scene["points"]
@@ -332,7 +332,7 @@ def passes_everywhere(scenes, setting, threshold, rule="confirmed"):
                 continue
             if rule == "point" and abs(bias["relative_bias"]) > threshold:
                 return False
-            if rule == "confirmed" and qualifies(bias, threshold) == "no":
+            if rule == "confirmed" and qualifies(bias, threshold) != "yes":
                 return False
     return True
 

@@ -20,6 +20,7 @@ from accuracy_cost import (
     choose_defaults,
     finite,
     implicit_versus_explicit,
+    reference_summary,
 )
 
 FAMILY_STYLES = {
@@ -93,7 +94,7 @@ def plot_pareto(report, path):
                   [max(abs(p["bias"]["velocity_ratio"]["relative_bias"]),
                        p["bias"]["velocity_ratio"]["relative_ci"]) * 100 for p in front],
                   color="grey", linewidth=0.8, zorder=0)
-        statistical = scene["reference_summary"]["velocity_ratio"]
+        statistical = reference_summary(scene["float32_reference"])["velocity_ratio"]
         axis.axhline(100 * statistical["ci"] / abs(statistical["mean"]), color="grey",
                      linestyle="--", linewidth=0.8,
                      label=f"statistical 95% CI, {statistical['seeds']} seeds")
@@ -109,8 +110,8 @@ def plot_pareto(report, path):
     axes[0].plot([], [], marker="o", color="black", markerfacecolor="none", linestyle="none",
                  label=f"short run ({report['explicit_duration_s']:g} s)")
     axes[0].legend(fontsize=6)
-    figure.suptitle("Error against cost of the velocity (labels: dt in s; error bars: 95% CI "
-                    "of the paired bias)", fontsize=10)
+    figure.suptitle("Bias of mean V/V_H against cost (labels: dt in s; bars: paired 95% CI)",
+                    fontsize=10)
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
@@ -274,13 +275,13 @@ def _summary_lines(report):
                              f"{STATISTIC_LABELS[s]} {100 * d['relative_difference']:+.2f} ± "
                              f"{100 * d['relative_ci']:.2f}" for s, d in difference.items()))
     for name, row in report["implicit_versus_explicit"].items():
-        lines.append(f"- {name}: largest explicit dt with |bias of V/V_H| + CI ≤ 2%: "
-                     f"{row['largest_explicit_dt_s']}; implicit: {row['largest_implicit_dt_s']};"
-                     f" ratio {row['ratio']}; invalid (gap guard or non-finite) at dt "
-                     f"{row['invalid_dt_s']}")
+        lines.append(f"- {name} ({report['explicit_duration_s']:g}-s runs): largest dt with "
+                     f"|bias of V/V_H| + CI ≤ 2%: explicit {row['largest_explicit_dt_s']}, "
+                     f"implicit {row['largest_implicit_dt_s']} s (ratio {row['ratio'] or 0:.0f});"
+                     f" invalid (gap guard or non-finite) at dt {row['invalid_dt_s'] or 'none'}")
     defaults = report["defaults"]
     lines.append("- cheapest float32 exact setting with every statistic's bias under 2% on every "
-                 f"scene, its 95% CI within ±2% (or wider and holding 0): "
+                 f"scene, its whole 95% CI within ±2%: "
                  f"{_setting_text(defaults['chosen_confirmed'])}; by the point estimate alone: "
                  f"{_setting_text(defaults['chosen_point'])}")
     return lines + [""]

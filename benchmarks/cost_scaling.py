@@ -7,7 +7,7 @@ per simulated cell-second, next to the roofline probe (`step_roofline.roofline`)
 batch and slots, run right after it in this process. Lines of the printed JSON object:
 
 - `batch`: 1, 4, 16, …, 4096 cells, automatic capacity;
-- `capacity`: 16 … 256 bond slots, fixed (`fixed_sizes`), 256 cells;
+- `capacity`: 16, 64 and 256 bond slots, fixed (`fixed_sizes`), 256 cells;
 - `duration`: 0.05 … 0.4 s, 64 cells, with and without a trajectory (one sample per ms); each
   in its own subprocess, so that its peak resident memory (`ru_maxrss`, JAX's CPU buffers
   included) is its own: without a trajectory it must stay flat, and wall time grow linearly;
@@ -189,7 +189,7 @@ def main(argv=None):
     probes = {}
     scene = scene_for(arguments.steps)
     batches = (1, 16, 256) if quick else tuple(4**k for k in range(7))
-    capacities = (16, 64) if quick else (16, 32, 64, 128, 256)
+    capacities = (16, 64) if quick else (16, 64, 256)
     effect_cells = 64 if quick else 256
     report = dict(
         machine=machine(), steps=arguments.steps, dt_s=DT_S,

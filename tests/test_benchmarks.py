@@ -65,6 +65,8 @@ def test_passes_everywhere_needs_every_scene_and_statistic():
     noisy = dict(points=[dict(_point(0.1, 0.015, 0.01), setting=setting)])
     assert not accuracy_cost.passes_everywhere({"a": noisy}, setting, 0.02)
     assert accuracy_cost.passes_everywhere({"a": noisy}, setting, 0.02, rule="point")
+    unresolved = dict(points=[dict(_point(0.1, 0.01, 0.03), setting=setting)])
+    assert not accuracy_cost.passes_everywhere({"a": unresolved}, setting, 0.02)
 
 
 def test_seeds_for_a_ci_width_follow_the_square_law():
