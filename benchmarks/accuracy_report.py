@@ -313,7 +313,8 @@ def write_tables(report, out):
     (out / "tables.md").write_text("\n".join(lines))
 
 
-FLOAT_KEYS = {"bias", "ci", "unpaired_ci", "relative_bias", "relative_ci", "mean", "seed_sd"}
+FLOAT_KEYS = {"ci", "difference", "relative_difference", "unpaired_ci", "relative_bias",
+              "relative_ci", "mean", "seed_sd"}
 
 
 def restored(value, key=None):
