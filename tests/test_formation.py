@@ -507,3 +507,22 @@ def test_formation_rate_depletes_linearly_and_clips_at_zero():
     np.testing.assert_allclose(slope, -integral / area, rtol=1e-9)
     assert formation.formation_rate(density, 0, integral, area) == pytest.approx(
         density * integral, rel=1e-15)
+
+
+def test_more_formation_candidates_per_step_change_nothing():
+    """Formations in a step are a prefix of the pre-drawn events: a candidate fires only if
+    every earlier one did (jaxad.step._formation_events). So allowing more candidates per step
+    than ever fire must leave every seed's run unchanged: events, bonds and velocity identical.
+    (A step that let a later, shorter Exp(1) gap fire after an earlier one did not would form
+    extra bonds as the allowance grows.)"""
+    import numpy as np
+
+    from jaxad.scene import example_scene_path, load_scene
+    from jaxad.simulate import simulate
+
+    scene = load_scene(example_scene_path("selectin_rolling")).replace(duration_s=0.05)
+    seeds = np.arange(4)
+    base = simulate(scene, seeds=seeds)
+    wider = simulate(scene.with_static(max_formations_per_step=8), seeds=seeds)
+    np.testing.assert_array_equal(wider.velocity_ratio, base.velocity_ratio)
+    np.testing.assert_array_equal(wider.formations["selectin"], base.formations["selectin"])
