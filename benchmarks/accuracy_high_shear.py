@@ -35,11 +35,11 @@ def main(argv=None):
     report = {}
     for dt in TIME_STEPS_S[1:]:
         statistics = records[dt]["statistics"]
+        biases = {name: accuracy_cost.paired_bias(statistics[name], reference[name])
+                  for name in STATISTICS}
         report[f"{dt:g}"] = {
-            "bias_percent": {name: 100 * accuracy_cost.paired_bias(
-                statistics[name], reference[name])["relative_bias"] for name in STATISTICS},
-            "ci_percent": {name: 100 * accuracy_cost.paired_bias(
-                statistics[name], reference[name])["relative_ci"] for name in STATISTICS},
+            "bias_percent": {name: 100 * bias["relative_bias"] for name, bias in biases.items()},
+            "ci_percent": {name: 100 * bias["relative_ci"] for name, bias in biases.items()},
             "wall_s_per_simulated_cell_s": records[dt]["cost"]["wall_s_per_simulated_cell_s"],
         }
     text = json.dumps({"scene": scene.description, "reference_dt_s": TIME_STEPS_S[0],
