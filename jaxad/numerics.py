@@ -116,8 +116,26 @@ def solve_symmetric_positive_definite(matrix, rhs):
     keeps float32 accurate when a stiff bond term dominates. Unrolled at trace time, so under
     `vmap` it is a handful of fused elementwise operations per cell rather than a batched LAPACK
     call. Works on NumPy and JAX arrays.
-    """
+
+    Under JAX the solve is a `jax.lax.custom_linear_solve`: its derivative is that of the
+    linear system (∂x = A⁻¹(∂b − ∂A x), and the transpose solves with the same factor, A being
+    symmetric), not the derivative of each unrolled factorisation step, which made the
+    gradient's kernels for the motion several times the forward's (docs/gradients.md). The
+    forward values are the same operations either way."""
     xp = namespace(matrix, rhs)
+    factor, scale = _scaled_cholesky(matrix, xp)
+    if xp is np:
+        return _substitute(factor, scale, rhs, xp)
+    import jax
+
+    return jax.lax.custom_linear_solve(
+        lambda x: xp.sum(matrix * x[..., None, :], axis=-1), rhs,
+        lambda _, b: _substitute(factor, scale, b, xp), symmetric=True)
+
+
+def _scaled_cholesky(matrix, xp):
+    """The lower Cholesky factor of D A D, D = diag(1/sqrt(diag A)), as nested lists of
+    (...,) arrays, and the scale D's diagonal (..., n)."""
     size = matrix.shape[-1]
     scale = 1.0 / xp.sqrt(xp.diagonal(matrix, axis1=-2, axis2=-1))
     scaled = matrix * scale[..., :, None] * scale[..., None, :]
@@ -133,6 +151,12 @@ def solve_symmetric_positive_definite(matrix, rhs):
             for k in range(column):
                 value = value - factor[row][k] * factor[column][k]
             factor[row][column] = value / diagonal
+    return factor, scale
+
+
+def _substitute(factor, scale, rhs, xp):
+    """x = D (L Lᵀ)⁻¹ D b by forward and back substitution with `_scaled_cholesky`'s factor."""
+    size = len(factor)
     scaled_rhs = rhs * scale
     forward = []
     for row in range(size):

@@ -480,6 +480,36 @@ def test_float32_sampler_far_in_the_tails():
     assert worst <= 4e-9
 
 
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_quantile_derivative_is_the_inverse_functions(dtype):
+    """The sampler's normal quantile keeps `ndtri`'s values and has the inverse function's
+    derivative dx/dp = 1/φ(x) (φ the standard normal density, scipy in float64), to 1e-5
+    relative in float32 (ndtri's own error and the rounding of exp) and 1e-12 in float64,
+    from p = 1e-18 to 1 − 1e-7. Deeper in the tail (p = 1e-30, x = −11.5) the derivative is
+    the documented cap sqrt(2π) e^40; at p = 0 (x = −∞, where the sampler's clip takes over)
+    it is finite, so a zero cotangent stays 0 (no 0 × ∞ = NaN)."""
+    from jax.scipy.special import ndtri
+
+    with jax.enable_x64(dtype == jnp.float64):
+        probabilities = np.concatenate([10.0 ** -np.arange(18.0, 0.0, -1.0),
+                                        np.linspace(0.05, 0.95, 19), [1 - 1e-5, 1 - 1e-7]])
+        p = jnp.asarray(probabilities, dtype)
+        quantile = formation._normal_quantile
+        np.testing.assert_array_equal(np.asarray(jax.jit(quantile)(p)),
+                                      np.asarray(jax.jit(ndtri)(p)))
+        derivative = np.asarray(jax.vmap(jax.grad(quantile))(p), np.float64)
+        p64 = np.asarray(p, np.float64)
+        expected = 1.0 / stats.norm.pdf(stats.norm.ppf(p64))
+        np.testing.assert_allclose(derivative, expected,
+                                   rtol=1e-5 if dtype == jnp.float32 else 1e-12)
+        cap = math.sqrt(2 * math.pi) * math.exp(formation.QUANTILE_DERIVATIVE_MAX_EXPONENT)
+        deep = float(jax.grad(quantile)(jnp.asarray(1e-30, dtype)))
+        assert deep == pytest.approx(cap, rel=1e-5)
+        clipped = jax.grad(lambda q: jnp.maximum(quantile(q), -1.0))(jnp.asarray(0.0, dtype))
+        assert float(clipped) == 0.0
+        assert float(jax.grad(quantile)(jnp.asarray(0.0, dtype))) == pytest.approx(cap, rel=1e-5)
+
+
 # ------------------------------------------------------------------------------------------
 # 4. Depletion by bound molecules
 # ------------------------------------------------------------------------------------------

@@ -5,7 +5,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxad.numerics import RUNNING_COUNT_PRODUCT_UP_TO, running_count, sums_over_last_axis
+from jaxad.numerics import (
+    RUNNING_COUNT_PRODUCT_UP_TO,
+    running_count,
+    solve_symmetric_positive_definite,
+    sums_over_last_axis,
+)
 
 
 @pytest.mark.parametrize("slots", [1, 7, 64, RUNNING_COUNT_PRODUCT_UP_TO,
@@ -40,3 +45,52 @@ def test_sums_over_last_axis_equal_separate_sums(dtype):
         numpy_sums = sums_over_last_axis([np.asarray(a) for a in arrays])
         for array, total in zip(arrays, numpy_sums, strict=True):
             np.testing.assert_allclose(total, np.sum(np.asarray(array), -1), rtol=1e-12)
+
+
+def _mixed_unit_system(rng, cells):
+    """(A, b): symmetric positive-definite 6×6 systems with the step's mixed scales (µm rows
+    against radian rows differing by 1e3, as resistance − dt K does), and right-hand sides."""
+    factors = rng.normal(size=(cells, 6, 6))
+    scales = np.array([1.0, 1.0, 30.0, 1e3, 1e3, 1e3])
+    matrix = (factors @ np.swapaxes(factors, -1, -2) + 6 * np.eye(6)) * scales[:, None] * scales
+    return matrix, rng.normal(size=(cells, 6)) * scales
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_solve_and_its_derivatives_are_the_linear_systems(dtype):
+    """The unrolled Cholesky solves A x = b, and its declared derivative is the linear system's:
+    ∂x = A⁻¹(∂b − ∂A x) in forward mode, and in reverse mode ∂L/∂b = A⁻ᵀ x̄, ∂L/∂A = −(∂L/∂b) xᵀ
+    (A symmetric), against NumPy's LAPACK solve in float64. Tolerance: the conditioning after
+    Jacobi scaling is ~10, so 1e3 ε relative in float32 and 1e-10 in float64."""
+    with jax.enable_x64(dtype == jnp.float64):
+        rng = np.random.default_rng(7)
+        matrix, rhs = _mixed_unit_system(rng, 4)
+        tangent_matrix = rng.normal(size=matrix.shape)
+        tangent_matrix = (tangent_matrix + np.swapaxes(tangent_matrix, -1, -2)) * np.abs(matrix)
+        tangent_rhs, cotangent = rng.normal(size=rhs.shape), rng.normal(size=rhs.shape)
+        def numpy_solve(right):
+            return np.linalg.solve(matrix, right[..., None])[..., 0]
+
+        solution = numpy_solve(rhs)
+        expected_tangent = numpy_solve(tangent_rhs - (tangent_matrix @ solution[..., None])[..., 0])
+        expected_rhs_cotangent = numpy_solve(cotangent)
+        expected_matrix_cotangent = -expected_rhs_cotangent[..., :, None] * solution[..., None, :]
+
+        cast = lambda array: jnp.asarray(array, dtype)  # noqa: E731
+        solve = jax.vmap(solve_symmetric_positive_definite)
+        value, tangent = jax.jit(lambda *a: jax.jvp(solve, a[:2], a[2:]))(
+            cast(matrix), cast(rhs), cast(tangent_matrix), cast(tangent_rhs))
+        _, pullback = jax.vjp(solve, cast(matrix), cast(rhs))
+        matrix_cotangent, rhs_cotangent = pullback(cast(cotangent))
+        rtol = 1e3 * float(jnp.finfo(dtype).eps) if dtype == jnp.float32 else 1e-10
+
+        def close(actual, expected):
+            scale = np.max(np.abs(expected), axis=tuple(range(1, expected.ndim)), keepdims=True)
+            error = np.abs(np.asarray(actual) - expected)
+            np.testing.assert_array_less(error, np.broadcast_to(rtol * scale, error.shape))
+
+        close(value, solution)
+        close(solve_symmetric_positive_definite(matrix, rhs), solution)  # the NumPy path
+        close(tangent, expected_tangent)
+        close(rhs_cotangent, expected_rhs_cotangent)
+        close(matrix_cotangent, expected_matrix_cotangent)

@@ -30,6 +30,7 @@ keeps its accuracy far into the tails.
 Units: µm, 1/s, pN/µm, pN·µm. These functions take uniforms; they hold no randomness policy.
 """
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -50,9 +51,43 @@ def _normal_cdf(x):
 def _normal_quantile(p):
     if namespace(p).__name__ == "numpy":
         from scipy.special import ndtri
-    else:
-        from jax.scipy.special import ndtri
-    return ndtri(p)
+
+        return ndtri(p)
+    return _jax_normal_quantile()(p)
+
+
+QUANTILE_DERIVATIVE_MAX_EXPONENT = 40.0
+"""Cap on x²/2 in the quantile's derivative dx/dp = sqrt(2π) exp(x²/2) (`_jax_normal_quantile`):
+it binds only at |x| > 8.9, i.e. p < 2e-19, a piece of negligible mass or a quantile the
+sampler's clip to [ε, s_c] discards; capped, the derivative stays finite (≤ 6e17), so a zero
+cotangent there stays 0 instead of 0 × ∞ = NaN."""
+
+
+@functools.cache
+def _jax_normal_quantile():
+    """JAX's `ndtri` with its derivative declared, dx/dp = 1/φ(x) = sqrt(2π) exp(x²/2).
+
+    `jax.scipy.special.ndtri` is a piecewise rational approximation (Cody's netlib ndtri) with
+    no derivative rule, so JAX differentiated each of its three branches' polynomial ratios:
+    dozens of divisions per formation event in every gradient step (docs/gradients.md). The
+    declared derivative is the inverse function's, exact up to the approximation's own error
+    (≈ 1e-7 relative). Values are `ndtri`'s, unchanged."""
+    import jax
+    import jax.numpy as jnp
+    from jax.scipy.special import ndtri
+
+    @jax.custom_jvp
+    def quantile(p):
+        return ndtri(p)
+
+    @quantile.defjvp
+    def quantile_jvp(primals, tangents):
+        (p,), (tangent,) = primals, tangents
+        x = ndtri(p)
+        exponent = jnp.minimum(0.5 * x * x, QUANTILE_DERIVATIVE_MAX_EXPONENT)
+        return x, math.sqrt(2.0 * math.pi) * jnp.exp(exponent) * tangent
+
+    return quantile
 
 
 def gaussian_width(spring_constant, thermal_energy):
