@@ -182,12 +182,13 @@ def run_cells(run_plan, parameters, seeds, temperature=DEFAULT_TEMPERATURE,
                                      seeds, pause_smoothing_um_per_s))
 
 
-FORWARD_MODE_MAX_PARAMETERS = 3
+FORWARD_MODE_MAX_PARAMETERS = 2
 """`value_and_gradient` and `jacobian` differentiate in forward mode (one tangent per
 parameter, pushed through the run with the primal: no recomputation, memory of a forward run)
 up to this many parameters, in reverse mode (the checkpointed backward sweep) beyond. Measured
-on the two-receptor benchmark (batch 16, 1e4 steps; docs/gradients.md): forward mode 3.8× the
-forward time for one parameter and 8.2× for three, reverse mode 9.0× and 10.4×."""
+on the two-receptor benchmark (batch 16, 2000 steps, one process; docs/gradients.md, "Two more
+fixes"): forward mode costs 3.4× the forward for one parameter and 6.2× for three, reverse mode
+4.8× and 5.2×; at two they tie (about 5×), and forward mode keeps less memory."""
 
 
 def _uses_forward_mode(values):

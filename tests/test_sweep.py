@@ -338,10 +338,9 @@ def test_a_single_chunk_shows_its_progress_over_steps(tmp_path, monkeypatch):
                         lambda *a, **k: shown.append(k["progress"]) or real(*a, **k))
     single = SWEEP.replace("chunk_cells = 3", "chunk_cells = 12").replace(
         "capacity_buckets = 2", "capacity_buckets = 1")
-    quiet = open(os.devnull, "w")
-    sweep.run(sweep.parse_sweep(single), tmp_path / "one", stream=quiet)
-    assert shown == [True]
-    sweep.run(sweep.parse_sweep(SWEEP), tmp_path / "several", stream=quiet)
+    with open(os.devnull, "w") as quiet:
+        sweep.run(sweep.parse_sweep(single), tmp_path / "one", stream=quiet)
+        assert shown == [True]
+        sweep.run(sweep.parse_sweep(SWEEP), tmp_path / "several", stream=quiet)
     sweep.run(sweep.parse_sweep(single), tmp_path / "off", progress=False)
     assert shown[1:] == [False] * (len(shown) - 1) and len(shown) == 1 + 4 + 1
-    quiet.close()
