@@ -67,7 +67,7 @@ cotangent there stays 0 instead of 0 × ∞ = NaN."""
 def _jax_normal_quantile():
     """JAX's `ndtri` with its derivative declared, dx/dp = 1/φ(x) = sqrt(2π) exp(x²/2).
 
-    `jax.scipy.special.ndtri` is a piecewise rational approximation (Cody's netlib ndtri) with
+    `jax.scipy.special.ndtri` is a piecewise rational approximation (Cephes' ndtri, via netlib) with
     no derivative rule, so JAX differentiated each of its three branches' polynomial ratios:
     dozens of divisions per formation event in every gradient step (docs/gradients.md). The
     declared derivative is the inverse function's, exact up to the approximation's own error
