@@ -114,3 +114,34 @@ def test_cost_scaling_quick(tmp_path):
     assert all(0 < r["fraction_of_roofline"] <= 1 for r in report["batch"] + report["capacity"])
     assert report["effects"].keys() == set(cost_scaling.EFFECTS)
     assert len(report["duration"]) == 4
+
+
+@pytest.mark.slow
+def test_tangent_growth_ends_at_the_differentiable_runs_derivative():
+    """The tangent-growth benchmark's last record is the forward-mode derivative that
+    `jaxad.differentiable.run_cells` gives for the same seed and length (another program:
+    checkpointed segments, so agreement to float32 rounding over 2000 steps, 1e-3 relative),
+    and its V/V_H is the run's."""
+    import jax
+    import jax.numpy as jnp
+    from gradient_memory import differentiable_parameters
+    from gradient_tangent_growth import tangent_growth
+
+    from jaxad import differentiable
+    from jaxad.scene import example_scene_path, load_scene
+
+    growth = tangent_growth(seed=7, steps=2000, record_every=100)
+    assert len(growth["distance_um"]) == len(growth["tangent_um_per_unit_kf0"]) == 20
+    assert all(len(counts) == 20 for counts in growth["bonds"].values())
+    scene = load_scene(example_scene_path("two_receptor"))
+    scene = scene.replace(duration_s=2000 * scene.static.dt_s)
+    run_plan, base = differentiable.plan(scene), scene.parameters()
+
+    def ratio(kf0):
+        return differentiable.run_cells(
+            run_plan, differentiable_parameters(base, kf0), [7]).velocity_ratio[0]
+
+    value, derivative = jax.jvp(ratio, (jnp.float32(84.0),), (jnp.float32(1.0),))
+    assert growth["velocity_ratio"] == pytest.approx(float(value), rel=1e-4)
+    assert growth["velocity_ratio_tangent_per_unit_kf0"] == pytest.approx(float(derivative),
+                                                                        rel=1e-3)
