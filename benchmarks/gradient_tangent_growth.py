@@ -23,8 +23,6 @@ def tangent_growth(seed, steps, record_every, kf0=84.0):
     from gradient_memory import differentiable_parameters
 
     from jaxad import differentiable
-    from jaxad import simulate as simulate_module
-    from jaxad import step as step_module
     from jaxad.scene import example_scene_path, load_scene
 
     scene = load_scene(example_scene_path("two_receptor"))
@@ -35,26 +33,18 @@ def tangent_growth(seed, steps, record_every, kf0=84.0):
 
     def records(on_rate):
         parameters = differentiable_parameters(base, on_rate)
-        step = step_module.make_step(
-            static, differentiable.kinetics_rule(run_plan, differentiable.DEFAULT_TEMPERATURE))
-        hydrodynamic_velocity = parameters.hydrodynamic_velocity_um_per_s()
-        state = simulate_module.draw_events(
-            static, simulate_module.initial_state(static, parameters), jnp.uint32(seed))
-        events = {name: clock.events for name, clock in state.formation.items()}
-
-        def one_step(carry, _):
-            stepped = step(differentiable._with_events(carry, events), parameters,
-                           hydrodynamic_velocity)
-            return differentiable._without_events(stepped), None
+        state, one_step = differentiable.cell_start(
+            run_plan, differentiable.kinetics_rule(run_plan, differentiable.DEFAULT_TEMPERATURE),
+            parameters, jnp.uint32(seed))
 
         def record(carry, _):
-            carry = jax.lax.scan(one_step, carry, None, length=record_every)[0]
+            carry = jax.lax.scan(lambda c, _: (one_step(c), None), carry, None,
+                                 length=record_every)[0]
             bonds = tuple(jnp.sum(carry.bonds[name].active) for name in static.species_names)
             return carry, (carry.distance_um - carry.distance_compensation, bonds)
 
-        _, (distance, bonds) = jax.lax.scan(record, differentiable._without_events(state), None,
-                                            length=steps // record_every)
-        return distance / hydrodynamic_velocity, (distance, bonds)
+        _, (distance, bonds) = jax.lax.scan(record, state, None, length=steps // record_every)
+        return distance / parameters.hydrodynamic_velocity_um_per_s(), (distance, bonds)
 
     on_rate = jnp.float32(kf0)
     run = jax.jit(lambda x: jax.jvp(records, (x,), (jnp.ones_like(x),), has_aux=True))

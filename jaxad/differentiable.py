@@ -101,8 +101,11 @@ def _with_events(state, events):
     return dataclasses.replace(state, formation=clocks)
 
 
-def _cell(run_plan, kinetics_rule, parameters, seed, pause_smoothing_um_per_s):
-    """One cell's run: (V/V_H, paused fraction, flags), differentiable in `parameters`."""
+def cell_start(run_plan, kinetics_rule, parameters, seed):
+    """(initial state, one step) of one cell's differentiable run, the pair `run_cells` scans.
+
+    The state carries no pre-drawn formation events: `one_step(state)` reads them from outside
+    the scan, so a checkpointed scan stores them once, not once per stored state."""
     static = run_plan.static
     step = step_module.make_step(static, kinetics_rule)
     hydrodynamic_velocity = parameters.hydrodynamic_velocity_um_per_s()
@@ -110,10 +113,22 @@ def _cell(run_plan, kinetics_rule, parameters, seed, pause_smoothing_um_per_s):
         static, simulate_module.initial_state(static, parameters), seed)
     events = {name: clock.events for name, clock in state.formation.items()}
 
+    def one_step(carry):
+        stepped = step(_with_events(carry, events), parameters, hydrodynamic_velocity)
+        return _without_events(stepped)
+
+    return _without_events(state), one_step
+
+
+def _cell(run_plan, kinetics_rule, parameters, seed, pause_smoothing_um_per_s):
+    """One cell's run: (V/V_H, paused fraction, flags), differentiable in `parameters`."""
+    static = run_plan.static
+    hydrodynamic_velocity = parameters.hydrodynamic_velocity_um_per_s()
+    state, one_step = cell_start(run_plan, kinetics_rule, parameters, seed)
+
     @jax.checkpoint  # nested: the segment's backward stores one (eventless) state per step
     def advance_one_step(carry, _):
-        stepped = step(_with_events(carry, events), parameters, hydrodynamic_velocity)
-        return _without_events(stepped), None
+        return one_step(carry), None
 
     @jax.checkpoint
     def segment(carry):
@@ -123,8 +138,7 @@ def _cell(run_plan, kinetics_rule, parameters, seed, pause_smoothing_um_per_s):
         carry = segment(carry)
         return carry, carry.distance_um - carry.distance_compensation
 
-    final, distances = jax.lax.scan(advance, _without_events(state), None,
-                                    length=run_plan.segments)
+    final, distances = jax.lax.scan(advance, state, None, length=run_plan.segments)
     velocity = distances[-1] / run_plan.duration_s
     windows = run_plan.segments // run_plan.window_segments
     boundaries = jnp.concatenate([jnp.zeros((1,), distances.dtype),
