@@ -71,7 +71,7 @@ def _simulate(arguments):
         for name, value in report["mean_bonds"].items():
             print(f"mean bonds {name:<11} {value:.3f} (max {report['max_bonds'][name]})")
         print(f"overflow               {report['overflow']} "
-              f"(reruns with larger capacity: {report['reruns_with_larger_capacity']}, "
+              f"(capacity growths: {report['capacity_growths']}, "
               f"capacity {report['capacity']})")
         if arguments.trajectory:
             print(f"trajectory             {arguments.trajectory}")
@@ -93,7 +93,7 @@ def _print_invalid(scene, report):
               "stability (docs/stability.md)")
     if report["overflow"]:
         print(f"overflow               bonds lost: capacity {report['capacity']} after "
-              f"{report['reruns_with_larger_capacity']} reruns")
+              f"{report['capacity_growths']} growths")
 
 
 def _fit_parameter(text):

@@ -1,7 +1,7 @@
 """Differentiable runs: one checkpointed scan per cell, no host loop (layer 5, beside simulate).
 
-`jaxad.simulate` runs chunks from a host loop and reruns cells whose capacity overflowed; that
-cannot be differentiated. Here a whole run is one `lax.scan`, so `jax.grad` reaches the
+`jaxad.simulate` runs chunks from a host loop and grows the capacity where a cell overflowed;
+that cannot be differentiated. Here a whole run is one `lax.scan`, so `jax.grad` reaches the
 parameters through every step:
 
 - sizes are fixed before the run (`plan`): capacity and the event supply for the whole run are

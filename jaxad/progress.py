@@ -34,14 +34,12 @@ class Progress:
     """Reports the steps done of `total_steps` (each `dt_s` long) for `cells` cells.
 
     `update(done_steps)` after each chunk, `close()` at the end. With `enabled` false it prints
-    nothing. `label` names the run (e.g. "rerun of 3 cells"); `stream` defaults to stderr and
-    `clock` to `time.perf_counter` (both replaceable for tests).
+    nothing. `stream` defaults to stderr and `clock` to `time.perf_counter` (both replaceable
+    for tests).
     """
 
-    def __init__(self, total_steps, dt_s, cells, enabled, label="", stream=None,
-                 clock=time.perf_counter):
+    def __init__(self, total_steps, dt_s, cells, enabled, stream=None, clock=time.perf_counter):
         self.total, self.dt, self.cells, self.enabled = total_steps, dt_s, cells, enabled
-        self.label = label
         self.stream = sys.stderr if stream is None else stream
         self.clock = clock
         self.terminal = _is_terminal(self.stream)
@@ -65,12 +63,9 @@ class Progress:
             self.stream.flush()
             self.shown = True
 
-    def _prefix(self):
-        return f"[jaxad] {self.label + ': ' if self.label else ''}"
-
     def _compiling(self):
         if self.first_chunk is None:
-            self._write(f"{self._prefix()}compiling and running the first chunk, "
+            self._write(f"[jaxad] compiling and running the first chunk, "
                         f"{self.cells} cell(s)…")
 
     def _cancel_timer(self):
@@ -92,7 +87,7 @@ class Progress:
             return
         self.last_shown = now
         fraction = done_steps / self.total
-        text = (f"{self._prefix()}{100 * fraction:5.1f}%  {done_steps * self.dt:.3g}/"
+        text = (f"[jaxad] {100 * fraction:5.1f}%  {done_steps * self.dt:.3g}/"
                 f"{self.total * self.dt:.3g} s simulated, {self.cells} cell(s), "
                 f"{elapsed:.0f} s elapsed")
         if finished:

@@ -1,5 +1,5 @@
-"""Runs: a chunked `lax.scan` of the step, vmapped over cells, with host-side overflow reruns
-(layer 5).
+"""Runs: a chunked `lax.scan` of the step, vmapped over cells, with host-side growth of the
+bond capacity where it overflows (layer 5).
 
 `simulate(scene)` runs the scene's one cell; `simulate(scene, parameters, seeds)` runs a batch
 (every leaf of `parameters` with a leading batch axis, or scalars broadcast to `len(seeds)`)
@@ -18,16 +18,23 @@ capacity (up to float rounding of sums over slots). The uniforms are drawn in fl
 precisions (`EVENT_UNIFORM_DTYPE`), so a float64 run of a seed sees the same events as the
 float32 run and the two differ only by arithmetic: precision is compared per seed, paired.
 
-Sizes. Before a run, `sized_for_steps` estimates the bonds a species holds (twice the molecules of a
-full contact disk) and bounds the formations per step, and shrinks the capacity to the estimate
-where that is below the scene's (fewer slots, less work per step); reruns grow it.
+Sizes. Before a run, `sized_for_steps` estimates the bonds a species holds (twice the
+molecules of a full contact disk) and bounds the formations per step, and shrinks the capacity
+to the estimate where that is below the scene's (fewer slots, less work per step); growth in
+place enlarges it where a cell needs more.
 
-Overflow. When a cell's bitmask says that a formation found no free slot, or that a chunk's
-pre-drawn events ran out, the whole run of that
-cell is repeated with a larger capacity (at once as large as the missing bonds would have
-needed, `missing_slots`), or twice the events per chunk, up to `MAX_RERUNS` times;
-`SimulationResult.reruns` and `.capacity` say what happened, and `.overflow` is true only where
-it could not be resolved.
+Overflow: growth in place. After every chunk the host reads the cells' bitmasks. When a cell
+newly says that a formation found no free slot, or that the chunk's pre-drawn events ran out,
+the chunk is repeated for the whole batch from the state it started from, with every cell's
+bond arrays padded by empty slots (as many as the chunk's lost formations say were missing,
+`missing_slots`, at least a third more, to a size of `capacity_ladder`), or twice the events
+per chunk; the run then goes on at the larger sizes. Nothing was lost before that chunk and
+slots are filled first-free, so the repeated run is the run a larger capacity would have made
+from the start (up to float rounding of sums over slots). Each growth costs one chunk and one
+compilation, where a rerun from t = 0 of the few cells that overflowed would pay a small
+batch's per-step overhead for the whole run. At most `MAX_GROWTHS` growths per run;
+`SimulationResult.reruns` counts the growths each cell triggered, `.capacity` is the final
+size, and `.overflow` is true only where a loss could not be avoided.
 """
 
 import dataclasses
@@ -53,7 +60,7 @@ from .state import (
 )
 from .validation import ParameterError, validate_parameters, validate_scene
 
-MAX_RERUNS = 8
+MAX_GROWTHS = 16
 MAX_CAPACITY = 1 << 14
 
 
@@ -185,7 +192,8 @@ class SimulationResult:
     velocity / V_H over `histogram_edges`. Per-species dicts: `mean_bonds`, `max_bonds`,
     `formations`, `breakages`, `mean_lifetime_s` (NaN where no bond broke). `flags` is the final
     error bitmask (`jaxad.step`), `overflow` whether a capacity problem remained, `reruns` how
-    many times each cell was rerun with larger sizes, `capacity` its final bond slots.
+    many times each cell made its batch grow its sizes (a chunk repeated, module docstring),
+    `capacity` the final bond slots.
     `first_nonfinite_step` is the (0-based) step whose result was first NaN or infinite, −1 if
     none. `valid` is false where a cell went non-finite, needed the gap guard (a step beyond
     the integrator's stability, `jaxad.step.FLAG_GAP_GUARD`) or kept an overflow: its float
@@ -242,7 +250,7 @@ def _rate_bounds(static, parameters):
     the slip factor at `SLIP_SPEED_MARGIN` × the free sphere's contact slip speed |U − aΩ|.
     The disk's molecules, ρ · 2π a_tip s_c at zero gap, bound the bonds that hold molecules of
     the disk at once; bonds whose wall anchors have left the disk can add to them, so this is an
-    estimate, not a bound, and overflow reruns handle the rest.
+    estimate, not a bound, and growth in place handles the rest.
     """
     rate, molecules = _rate_bounds_batched(static, parameters)
     return float(jnp.max(rate)), float(jnp.max(molecules))
@@ -287,7 +295,7 @@ def sized_for_steps(static, parameters, total_steps):
       below 1e-6 per step;
     - events per chunk: 1.5 × the expected events + 6 standard deviations + 16, to a power of 2;
     - capacity: the scene's, or less where `CAPACITY_HEADROOM` × the molecules of a full
-      contact disk (`_rate_bounds`) is lower, at least 8; overflow reruns grow it.
+      contact disk (`_rate_bounds`) is lower, at least 8; growth in place enlarges it.
     """
     chunk = min(static.chunk_steps, total_steps)
     stride = static.trajectory_stride_steps
@@ -327,7 +335,8 @@ def _split(cells):
 
 
 def _run(static, parameters, seeds, total_steps, progress):
-    """Run a batch once with fixed static sizes; returns host-side sums.
+    """Run a batch from `static`'s sizes, grown in place where a cell overflows
+    (`_chunk_growing`); returns host-side sums and the final sizes.
 
     A large batch is cut into one equal slice per device (`jax.devices()`; on CPU one per
     core, see `jaxad/__init__.py`), padded by repeating the last cell (`_split`); every chunk is
@@ -353,7 +362,10 @@ def _run(static, parameters, seeds, total_steps, progress):
                            "overflowed")} for name in names}
     records = []
     sample_steps = []
-    done = 0
+    growths = np.zeros(cells, np.int64)
+    growth_count = done = 0
+    disk_molecules = np.asarray(_rate_bounds_batched(static, parameters)[1], np.float64)
+    flags = np.zeros(cells, np.int64)
     while done < total_steps:
         steps = min(static.chunk_steps, total_steps - done)
         stride = static.trajectory_stride_steps
@@ -361,10 +373,10 @@ def _run(static, parameters, seeds, total_steps, progress):
             sample_steps += [done + stride * (i + 1) for i in range(steps // stride)]
             if steps % stride:
                 sample_steps.append(done + steps)
-        chunk_records = []
-        for part in slices:
-            part[0], record = _chunk_batched(static, steps, *part)
-            chunk_records.append(record)
+        static, chunk_records, flags, repeats = _chunk_growing(
+            static, steps, slices, gather, flags, growths, MAX_GROWTHS - growth_count,
+            disk_molecules)
+        growth_count += repeats
         reducers = jax.tree_util.tree_map(lambda *xs: gather(xs),
                                           *[jax.device_get(part[0].reducers) for part in slices])
         totals["windows"] += reducers.windows
@@ -391,10 +403,123 @@ def _run(static, parameters, seeds, total_steps, progress):
     totals["first_nonfinite_step"] = np.asarray(final.first_nonfinite_step, np.int64)
     hydrodynamic_velocity = gather([part[3] for part in slices])
     return dict(
-        steps=done, totals=totals, histogram=histogram, per_species=per_species,
-        records=records, sample_steps=sample_steps,
+        static=static, seeds=seeds, steps=done, totals=totals, histogram=histogram,
+        per_species=per_species, records=records, sample_steps=sample_steps, growths=growths,
         hydrodynamic_velocity=np.asarray(hydrodynamic_velocity, np.float64),
     )
+
+
+def _chunk_growing(static, steps, slices, gather, flags, growths, allowed, disk_molecules):
+    """Run one chunk of `steps` steps on every slice (`_run`), growing the sizes in place while
+    a cell newly overflows, at most `allowed` times (module docstring, "Overflow").
+
+    `slices` are updated to the chunk's end; `flags` (cells,) are the bitmasks at its start;
+    `growths` (cells,) counts the growths each cell triggered (updated); `disk_molecules`
+    (cells,) the molecules of each cell's full contact disk (`_rate_bounds`). Returns the
+    static sizes the chunk ran with, its trajectory records per slice, the bitmasks at its end
+    and the number of growths.
+    """
+    started = [part[0] for part in slices]
+    repeats = 0
+    while True:
+        outcomes = [_chunk_batched(static, steps, state, *part[1:])
+                    for state, part in zip(started, slices, strict=True)]
+        ended = gather([np.asarray(jax.device_get(state.flags)) for state, _ in outcomes])
+        ended = ended.astype(np.int64)
+        new = np.nonzero((ended & ~flags) & step_module.rerun_flags(static))[0]
+        if len(new) == 0 or repeats >= allowed:
+            break
+        reducers = jax.tree_util.tree_map(
+            lambda *parts: gather([np.asarray(part) for part in parts]),
+            *[jax.device_get(state.reducers.species) for state, _ in outcomes])
+        grown = _grown(static, int(np.bitwise_or.reduce(ended[new])),
+                       missing_slots(reducers, new, steps * static.dt_s, disk_molecules))
+        if grown is None:
+            break
+        repeats += 1
+        growths[new] += 1
+        static = grown
+        started = [_resized_batched(static, state) for state in started]
+    for part, (state, _) in zip(slices, outcomes, strict=True):
+        part[0] = state
+    return static, [record for _, record in outcomes], ended, repeats
+
+
+MISSING_SLOTS_HEADROOM = 2.0
+"""Factor on the mean number of bonds that found no slot (`missing_slots`): the peak of a
+fluctuating count lies above its mean."""
+
+
+def missing_slots(species_reducers, cells, duration_s, disk_molecules):
+    """Slots the overflowing `cells` lacked in a chunk `duration_s` long, from its reducers
+    (`SpeciesReducers` of (cells,) arrays by species; the largest over `cells` and species).
+
+    A formation that finds no slot is lost, so the count of lost formations is a flux, not a
+    number of bonds: a cell with fast turnover loses thousands while lacking a few hundred
+    slots. By Little's law the bonds missing at a time average (lost formations per second) ×
+    (mean lifetime of the bonds that broke in the chunk; the chunk's duration when none broke);
+    this is that mean × `MISSING_SLOTS_HEADROOM` + 1, never more than the formations lost.
+    Little's law overshoots where the contact disk barely renews (a firm cell creeping a few
+    µm with bonds that live seconds loses formations at the rate of its disk's free molecules,
+    where slots would let those molecules bind at once), so the estimate is also capped at
+    `MISSING_SLOTS_HEADROOM` × the cell's `disk_molecules`; a cell still short grows again."""
+    wanted = 0
+    for sums in species_reducers.values():
+        lost = sums.overflowed_formations[cells].astype(np.float64)
+        broke = sums.breakages[cells]
+        lifetime = np.where(broke > 0, sums.lifetime_sum_s[cells] / np.maximum(broke, 1),
+                            duration_s)
+        mean_missing = lost / duration_s * lifetime
+        need = np.minimum(lost, np.ceil(MISSING_SLOTS_HEADROOM * mean_missing) + 1)
+        need = np.minimum(need, np.ceil(MISSING_SLOTS_HEADROOM * disk_molecules[cells]))
+        wanted = max(wanted, int(need.max()))
+    return wanted
+
+
+def capacity_ladder(wanted):
+    """The smallest bond capacity of the form 2^k or 3 · 2^(k−1) that holds `wanted` slots,
+    capped at `MAX_CAPACITY`: neighbouring sizes differ by 1.33–1.5×, so a grown run holds at
+    most 1.5× the slots it asked for (where powers of two alone could hold 2×), and few distinct
+    sizes mean few compilations (each size compiles once per batch shape)."""
+    power = 1 << max(wanted - 1, 1).bit_length()  # the power of two at or above `wanted`
+    return min(3 * power // 4 if 3 * power // 4 >= wanted else power, MAX_CAPACITY)
+
+
+def _grown(static, bits, missing):
+    """Static sizes grown where `bits` say they were too small, or None when they cannot grow:
+    the capacity by the `missing` slots (`missing_slots`), at least a third, to
+    `capacity_ladder`'s size; the event supply doubled."""
+    changes = {}
+    if any(bits & step_module.capacity_flag(name) for name in static.species_names):
+        if static.capacity >= MAX_CAPACITY:
+            return None
+        capacity = static.capacity
+        changes["capacity"] = capacity_ladder(capacity + max(missing, -(-capacity // 3)))
+    if bits & step_module.FLAG_EVENTS_EXHAUSTED:
+        changes["events_per_chunk"] = 2 * static.events_per_chunk
+    return dataclasses.replace(static, **changes)
+
+
+def _resized(static, state):
+    """One cell's `state` with its bond arrays padded by empty slots to `static.capacity` and
+    room for `static.events_per_chunk` events (drawn afresh at the next chunk's start)."""
+    def padded(bonds, tethered):
+        extra = BondArrays.empty(static.capacity - bonds.active.shape[0], static.dtype,
+                                 static.kinetics == "smoothed", tethered)
+        return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), bonds, extra)
+
+    events = lambda clock: jnp.zeros((static.events_per_chunk, EVENT_FIELDS),  # noqa: E731
+                                     clock.events.dtype)
+    return dataclasses.replace(
+        state,
+        bonds={name: padded(bonds, name in static.tether_species)
+               for name, bonds in state.bonds.items()},
+        formation={name: dataclasses.replace(clock, events=events(clock))
+                   for name, clock in state.formation.items()},
+    )
+
+
+_resized_batched = jax.jit(jax.vmap(_resized, in_axes=(None, 0)), static_argnums=0)
 
 
 def batch_parameters(parameters, cells):
@@ -466,7 +591,7 @@ def simulate(scene, parameters=None, seeds=None, progress=False, fixed_sizes=Fal
     A float64 scene runs inside `jax.enable_x64(True)`, which it leaves as it found it.
     `fixed_sizes`: start with `scene.static`'s sizes as given (from `sized_static` over a larger
     set of cells, so that several batches share one compiled program, as `jaxad.sweep` does)
-    instead of sizing them for this batch; overflow reruns still grow them.
+    instead of sizing them for this batch; they still grow in place where a cell overflows.
     Bad input (a non-finite or out-of-range parameter, mismatched batch sizes, bad seeds, a
     scene changed in Python beyond a scene file's ranges) raises `ParameterError` before
     anything runs (`jaxad.validation`).
@@ -509,112 +634,12 @@ def _simulate(scene, parameters, seeds, progress, fixed_sizes=False):
     progress_bar = Progress(total_steps, scene.static.dt_s, cells, progress)
     static = scene.static if fixed_sizes else sized_for_steps(scene.static, parameters, total_steps)
     outcome = _run(static, parameters, seeds, total_steps, progress_bar)
-    flags = outcome["totals"]["flags"].copy()
-    reruns = np.zeros(cells, np.int64)
-    capacity = np.full(cells, static.capacity)
-    pending = np.nonzero(flags & step_module.rerun_flags(static))[0]
-    current = static
-    for _ in range(MAX_RERUNS):
-        if len(pending) == 0:
-            break
-        bits = int(np.bitwise_or.reduce(flags[pending]))
-        subset = _take(parameters, jnp.asarray(pending))
-        disk_molecules = _rate_bounds(current, subset)[1]
-        at_most = max(current.capacity, math.ceil(MISSING_SLOTS_HEADROOM * disk_molecules))
-        missing = missing_slots(outcome["per_species"], pending, total_steps * static.dt_s,
-                                at_most)
-        current = _grown(current, bits, missing)
-        if current is None:
-            break
-        progress_bar.close()
-        progress_bar = Progress(total_steps, current.dt_s, len(pending), progress,
-                                label=f"rerun {reruns[pending[0]] + 1} with capacity "
-                                      f"{current.capacity}")
-        rerun = _run(current, subset, seeds[pending], total_steps, progress_bar)
-        _merge(outcome, rerun, pending)
-        flags[pending] = rerun["totals"]["flags"]
-        reruns[pending] += 1
-        capacity[pending] = current.capacity
-        pending = pending[(flags[pending] & step_module.rerun_flags(current)) != 0]
     progress_bar.close()
-    return _result(scene, static, seeds, outcome, flags, reruns, capacity,
-                   time.perf_counter() - started)
+    return _result(scene, outcome, time.perf_counter() - started)
 
 
-MISSING_SLOTS_HEADROOM = 2.0
-"""Factor on the mean number of bonds that found no slot (`missing_slots`): the peak of a
-fluctuating count lies above its mean."""
-
-
-def missing_slots(per_species, cells, duration_s, at_most=None):
-    """Slots the overflowing `cells` lacked, estimated from the run's totals (largest over
-    cells and species).
-
-    A formation that finds no slot is lost, so the count of lost formations over the run is a
-    flux, not a number of bonds: a cell with fast turnover loses thousands while lacking a
-    few hundred slots. By Little's law the bonds missing at a time average (lost formations per
-    second) × (mean bond lifetime, s); this is that mean × `MISSING_SLOTS_HEADROOM`, and never
-    more than the lost formations themselves (when no bond broke, the lifetime is the run's).
-
-    `at_most` caps the estimate. Little's law overshoots where the contact disk barely renews
-    (a firm cell creeping a few µm with bonds that live seconds): a full array loses
-    formations at the rate of the disk's still-free molecules for the whole run, where slots
-    would let those molecules bind at once. `jaxad.simulate` caps it by the larger of the
-    capacity (a doubling) and `MISSING_SLOTS_HEADROOM` × the molecules of a full contact disk;
-    a cell still short is rerun again."""
-    wanted = 0
-    for sums in per_species.values():
-        lost = sums["overflowed"][cells]
-        broke = sums["breakages"][cells]
-        lifetime = np.where(broke > 0, sums["lifetime"][cells] / np.maximum(broke, 1),
-                            duration_s)
-        mean_missing = lost / duration_s * lifetime  # a bond's age never exceeds the run
-        need = np.minimum(lost, np.ceil(MISSING_SLOTS_HEADROOM * mean_missing) + 1)
-        wanted = max(wanted, int(need.max()))
-    return wanted if at_most is None else min(wanted, int(at_most))
-
-
-def _grown(static, bits, missing):
-    """Static sizes grown where `bits` say they were too small; None when at the limit.
-
-    Capacity grows to the next power of two that holds `missing` more slots (`missing_slots`;
-    at least double, at most `MAX_CAPACITY`), so one rerun usually suffices; the event supply
-    doubles.
-    """
-    changes = {}
-    if any(bits & step_module.capacity_flag(name) for name in static.species_names):
-        if static.capacity >= MAX_CAPACITY:
-            return None
-        wanted = max(2 * static.capacity, static.capacity + missing)
-        changes["capacity"] = min(1 << (wanted - 1).bit_length(), MAX_CAPACITY)
-    if bits & step_module.FLAG_EVENTS_EXHAUSTED:
-        changes["events_per_chunk"] = 2 * static.events_per_chunk
-    return dataclasses.replace(static, **changes)
-
-
-def _merge(outcome, rerun, cells):
-    """Replace the rows `cells` of `outcome` by the rerun's."""
-    outcome["totals"] = {k: _set_rows(v, cells, rerun["totals"][k])
-                         for k, v in outcome["totals"].items()}
-    outcome["histogram"] = _set_rows(outcome["histogram"], cells, rerun["histogram"])
-    for name, sums in outcome["per_species"].items():
-        for key in sums:
-            sums[key] = _set_rows(sums[key], cells, rerun["per_species"][name][key])
-    if outcome["records"]:
-        merged = []
-        for mine, theirs in zip(outcome["records"], rerun["records"], strict=True):
-            merged.append(jax.tree_util.tree_map(
-                lambda a, b: _set_rows(np.asarray(a), cells, np.asarray(b)), mine, theirs))
-        outcome["records"] = merged
-
-
-def _set_rows(array, rows, values):
-    array = np.array(array, copy=True)
-    array[rows] = values
-    return array
-
-
-def _result(scene, static, seeds, outcome, flags, reruns, capacity, wall_time_s):
+def _result(scene, outcome, wall_time_s):
+    static, seeds, flags = outcome["static"], outcome["seeds"], outcome["totals"]["flags"]
     duration = outcome["steps"] * static.dt_s
     windows = outcome["totals"]["windows"]
     names = static.species_names
@@ -660,8 +685,8 @@ def _result(scene, static, seeds, outcome, flags, reruns, capacity, wall_time_s)
         valid=valid,
         first_nonfinite_step=first_nonfinite,
         overflow=overflow,
-        reruns=reruns,
-        capacity=capacity,
+        reruns=outcome["growths"],
+        capacity=np.full(len(seeds), static.capacity),
         trajectory=trajectory,
         wall_time_s=wall_time_s,
     )

@@ -43,7 +43,8 @@ formed in the next step (no event is lost: its hazard carries over). A shift of 
 scheme's own time resolution; informational. `jaxad.simulate` sizes the limit so that this is
 rare (per-step Poisson tail below 1e-6)."""
 FLAG_EVENTS_EXHAUSTED = 1 << 5
-"""A chunk used all `events_per_chunk` pre-drawn events; formation paused. The host reruns."""
+"""A chunk used all `events_per_chunk` pre-drawn events; formation paused. The host repeats the
+chunk with more."""
 FLAG_NONFINITE = 1 << 6
 """The displacement was NaN or infinite (the cell was frozen for that step), or the state
 became so; `CellState.first_nonfinite_step` says when first. The cell's results are invalid."""
@@ -89,7 +90,7 @@ def capacity_flag(species_name):
 
 
 def rerun_flags(static):
-    """Flags that make the host rerun a cell with larger static sizes."""
+    """Flags that make the host repeat a chunk with larger static sizes."""
     bits = FLAG_EVENTS_EXHAUSTED
     for name in static.species_names:
         bits |= capacity_flag(name)

@@ -38,7 +38,7 @@ most `chunk_cells` cells (the last padded by repeating a cell). A bucket's sizes
 formations per step, event supply) are chosen once by `jaxad.simulate.sized_static` for all its
 cells and fixed for its chunks (`simulate(..., fixed_sizes=True)`), so each bucket compiles one
 program, and low-density cells do not pay for the capacity of high-density ones. Overflow
-within a chunk is handled by the engine's reruns.
+within a chunk is handled by the engine's growth in place (`jaxad.simulate`, "Overflow").
 
 Store (`run`). `DIR/manifest.json` holds the scene text, a hash of the parsed scene with its
 resolved values and the jaxad version, and the plan. Each finished chunk is written at once as
@@ -567,7 +567,7 @@ def _cell_variables(result):
         "flags": (int32(result.flags), {"units": "1",
                                         "long_name": "error bitmask (jaxad.step FLAG_*)"}),
         "reruns": (int32(result.reruns), {"units": "1",
-                                          "long_name": "reruns with larger sizes"}),
+                                          "long_name": "growths of the sizes this cell triggered"}),
         "capacity": (int32(result.capacity), {"units": "1",
                                               "long_name": "bond slots per species"}),
     }

@@ -235,9 +235,10 @@ kf0_per_s = 10000.0
 
 
 def test_dense_overflow_storm_equals_a_large_capacity_run():
-    """1000 /µm² and k_f0 = 1e4 1/s with 2 slots: the cell overflows, is flagged and rerun with
-    more slots until nothing is lost; its events depend on the seed only, so its statistics
-    equal a run that started with ample capacity (float rounding of sums over slots aside)."""
+    """1000 /µm² and k_f0 = 1e4 1/s with 2 slots: the cell overflows, is flagged and its chunk
+    repeated with more slots until nothing is lost; its events depend on the seed only, so its
+    statistics equal a run that started with ample capacity (float rounding of sums over slots
+    aside)."""
     text = """
 [scene]
 duration_s = 0.001
@@ -322,33 +323,24 @@ kf0_per_s = 10000.0
 """
 
 
-def test_missing_slots_counts_bonds_not_lost_formations():
-    """Little's law: 1e4 formations lost over 1 s by bonds living 10 ms are about 100 missing
-    bonds, not 1e4: the estimate is twice that mean plus one; with no breakage the lifetime is
-    the run's, and it never exceeds the formations actually lost."""
-    sums = {"integrin": {"overflowed": np.array([1e4, 30.0, 0.0]),
-                         "breakages": np.array([5e3, 0.0, 0.0]),
-                         "lifetime": np.array([50.0, 0.0, 0.0])}}
-    assert simulate_module.missing_slots(sums, np.array([0]), 1.0) == 201
-    assert simulate_module.missing_slots(sums, np.array([1]), 1.0) == 30  # the lost themselves
-    assert simulate_module.missing_slots(sums, np.array([0, 1, 2]), 1.0) == 201
+def test_capacity_ladder_grows_by_a_third_to_a_half():
+    """Growth sizes are 2^k or 3 · 2^(k−1): each holds what was asked, neighbours differ by
+    1.33–1.5×, so a grown capacity is below 1.5× what was asked (the ladder's widest gap)."""
+    sizes = [simulate_module.capacity_ladder(wanted) for wanted in range(1, 5000)]
+    assert all(size >= wanted for wanted, size in enumerate(sizes, start=1))
+    assert all(size <= 1.5 * wanted for wanted, size in enumerate(sizes, start=1))
+    ladder = sorted(set(sizes))
+    assert all(4 / 3 - 1e-9 <= b / a <= 1.5 for a, b in zip(ladder[2:-1], ladder[3:], strict=True))
+    assert simulate_module.capacity_ladder(10**9) == simulate_module.MAX_CAPACITY
 
 
-def test_missing_slots_cap_binds_and_is_optional():
-    """The cap replaces a larger Little's-law estimate and leaves a smaller one alone."""
-    sums = {"integrin": {"overflowed": np.array([1e4]), "breakages": np.array([0.0]),
-                         "lifetime": np.array([0.0])}}
-    assert simulate_module.missing_slots(sums, np.array([0]), 1.0) == int(1e4)
-    assert simulate_module.missing_slots(sums, np.array([0]), 1.0, at_most=16) == 16
-    assert simulate_module.missing_slots(sums, np.array([0]), 1.0, at_most=1e5) == int(1e4)
-
-
-def test_creeping_firm_cell_reruns_near_its_bonds():
+def test_creeping_firm_cell_grows_near_its_bonds():
     """A firm cell (selectin 1, ICAM-1 4 /µm²) barely renews its contact disk, and its integrin
     bonds outlive the run, so at 4 slots it loses formations at the rate of the disk's free
-    molecules the whole run long: Little's law alone reran it at 32 slots for 7 bonds (in E2's
-    10-s runs, 1024 slots for 18–23 bonds). The cap (a doubling, or 2 × the disk's molecules)
-    reruns it within 4× its peak bonds, with nothing lost."""
+    molecules: sized from the whole run's losses by Little's law it was once rerun at 32 slots
+    for 7 bonds (in E2's 10-s runs, 1024 slots for 18–23 bonds). Grown in place by one chunk's
+    missing slots, capped at twice its disk's molecules, it ends within 2× its peak bonds, with
+    nothing lost."""
     scene = parse_scene("""
 [scene]
 duration_s = 0.3
@@ -359,19 +351,19 @@ wall_density_per_um2 = 1.0
 wall_density_per_um2 = 4.0
 """)
     result = simulate(scene, seeds=[0, 1])
-    assert np.all(result.reruns == 1) and not np.any(result.overflow)
+    assert np.any(result.reruns >= 1) and not np.any(result.overflow)
     assert np.all(result.capacity >= result.max_bonds["integrin"])
-    assert np.all(result.capacity <= 4 * result.max_bonds["integrin"])
+    assert np.all(result.capacity <= 2 * result.max_bonds["integrin"].max())
 
 
 @pytest.mark.filterwarnings("ignore::jaxad.scene.TimeStepWarning")  # E9's quick dt, on purpose
-def test_fast_turnover_overflow_reruns_at_a_capacity_near_its_bonds():
+def test_fast_turnover_overflow_grows_to_a_capacity_near_its_bonds():
     """A cell-limited integrin at 100 /µm² on the cell, k_f0 1000 1/s, γ 4 Å and G = 1000 1/s
     (E9's costliest corner) holds about 180 bonds but loses thousands of formations at the
-    sized 64 slots. Its rerun must be sized by the missing bonds: before this rule it took
-    1024 slots after 2 ms (4096 after 20 ms), 6–16× the bonds it held, at as many times the
-    cost per step of every cell of its batch. Within 4× its peak bonds (one power of two above
-    the rule's headroom of 2), with nothing lost."""
+    sized 64 slots. Sized by the lost formations it once took 1024 slots after 2 ms (4096 after
+    20 ms), 6–16× the bonds it held, at as many times the cost per step of every cell of its
+    batch. Grown in place by one chunk's missing bonds (Little's law over the chunk), it ends
+    within 2× its peak bonds, with nothing lost."""
     scene = parse_scene("""
 [scene]
 duration_s = 0.002
@@ -388,6 +380,6 @@ kf0_per_s = 1000.0
 gamma_angstrom = 4.0
 """)
     result = simulate(scene, seeds=[0, 1])
-    assert np.all(result.reruns == 1) and not np.any(result.overflow)
+    assert np.any(result.reruns >= 1) and not np.any(result.overflow)
     assert np.all(result.capacity >= result.max_bonds["integrin"])
-    assert np.all(result.capacity <= 4 * result.max_bonds["integrin"])
+    assert np.all(result.capacity <= 2 * result.max_bonds["integrin"].max())

@@ -64,8 +64,8 @@ def check_matrix(precision, corners):
     # bonds can only slow the sphere (V ≤ V_H; −1% allows the backward recoil of a tether)
     assert np.all(result.velocity_ratio <= 1.0 + 1e-4)
     assert np.all(result.velocity_ratio >= -0.01)
-    # Overflow is never silent: every cell that needed more slots than the starting 16 was
-    # rerun with more, and ended with enough for the most bonds it held.
+    # Overflow is never silent: every cell that needed more slots than the starting 16 made its
+    # batch grow, and ended with enough for the most bonds it held.
     for name in result.max_bonds:
         needed = result.max_bonds[name] > scene.static.capacity
         assert np.all(result.reruns[needed] > 0)
@@ -101,9 +101,9 @@ def test_stability_matrix_full(precision, float64):
     check_matrix(precision, corners_of(DENSITIES))
 
 
-def test_overflow_without_reruns_is_reported(monkeypatch):
-    """With reruns disabled, a cell that runs out of slots says so: it is not dropped."""
-    monkeypatch.setattr(simulate_module, "MAX_RERUNS", 0)
+def test_overflow_without_growth_is_reported(monkeypatch):
+    """With growth disabled, a cell that runs out of slots says so: it is not dropped."""
+    monkeypatch.setattr(simulate_module, "MAX_GROWTHS", 0)
     scene = matrix_scene("float32")
     parameters = matrix_parameters(scene, [[1000.0, 100.0, 0.39e-4, 1e4]])
     result = simulate(scene, parameters, seeds=[0], progress=False)
