@@ -169,7 +169,7 @@ class DifferentiableRun(eqx.Module):
     def overflowed(self, run_plan):
         """(B,) bool: the run's sizes were too small (capacity or events); rerun with more
         `headroom`."""
-        return (self.flags & step_module.rerun_flags(run_plan.static)) != 0
+        return (self.flags & step_module.undersized_flags(run_plan.static)) != 0
 
 
 def kinetics_rule(run_plan, temperature):

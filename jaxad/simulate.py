@@ -426,7 +426,7 @@ def _chunk_growing(static, steps, slices, gather, flags, growths, allowed, disk_
                     for state, part in zip(started, slices, strict=True)]
         ended = gather([np.asarray(jax.device_get(state.flags)) for state, _ in outcomes])
         ended = ended.astype(np.int64)
-        new = np.nonzero((ended & ~flags) & step_module.rerun_flags(static))[0]
+        new = np.nonzero((ended & ~flags) & step_module.undersized_flags(static))[0]
         if len(new) == 0 or repeats >= allowed:
             break
         reducers = jax.tree_util.tree_map(

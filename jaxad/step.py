@@ -89,8 +89,9 @@ def capacity_flag(species_name):
     return 1 << SPECIES.index(species_name)
 
 
-def rerun_flags(static):
-    """Flags that make the host repeat a chunk with larger static sizes."""
+def undersized_flags(static):
+    """Flags that say the static sizes were too small (capacity or pre-drawn events): the host
+    repeats the chunk with larger ones (`jaxad.simulate`)."""
     bits = FLAG_EVENTS_EXHAUSTED
     for name in static.species_names:
         bits |= capacity_flag(name)

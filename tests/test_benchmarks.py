@@ -145,3 +145,20 @@ def test_tangent_growth_ends_at_the_differentiable_runs_derivative():
     assert growth["velocity_ratio"] == pytest.approx(float(value), rel=1e-4)
     assert growth["velocity_ratio_tangent_per_unit_kf0"] == pytest.approx(float(derivative),
                                                                         rel=1e-3)
+
+
+@pytest.mark.slow
+def test_overflow_growth_quick_changes_the_cost_not_the_result():
+    """Started at 16 slots, dense firm cells overflow within 0.05 s and grow in place; their
+    V/V_H and peak bonds equal those of the run sized right from the start (growth replays
+    the overflowing chunk with the same events; slots fill first-free). A relative 1e-5
+    allows the float32 rounding of sums over more or fewer slots."""
+    import overflow_growth
+
+    lines = overflow_growth.main(["--quick"])
+    grown = lines["grown_from_16"]
+    assert grown["growths_triggered"] >= 1 and grown["overflow_cells"] == 0
+    assert grown["capacity"] >= grown["max_bonds"] > 16
+    for name in ("grown_from_64", "grown_from_16"):
+        assert lines[name]["peak_bonds_identical"]
+        assert lines[name]["velocity_ratio_max_relative_difference"] < 1e-5

@@ -1,0 +1,121 @@
+"""What a bond-capacity overflow costs: growth in place against a run sized right from the start.
+
+The cells are dense, firm two-receptor points like E2's densest bucket (selectin 37–52,
+ICAM-1 52–100 /µm², k_f0,int 100 1/s, 4 seeds each, the calibrated defaults otherwise). Each
+line runs the same cells and seeds once, in this process, after `jax.clear_caches()`, so that
+every line pays its own compilations (growth compiles one program per size it passes):
+
+- `sized`: `jaxad.simulate`'s automatic sizes (twice the molecules of a full contact disk, the
+  scene's capacity raised out of the way);
+- `grown_from_64`, `grown_from_16`: started at 64 (the default capacity, which E2's densest
+  cells outgrow) or 16 slots with the same sizes otherwise (`fixed_sizes`), grown in place
+  where a cell overflows (`jaxad.simulate`, "Overflow").
+
+Printed per line: wall seconds (compilations included), the final capacity, the growths, the
+most bonds a cell held, and, against `sized`, the largest relative difference in V/V_H and
+whether every cell's peak bond count is the same: growth must change the cost, not the result
+(up to float rounding of sums over slots). `wall_ratio` is each line's wall time over
+`sized`'s, measured in this run.
+
+Before growth in place (2026-12-15) the host reran the overflowed cells from t = 0 in a batch
+of their own: on 64 cells of E2's chunk 10 × 1 s from 64 slots that took 81.8 s against 46.5 s
+grown in place and 38.2 s sized right, with identical V/V_H (docs/algorithms.md, item 4).
+
+    python benchmarks/overflow_growth.py [--quick] [--duration 1.0]
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+from accuracy_cost import machine  # noqa: E402
+
+from jaxad.scene import parse_scene  # noqa: E402
+from jaxad.simulate import MAX_CAPACITY, simulate, sized_static  # noqa: E402
+from jaxad.state import make_parameters  # noqa: E402
+
+SELECTIN_PER_UM2 = (37.3, 51.8)
+ICAM_PER_UM2 = (51.8, 72.0, 100.0)
+SEEDS = 4
+
+
+def scene_for(duration_s):
+    return parse_scene(f"""
+[scene]
+duration_s = {duration_s}
+dt_s = 1e-5
+[species.selectin]
+[species.integrin]
+kf0_per_s = 100.0
+""")
+
+
+def cells_for(scene, quick):
+    """Parameters and seeds of the benchmark's cells (points × seeds, points in C order)."""
+    points = [(s, i) for s in SELECTIN_PER_UM2 for i in ICAM_PER_UM2]
+    if quick:
+        points = points[-1:]
+    values = []
+    for selectin, icam in points:
+        document = scene.value_dict()
+        document["species"]["selectin"]["wall_density_per_um2"] = selectin
+        document["species"]["integrin"]["wall_density_per_um2"] = icam
+        values += [document] * SEEDS
+    stacked = jax.tree_util.tree_map(lambda *leaves: np.asarray(leaves, np.float64), *values)
+    seeds = np.tile(np.arange(SEEDS), len(points)) + scene.seed
+    return make_parameters(stacked, scene.static.dtype), seeds
+
+
+def run_line(scene, parameters, seeds, start_capacity):
+    jax.clear_caches()
+    if start_capacity is None:
+        sized, fixed = scene.with_static(capacity=MAX_CAPACITY), False
+    else:
+        automatic = sized_static(scene, parameters)
+        sized, fixed = scene.with_static(**{
+            "capacity": start_capacity,
+            "max_formations_per_step": automatic.max_formations_per_step,
+            "events_per_chunk": automatic.events_per_chunk,
+            "chunk_steps": automatic.chunk_steps}), True
+    started = time.perf_counter()
+    result = simulate(sized, parameters, seeds, fixed_sizes=fixed)
+    wall = time.perf_counter() - started
+    return result, wall
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="one point, 0.05 s (a test)")
+    parser.add_argument("--duration", type=float, default=1.0, help="simulated seconds")
+    arguments = parser.parse_args(argv)
+    duration = 0.05 if arguments.quick else arguments.duration
+    scene = scene_for(duration)
+    parameters, seeds = cells_for(scene, arguments.quick)
+    lines, reference = {}, None
+    for name, start in (("sized", None), ("grown_from_64", 64), ("grown_from_16", 16)):
+        result, wall = run_line(scene, parameters, seeds, start)
+        peaks = np.maximum(*result.max_bonds.values())
+        line = dict(wall_s=round(wall, 2), capacity=int(result.capacity.max()),
+                    growths_triggered=int(result.reruns.sum()),
+                    overflow_cells=int(result.overflow.sum()), max_bonds=int(peaks.max()))
+        if reference is None:
+            reference = (result.velocity_ratio, peaks, wall)
+        else:
+            line["velocity_ratio_max_relative_difference"] = float(np.max(
+                np.abs(result.velocity_ratio - reference[0]) / np.abs(reference[0])))
+            line["peak_bonds_identical"] = bool(np.array_equal(peaks, reference[1]))
+        line["wall_ratio"] = round(wall / reference[2], 3)
+        lines[name] = line
+    print(json.dumps(dict(machine=machine(), cells=len(seeds), simulated_s=duration,
+                          lines=lines), indent=1))
+    return lines
+
+
+if __name__ == "__main__":
+    main()
