@@ -7,6 +7,7 @@ tested exactly; run cases go through `jaxad.simulate`.
 """
 
 import dataclasses
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -321,6 +322,21 @@ chunk_steps = 2000
 wall_density_per_um2 = 100.0
 kf0_per_s = 10000.0
 """
+
+
+def test_missing_slots_counts_bonds_not_lost_formations():
+    """Little's law over a chunk: 1e4 formations lost in 1 s by bonds living 10 ms are about
+    100 missing bonds, not 1e4: the estimate is twice that mean plus one. With no breakage the
+    lifetime is the chunk's, and the estimate never exceeds the formations actually lost; nor
+    twice the molecules of the cell's contact disk (where Little's law overshoots)."""
+    sums = {"integrin": SimpleNamespace(overflowed_formations=np.array([10_000, 30, 0]),
+                                        breakages=np.array([5_000, 0, 0]),
+                                        lifetime_sum_s=np.array([50.0, 0.0, 0.0]))}
+    ample = np.full(3, 1e6)
+    assert simulate_module.missing_slots(sums, np.array([0]), 1.0, ample) == 201
+    assert simulate_module.missing_slots(sums, np.array([1]), 1.0, ample) == 30
+    assert simulate_module.missing_slots(sums, np.array([0, 1, 2]), 1.0, ample) == 201
+    assert simulate_module.missing_slots(sums, np.array([0]), 1.0, np.full(3, 40.0)) == 80
 
 
 def test_capacity_ladder_grows_by_a_third_to_a_half():
