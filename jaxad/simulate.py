@@ -85,6 +85,13 @@ def empty_reducers(static):
     )
 
 
+def _empty_bonds(static, name, slots):
+    """`slots` inactive bond slots of species `name`, with the per-slot state the scene's
+    kinetics and effects need."""
+    return BondArrays.empty(slots, static.dtype, static.kinetics == "smoothed",
+                            name in static.tether_species)
+
+
 def initial_state(static, parameters):
     """A cell at its gravity–repulsion equilibrium gap with no bonds (DESIGN.md §1)."""
     dtype = static.dtype
@@ -94,8 +101,7 @@ def initial_state(static, parameters):
         tip_gap_um=parameters.equilibrium_tip_gap_um().astype(dtype),
         distance_um=zero,
         distance_compensation=zero,
-        bonds={name: BondArrays.empty(static.capacity, dtype, static.kinetics == "smoothed",
-                                      name in static.tether_species)
+        bonds={name: _empty_bonds(static, name, static.capacity)
                for name in static.species_names},
         formation={
             name: FormationClock(
@@ -364,7 +370,6 @@ def _run(static, parameters, seeds, total_steps, progress):
     sample_steps = []
     growths = np.zeros(cells, np.int64)
     growth_count = done = 0
-    disk_molecules = np.asarray(_rate_bounds_batched(static, parameters)[1], np.float64)
     flags = np.zeros(cells, np.int64)
     while done < total_steps:
         steps = min(static.chunk_steps, total_steps - done)
@@ -374,8 +379,7 @@ def _run(static, parameters, seeds, total_steps, progress):
             if steps % stride:
                 sample_steps.append(done + steps)
         static, chunk_records, flags, repeats = _chunk_growing(
-            static, steps, slices, gather, flags, growths, MAX_GROWTHS - growth_count,
-            disk_molecules)
+            static, steps, slices, gather, flags, growths, MAX_GROWTHS - growth_count)
         growth_count += repeats
         reducers = jax.tree_util.tree_map(lambda *xs: gather(xs),
                                           *[jax.device_get(part[0].reducers) for part in slices])
@@ -409,15 +413,15 @@ def _run(static, parameters, seeds, total_steps, progress):
     )
 
 
-def _chunk_growing(static, steps, slices, gather, flags, growths, allowed, disk_molecules):
+def _chunk_growing(static, steps, slices, gather, flags, growths, allowed):
     """Run one chunk of `steps` steps on every slice (`_run`), growing the sizes in place while
     a cell newly overflows, at most `allowed` times (module docstring, "Overflow").
 
     `slices` are updated to the chunk's end; `flags` (cells,) are the bitmasks at its start;
-    `growths` (cells,) counts the growths each cell triggered (updated); `disk_molecules`
-    (cells,) the molecules of each cell's full contact disk (`_rate_bounds`). Returns the
-    static sizes the chunk ran with, its trajectory records per slice, the bitmasks at its end
-    and the number of growths.
+    `growths` (cells,) counts the growths each cell triggered (updated). Returns the static
+    sizes the chunk ran with, its trajectory records per slice, the bitmasks at its end and the
+    number of growths. The contact disks' molecules that cap a growth (`missing_slots`) are
+    computed only when a cell overflows.
     """
     started = [part[0] for part in slices]
     repeats = 0
@@ -432,6 +436,8 @@ def _chunk_growing(static, steps, slices, gather, flags, growths, allowed, disk_
         reducers = jax.tree_util.tree_map(
             lambda *parts: gather([np.asarray(part) for part in parts]),
             *[jax.device_get(state.reducers.species) for state, _ in outcomes])
+        disk_molecules = gather([np.asarray(_rate_bounds_batched(static, part[1])[1])
+                                 for part in slices]).astype(np.float64)
         grown = _grown(static, int(np.bitwise_or.reduce(ended[new])),
                        missing_slots(reducers, new, steps * static.dt_s, disk_molecules))
         if grown is None:
@@ -503,17 +509,15 @@ def _grown(static, bits, missing):
 def _resized(static, state):
     """One cell's `state` with its bond arrays padded by empty slots to `static.capacity` and
     room for `static.events_per_chunk` events (drawn afresh at the next chunk's start)."""
-    def padded(bonds, tethered):
-        extra = BondArrays.empty(static.capacity - bonds.active.shape[0], static.dtype,
-                                 static.kinetics == "smoothed", tethered)
+    def padded(name, bonds):
+        extra = _empty_bonds(static, name, static.capacity - bonds.active.shape[0])
         return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), bonds, extra)
 
     events = lambda clock: jnp.zeros((static.events_per_chunk, EVENT_FIELDS),  # noqa: E731
                                      clock.events.dtype)
     return dataclasses.replace(
         state,
-        bonds={name: padded(bonds, name in static.tether_species)
-               for name, bonds in state.bonds.items()},
+        bonds={name: padded(name, bonds) for name, bonds in state.bonds.items()},
         formation={name: dataclasses.replace(clock, events=events(clock))
                    for name, clock in state.formation.items()},
     )
