@@ -36,40 +36,38 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 from accuracy_cost import machine  # noqa: E402
 
-from jaxad.scene import parse_scene  # noqa: E402
+from jaxad import sweep  # noqa: E402
 from jaxad.simulate import MAX_CAPACITY, simulate, sized_static  # noqa: E402
-from jaxad.state import make_parameters  # noqa: E402
 
 SELECTIN_PER_UM2 = (37.3, 51.8)
 ICAM_PER_UM2 = (51.8, 72.0, 100.0)
 SEEDS = 4
 
 
-def scene_for(duration_s):
-    return parse_scene(f"""
+def sweep_for(duration_s, quick):
+    """The benchmark's cells as a sweep (points in C order, `SEEDS` seeds each)."""
+    selectin, icam = (SELECTIN_PER_UM2[-1:], ICAM_PER_UM2[-1:]) if quick else (
+        SELECTIN_PER_UM2, ICAM_PER_UM2)
+    return sweep.parse_sweep(f"""
 [scene]
 duration_s = {duration_s}
 dt_s = 1e-5
 [species.selectin]
 [species.integrin]
 kf0_per_s = 100.0
+[sweep]
+seeds = {SEEDS}
+species.selectin.wall_density_per_um2 = {list(selectin)}
+species.integrin.wall_density_per_um2 = {list(icam)}
 """)
 
 
-def cells_for(scene, quick):
-    """Parameters and seeds of the benchmark's cells (points × seeds, points in C order)."""
-    points = [(s, i) for s in SELECTIN_PER_UM2 for i in ICAM_PER_UM2]
-    if quick:
-        points = points[-1:]
-    values = []
-    for selectin, icam in points:
-        document = scene.value_dict()
-        document["species"]["selectin"]["wall_density_per_um2"] = selectin
-        document["species"]["integrin"]["wall_density_per_um2"] = icam
-        values += [document] * SEEDS
-    stacked = jax.tree_util.tree_map(lambda *leaves: np.asarray(leaves, np.float64), *values)
-    seeds = np.tile(np.arange(SEEDS), len(points)) + scene.seed
-    return make_parameters(stacked, scene.static.dtype), seeds
+def cells_for(grid):
+    """Parameters and seeds of every cell of `grid` (cell = point · seeds + seed index, as in
+    `jaxad.sweep`)."""
+    cells = np.arange(grid.cells)
+    return (sweep.point_parameters(grid, cells // grid.seeds),
+            grid.scene.seed + cells % grid.seeds)
 
 
 def run_line(scene, parameters, seeds, start_capacity):
@@ -95,8 +93,9 @@ def main(argv=None):
     parser.add_argument("--duration", type=float, default=1.0, help="simulated seconds")
     arguments = parser.parse_args(argv)
     duration = 0.05 if arguments.quick else arguments.duration
-    scene = scene_for(duration)
-    parameters, seeds = cells_for(scene, arguments.quick)
+    grid = sweep_for(duration, arguments.quick)
+    scene = grid.scene
+    parameters, seeds = cells_for(grid)
     lines, reference = {}, None
     for name, start in (("sized", None), ("grown_from_64", 64), ("grown_from_16", 16)):
         result, wall = run_line(scene, parameters, seeds, start)
