@@ -11,12 +11,12 @@ through the compiled program's metadata. Prints one JSON object:
 - `by_phase`: per phase of the step (`jaxad.step`'s `_mechanics`, `_move`, `_break_bonds`,
   `_formation_rate`, `_formation_events`, `_form_bonds`, the reducers; each runs under a
   `jax.named_scope`), its kernels per step and share of the traced time, largest first;
-- `top_kernels`: the largest kernels, with their output shape and phase.
+- `top_kernels`: the `--top` largest kernels, with their output shape and phase.
 
 One device (one core), so that kernels do not overlap in the trace.
 
     JAXAD_CPU_DEVICES=1 python benchmarks/step_profile.py [--batch 128] [--steps 200]
-        [--density 100] [--capacity 64]
+        [--density 100] [--capacity 64] [--top 15]
 
 Findings that shaped the step are in docs/performance.md.
 """
@@ -74,6 +74,7 @@ def main(argv=None):
     parser.add_argument("--density", type=float, default=100.0,
                         help="selectin wall density (1/µm²)")
     parser.add_argument("--capacity", type=int, default=64)
+    parser.add_argument("--top", type=int, default=15, help="largest kernels to list")
     arguments = parser.parse_args(argv)
     scene = parse_scene(SCENE.format(duration=arguments.steps * 1e-5, steps=arguments.steps,
                                      capacity=arguments.capacity, density=arguments.density))
@@ -119,7 +120,7 @@ def main(argv=None):
         "top_kernels": [
             {"kernel": name, "shape": sources[name][1], "phase": sources[name][0],
              "microseconds_per_step": round(durations[name] / steps, 2)}
-            for name in sorted(in_step, key=lambda n: -durations[n])[:15]],
+            for name in sorted(in_step, key=lambda n: -durations[n])[:arguments.top]],
         "jax": jax.__version__, "devices": len(jax.devices()),
     }, indent=1))
 

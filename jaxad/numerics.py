@@ -32,6 +32,29 @@ def safe_sqrt(x):
     return xp.where(positive, xp.sqrt(xp.where(positive, x, 1.0)), 0.0)
 
 
+def materialized(tree):
+    """The arrays of `tree`, unchanged in value, each computed once into memory (JAX only).
+
+    XLA's CPU backend fuses elementwise producers into every consumer, so a per-cell value that
+    several per-slot kernels read is recomputed in each of them, and with its small odd shapes
+    ((cells, 2) Gaussian pieces, (cells, K) formation candidates) LLVM does not vectorize the
+    recomputation (docs/performance.md: the formation sampler's normal CDFs and quantile ran
+    four times per step). `lax.optimization_barrier` does not stop this on CPU, where it is
+    removed before fusion. A reduction is a kernel's root, written once: here a sum of x and
+    a zero, x + 0 = x exactly (XLA does not fold it, since −0 + 0 = +0: the sign of a zero is
+    the one thing that changes, besides subnormals, which XLA's CPU arithmetic flushes to 0
+    anyway)."""
+    import jax
+    import jax.numpy as jnp
+
+    def once(x):
+        if not jnp.issubdtype(x.dtype, jnp.floating):
+            return x
+        return jnp.sum(jnp.stack([x, jnp.zeros_like(x)], axis=-1), axis=-1)
+
+    return jax.tree_util.tree_map(once, tree)
+
+
 def kahan_add(total, compensation, increment):
     """One step of Kahan compensated summation (Kahan 1965).
 

@@ -33,7 +33,13 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .numerics import kahan_add, running_count, safe_sqrt, solve_symmetric_positive_definite
+from .numerics import (
+    kahan_add,
+    materialized,
+    running_count,
+    safe_sqrt,
+    solve_symmetric_positive_definite,
+)
 from .physics import forces, formation, hydrodynamics, kinetics
 from .state import SPECIES
 
@@ -437,10 +443,10 @@ def _form_bonds(static, kinetics_rule, name, clock, breakage, motion, species, p
     the step allows (docs/performance.md)."""
     dtype = motion.new_gap.dtype
     # the on rate's Gaussian pieces at the new gap, shared by rate and sampler
-    pieces = formation.gaussian_pieces(
+    pieces = materialized(formation.gaussian_pieces(
         motion.new_gap, species.reactive_compliance_um, p.spring_constant, p.rest_length_um,
         p.thermal_energy,
-    )
+    ))
     rate = _formation_rate(static, name, breakage.values, motion, species, pieces, p)
     clock_hazard, clock_compensation = kahan_add(
         clock.hazard, clock.hazard_compensation, rate * static.dt_s)
@@ -451,7 +457,7 @@ def _form_bonds(static, kinetics_rule, name, clock, breakage, motion, species, p
     (clock_hazard, clock_compensation, event_count), events = _formation_events(
         static, kinetics_rule, clock, (clock_hazard, clock_compensation), motion, species, p,
         pieces)
-    fired = jnp.sum(events.fire, dtype=jnp.int32)  # the fired events are a prefix
+    fired = (event_count - clock.event_count).astype(jnp.int32)  # the fired events: a prefix
     free_slots = jnp.sum(free, dtype=jnp.int32)
     formed = jnp.minimum(fired, free_slots)
     overflowed = fired - formed
@@ -487,29 +493,47 @@ about 0.6 s whatever the count, the chain of selects 0.15 s + 3 ms per formation
 
 
 def _by_rank(per_event, rank):
-    """Per slot, the value (n,) `per_event` of the event whose index is the slot's `rank` (C,)
-    (the last event's where the rank is beyond it). For few events a chain of selects, which
-    XLA fuses into one pass over the slots where a gather would not; for many, a gather."""
-    if per_event.shape[0] > SELECTED_BY_RANK_UP_TO:
-        return per_event[jnp.clip(rank, 0, per_event.shape[0] - 1)]
+    """Per slot, the value of `per_event` (n scalars: a tuple or an (n,) array) of the event
+    whose index is the slot's `rank` (C,) (the last event's where the rank is beyond it). For
+    few events a chain of selects, which XLA fuses into one pass over the slots where a gather
+    would not; for many, a gather."""
+    if len(per_event) > SELECTED_BY_RANK_UP_TO:
+        return per_event[jnp.clip(rank, 0, len(per_event) - 1)]
     chosen = jnp.broadcast_to(per_event[-1], rank.shape)
-    for k in range(per_event.shape[0] - 1):
+    for k in range(len(per_event) - 1):
         chosen = jnp.where(rank == k, per_event[k], chosen)
     return chosen
 
 
 class FormationEvents(eqx.Module):
-    """The step's possible formations of one species: whether the k-th fired (K,), K =
-    `max_formations_per_step`, a prefix; and for the first min(K, capacity), the ones that
-    can find a slot, (n,) arrays of the wall anchor (x, y) in µm relative to the centre, the
-    breakage threshold Exp(1), and the formation clock's overshoot past it (the smoothed
-    kinetics' starting progress)."""
+    """The step's possible formations of one species: whether the k-th fired, k < K =
+    `max_formations_per_step`, a prefix; and for the first n = min(K, capacity), the ones
+    that can find a slot, the wall anchor (x, y) in µm relative to the centre, the breakage
+    threshold Exp(1), and the formation clock's overshoot past it (the smoothed kinetics'
+    starting progress). Each field is a tuple of K (or n) per-cell scalars where the
+    decisions are unrolled (K ≤ `UNROLLED_FORMATIONS`), else a (K,) or (n,) array."""
 
-    fire: jax.Array
-    anchor_x: jax.Array
-    anchor_y: jax.Array
-    threshold: jax.Array
-    overshoot: jax.Array
+    fire: tuple | jax.Array
+    anchor_x: tuple | jax.Array
+    anchor_y: tuple | jax.Array
+    threshold: tuple | jax.Array
+    overshoot: tuple | jax.Array
+
+
+def _candidate_bonds(uniforms, motion, species, p, pieces):
+    """Wall anchor (x, y) in µm and breakage threshold of the bonds that candidates with
+    pre-drawn `uniforms` (5, …) would form at the new gap (`jaxad.physics.formation`'s
+    exact sampler).
+
+    The separation is `materialized`: XLA would otherwise recompute the normal quantile in
+    each of the anchor's two kernels (docs/performance.md)."""
+    separation = materialized(formation.sample_separation(
+        uniforms[1], uniforms[2], motion.new_gap, species.reactive_compliance_um,
+        p.spring_constant, p.rest_length_um, p.thermal_energy, pieces=pieces,
+    ))
+    anchor_x, anchor_y = formation.anchor_from_separation(
+        separation, motion.new_gap, p.tip_radius_um, uniforms[3])
+    return materialized((anchor_x, anchor_y, exponential_from_uniform(uniforms[4])))
 
 
 @_phase
@@ -517,10 +541,15 @@ def _formation_events(static, kinetics_rule, clock, clock_state, motion, species
     """Decide the step's formations (per-cell work only). The k-th possible formation uses
     the pre-drawn event `event_count + k` (fired events are consecutive); it fires if the
     formation clock has passed its Exp(1) gap, which is then subtracted (Kahan, in order).
-    Separations, anchors and thresholds of all K candidates are computed at once.
-    Returns the final (clock hazard, compensation, event count) and the `FormationEvents`."""
+    Returns the final (clock hazard, compensation, event count) and the `FormationEvents`.
+
+    Up to `UNROLLED_FORMATIONS` candidates are handled one by one as per-cell scalars: batched,
+    each is a (cells,) array that vectorizes, where a (cells, K) array with its short minor
+    axis runs about 5× slower per element on XLA's CPU backend (docs/performance.md). More
+    candidates are decided in a `lax.scan` and placed as (K,) arrays."""
     supply = clock.events.shape[0]
     count = static.max_formations_per_step
+    placeable = min(count, static.capacity)  # only the first C candidates can find a slot
     index = clock.event_count - clock.events_start + jnp.arange(count)
     uniforms = clock.events[jnp.minimum(index, supply - 1)].T  # (5, K)
     gaps = exponential_from_uniform(uniforms[0])
@@ -541,21 +570,17 @@ def _formation_events(static, kinetics_rule, clock, clock_state, motion, species
         for k in range(count):
             carry, decision = decide(carry, (gaps[k], available[k]))
             decisions.append(decision)
-        fire, overshoot = (jnp.stack(parts) for parts in zip(*decisions, strict=True))
+        fire, overshoot = (tuple(parts) for parts in zip(*decisions, strict=True))
+        bonds = zip(*(_candidate_bonds(uniforms[:, k], motion, species, p, pieces)
+                      for k in range(placeable)), strict=True)
+        fired = sum(f.astype(clock.event_count.dtype) for f in fire)
     else:
         carry, (fire, overshoot) = jax.lax.scan(decide, carry, (gaps, available))
-    # only the first C candidates can find a slot (C the capacity): place only those
-    placeable = uniforms[:, :min(count, static.capacity)]
-    separation = formation.sample_separation(
-        placeable[1], placeable[2], motion.new_gap, species.reactive_compliance_um,
-        p.spring_constant, p.rest_length_um, p.thermal_energy, pieces=pieces,
-    )
-    anchor_x, anchor_y = formation.anchor_from_separation(
-        separation, motion.new_gap, p.tip_radius_um, placeable[3])
-    events = FormationEvents(fire, anchor_x, anchor_y, exponential_from_uniform(placeable[4]),
-                             overshoot[:placeable.shape[1]])
-    event_count = clock.event_count + jnp.sum(fire, dtype=clock.event_count.dtype)
-    return (*carry[:2], event_count), events
+        bonds = _candidate_bonds(uniforms[:, :placeable], motion, species, p, pieces)
+        fired = jnp.sum(fire, dtype=clock.event_count.dtype)
+    anchor_x, anchor_y, threshold = bonds
+    events = FormationEvents(fire, anchor_x, anchor_y, threshold, overshoot[:placeable])
+    return (*carry[:2], clock.event_count + fired), events
 
 
 @_phase

@@ -571,4 +571,7 @@ def test_slot_values_by_rank_select_and_gather_agree(events):
     expected = per_event[np.clip(rank, 0, events - 1)]
     chosen = np.asarray(_by_rank(jnp.asarray(per_event), jnp.asarray(rank)))
     np.testing.assert_array_equal(chosen[rank >= 0], expected[rank >= 0])
+    if events <= SELECTED_BY_RANK_UP_TO:  # the unrolled decisions pass a tuple of scalars
+        as_tuple = tuple(jnp.asarray(value) for value in per_event)
+        np.testing.assert_array_equal(np.asarray(_by_rank(as_tuple, jnp.asarray(rank))), chosen)
     assert (events > SELECTED_BY_RANK_UP_TO) == (events >= 65)

@@ -7,6 +7,7 @@ import pytest
 
 from jaxad.numerics import (
     RUNNING_COUNT_PRODUCT_UP_TO,
+    materialized,
     running_count,
     solve_symmetric_positive_definite,
     sums_over_last_axis,
@@ -24,6 +25,31 @@ def test_running_count_equals_cumsum_exactly(slots):
     assert batched.dtype == jnp.int32
     np.testing.assert_array_equal(np.asarray(batched), expected)
     np.testing.assert_array_equal(running_count(mask), expected)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_materialized_changes_no_value_and_no_derivative(dtype):
+    """`materialized` (x + 0 through a reduction, so that XLA computes x once) returns every
+    float exactly, the extremes, infinities and NaN included, batched and jitted; a −0 becomes
+    +0, which compares equal, and a subnormal flushes to 0, as in any arithmetic XLA's CPU
+    backend runs (it flushes denormals: 1e-45 × 2 = 0 there too). Integer and boolean leaves
+    pass through untouched, and the derivative is the identity's."""
+    with jax.enable_x64(dtype == jnp.float64):
+        info = jnp.finfo(dtype)
+        values = jnp.asarray([0.0, -0.0, 1.0, -2.5, info.tiny, info.smallest_subnormal,
+                              info.max, -info.max, jnp.inf, -jnp.inf, jnp.nan], dtype)
+        tree = {"x": jnp.stack([values, values[::-1]]), "count": jnp.arange(2),
+                "mask": jnp.asarray([True, False])}
+        out = jax.jit(jax.vmap(materialized))(tree)
+        assert out["x"].dtype == dtype
+        flushed = jnp.where(jnp.abs(tree["x"]) < info.tiny, 0.0, tree["x"])
+        np.testing.assert_array_equal(np.asarray(out["x"]), np.asarray(flushed))
+        assert out["count"].dtype == tree["count"].dtype
+        np.testing.assert_array_equal(np.asarray(out["count"]), np.arange(2))
+        np.testing.assert_array_equal(np.asarray(out["mask"]), [True, False])
+        finite = values[jnp.isfinite(values)]
+        gradient = jax.grad(lambda x: jnp.sum(jnp.sin(materialized(x))))(finite)
+        np.testing.assert_array_equal(np.asarray(gradient), np.asarray(jnp.cos(finite)))
 
 
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
