@@ -16,7 +16,7 @@ through the compiled program's metadata. Prints one JSON object:
 One device (one core), so that kernels do not overlap in the trace.
 
     JAXAD_CPU_DEVICES=1 python benchmarks/step_profile.py [--batch 128] [--steps 200]
-        [--density 100] [--capacity 64] [--top 15]
+        [--density 100] [--capacity 64] [--top 15] [--icam 0] [--integrin-on-rate 100]
 
 Findings that shaped the step are in docs/performance.md.
 """
@@ -44,6 +44,15 @@ chunk_steps = {steps}
 [species.selectin]
 wall_density_per_um2 = {density}
 """
+
+INTEGRIN = """
+[species.integrin]
+wall_density_per_um2 = {density}
+kr0_per_s = 0.1
+kf0_per_s = {on_rate}
+"""
+"""Appended with `--icam DENSITY`: a dense two-receptor cell like E2's firm ones (k_r0 and
+k_f0,int as in E2's middle family)."""
 
 
 PHASES = ("mechanics", "move", "break_bonds", "formation_rate", "formation_events",
@@ -75,9 +84,16 @@ def main(argv=None):
                         help="selectin wall density (1/µm²)")
     parser.add_argument("--capacity", type=int, default=64)
     parser.add_argument("--top", type=int, default=15, help="largest kernels to list")
+    parser.add_argument("--icam", type=float, default=0.0,
+                        help="ICAM-1 wall density (1/µm²); above 0 adds the integrin species")
+    parser.add_argument("--integrin-on-rate", type=float, default=100.0,
+                        help="k_f0 of the integrin (1/s), with --icam")
     arguments = parser.parse_args(argv)
-    scene = parse_scene(SCENE.format(duration=arguments.steps * 1e-5, steps=arguments.steps,
-                                     capacity=arguments.capacity, density=arguments.density))
+    text = SCENE.format(duration=arguments.steps * 1e-5, steps=arguments.steps,
+                        capacity=arguments.capacity, density=arguments.density)
+    if arguments.icam > 0:
+        text += INTEGRIN.format(density=arguments.icam, on_rate=arguments.integrin_on_rate)
+    scene = parse_scene(text)
     batch = arguments.batch
     parameters = simulate_module._as_batch(scene, scene.parameters(), batch)
     static = simulate_module.sized_static(scene, parameters)
