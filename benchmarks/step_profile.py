@@ -76,6 +76,46 @@ def _phase_of_kernels(hlo_text):
     return phases
 
 
+def kernel_profile(compiled, arguments, steps, top=15):
+    """Run `compiled(*arguments)` once untraced, then once under `jax.profiler`, and attribute
+    its kernels to the step's phases (module docstring). Kernels that ran fewer than `steps`
+    times (set-up, once per chunk) are left out. Returns `kernels_per_step`,
+    `traced_microseconds_per_step`, `by_phase` and the `top` largest `top_kernels`."""
+    sources = _phase_of_kernels(compiled.as_text())
+    jax.block_until_ready(compiled(*arguments))
+    with tempfile.TemporaryDirectory() as trace_dir:
+        jax.profiler.start_trace(trace_dir, create_perfetto_trace=True)
+        jax.block_until_ready(compiled(*arguments))
+        jax.profiler.stop_trace()
+        trace_file = sorted(glob.glob(f"{trace_dir}/**/*.json.gz", recursive=True))[-1]
+        with gzip.open(trace_file) as handle:
+            events = json.load(handle)["traceEvents"]
+    durations, counts = collections.Counter(), collections.Counter()
+    for event in events:
+        name = event.get("name", "")
+        if event.get("ph") == "X" and name in sources:
+            durations[name] += event.get("dur", 0.0)
+            counts[name] += 1
+    in_step = {name for name, count in counts.items() if count >= steps}
+    total = sum(durations[name] for name in in_step)
+    by_phase = collections.defaultdict(lambda: [0.0, 0.0])
+    for name in in_step:
+        by_phase[sources[name][0]][0] += counts[name] / steps
+        by_phase[sources[name][0]][1] += durations[name]
+    return {
+        "kernels_per_step": sum(counts[name] for name in in_step) / steps,
+        "traced_microseconds_per_step": total / steps,
+        "by_phase": [
+            {"phase": phase, "kernels_per_step": round(kernels, 2),
+             "share": round(time / total, 4)}
+            for phase, (kernels, time) in sorted(by_phase.items(), key=lambda x: -x[1][1])],
+        "top_kernels": [
+            {"kernel": name, "shape": sources[name][1], "phase": sources[name][0],
+             "microseconds_per_step": round(durations[name] / steps, 2)}
+            for name in sorted(in_step, key=lambda n: -durations[n])[:top]],
+    }
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=128)
@@ -100,43 +140,13 @@ def main(argv=None):
     seeds = np.arange(batch, dtype=np.uint32)
     state = simulate_module._initial_batched(static, parameters)
     velocity = simulate_module._hydrodynamic_velocity(parameters)
-    chunk = simulate_module._chunk_batched
-    compiled = chunk.lower(static, arguments.steps, state, parameters, seeds, velocity).compile()
-    sources = _phase_of_kernels(compiled.as_text())
-    jax.block_until_ready(chunk(static, arguments.steps, state, parameters, seeds, velocity))
-    with tempfile.TemporaryDirectory() as trace_dir:
-        jax.profiler.start_trace(trace_dir, create_perfetto_trace=True)
-        jax.block_until_ready(chunk(static, arguments.steps, state, parameters, seeds, velocity))
-        jax.profiler.stop_trace()
-        trace_file = sorted(glob.glob(f"{trace_dir}/**/*.json.gz", recursive=True))[-1]
-        with gzip.open(trace_file) as handle:
-            events = json.load(handle)["traceEvents"]
-    durations, counts = collections.Counter(), collections.Counter()
-    for event in events:
-        name = event.get("name", "")
-        if event.get("ph") == "X" and name in sources:
-            durations[name] += event.get("dur", 0.0)
-            counts[name] += 1
-    steps = arguments.steps
-    in_step = {name for name, count in counts.items() if count >= steps}
-    total = sum(durations[name] for name in in_step)
-    by_phase = collections.defaultdict(lambda: [0.0, 0.0])
-    for name in in_step:
-        by_phase[sources[name][0]][0] += counts[name] / steps
-        by_phase[sources[name][0]][1] += durations[name]
+    compiled = simulate_module._chunk_batched.lower(
+        static, arguments.steps, state, parameters, seeds, velocity).compile()
+    profile = kernel_profile(compiled, (state, parameters, seeds, velocity), arguments.steps,
+                             arguments.top)
     print(json.dumps({
-        "batch": batch, "capacity": static.capacity, "steps": steps,
-        "max_formations_per_step": static.max_formations_per_step,
-        "kernels_per_step": sum(counts[name] for name in in_step) / steps,
-        "traced_microseconds_per_step": total / steps,
-        "by_phase": [
-            {"phase": phase, "kernels_per_step": round(kernels, 2),
-             "share": round(time / total, 4)}
-            for phase, (kernels, time) in sorted(by_phase.items(), key=lambda x: -x[1][1])],
-        "top_kernels": [
-            {"kernel": name, "shape": sources[name][1], "phase": sources[name][0],
-             "microseconds_per_step": round(durations[name] / steps, 2)}
-            for name in sorted(in_step, key=lambda n: -durations[n])[:arguments.top]],
+        "batch": batch, "capacity": static.capacity, "steps": arguments.steps,
+        "max_formations_per_step": static.max_formations_per_step, **profile,
         "jax": jax.__version__, "devices": len(jax.devices()),
     }, indent=1))
 
