@@ -27,8 +27,10 @@ import time
 MODES = ("forward", "gradient", "forward_mode_gradient")
 
 
-def _case(steps, batch, mode):
-    import jax
+def mean_velocity_ratio(steps, batch):
+    """The benchmark's function: selectin k_f0 (1/s) → mean V/V_H of `batch` cells (seeds
+    0, 1, …) over `steps` steps of the two-receptor scene with smoothed kinetics; and its
+    `jaxad.differentiable` run plan."""
     import jax.numpy as jnp
 
     from jaxad import differentiable
@@ -44,6 +46,14 @@ def _case(steps, batch, mode):
         parameters = differentiable_parameters(base, kf0)
         return jnp.mean(differentiable.run_cells(run_plan, parameters, seeds).velocity_ratio)
 
+    return velocity, run_plan
+
+
+def _case(steps, batch, mode):
+    import jax
+    import jax.numpy as jnp
+
+    velocity, run_plan = mean_velocity_ratio(steps, batch)
     transforms = {"forward": lambda f: f, "gradient": jax.grad,
                   "forward_mode_gradient": jax.jacfwd}
     kf0 = jnp.float32(84.0)

@@ -27,11 +27,8 @@ import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from gradient_memory import differentiable_parameters  # noqa: E402
+from gradient_memory import mean_velocity_ratio  # noqa: E402
 from step_profile import kernel_profile  # noqa: E402
-
-from jaxad import differentiable  # noqa: E402
-from jaxad.scene import example_scene_path, load_scene  # noqa: E402
 
 
 def main(argv=None):
@@ -40,16 +37,7 @@ def main(argv=None):
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--top", type=int, default=15, help="largest kernels to list per mode")
     arguments = parser.parse_args(argv)
-    scene = load_scene(example_scene_path("two_receptor"))
-    scene = scene.replace(duration_s=arguments.steps * scene.static.dt_s)
-    run_plan = differentiable.plan(scene)
-    base = scene.parameters()
-    seeds = list(range(arguments.batch))
-
-    def velocity(kf0):
-        parameters = differentiable_parameters(base, kf0)
-        return jnp.mean(differentiable.run_cells(run_plan, parameters, seeds).velocity_ratio)
-
+    velocity, run_plan = mean_velocity_ratio(arguments.steps, arguments.batch)
     kf0 = jnp.float32(84.0)
     modes = {"forward": velocity, "gradient": jax.grad(velocity),
              "forward_mode_gradient": jax.jacfwd(velocity)}
