@@ -27,7 +27,7 @@ import time
 MODES = ("forward", "gradient", "forward_mode_gradient")
 
 
-def mean_velocity_ratio(steps, batch):
+def differentiable_case(steps, batch):
     """The benchmark's function: selectin k_f0 (1/s) → mean V/V_H of `batch` cells (seeds
     0, 1, …) over `steps` steps of the two-receptor scene with smoothed kinetics; and its
     `jaxad.differentiable` run plan."""
@@ -53,7 +53,7 @@ def _case(steps, batch, mode):
     import jax
     import jax.numpy as jnp
 
-    velocity, run_plan = mean_velocity_ratio(steps, batch)
+    velocity, run_plan = differentiable_case(steps, batch)
     transforms = {"forward": lambda f: f, "gradient": jax.grad,
                   "forward_mode_gradient": jax.jacfwd}
     kf0 = jnp.float32(84.0)

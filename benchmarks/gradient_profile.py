@@ -27,7 +27,7 @@ import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from gradient_memory import mean_velocity_ratio  # noqa: E402
+from gradient_memory import differentiable_case  # noqa: E402
 from step_profile import kernel_profile  # noqa: E402
 
 
@@ -37,7 +37,7 @@ def main(argv=None):
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--top", type=int, default=15, help="largest kernels to list per mode")
     arguments = parser.parse_args(argv)
-    velocity, run_plan = mean_velocity_ratio(arguments.steps, arguments.batch)
+    velocity, run_plan = differentiable_case(arguments.steps, arguments.batch)
     kf0 = jnp.float32(84.0)
     modes = {"forward": velocity, "gradient": jax.grad(velocity),
              "forward_mode_gradient": jax.jacfwd(velocity)}
