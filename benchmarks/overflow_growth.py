@@ -25,6 +25,7 @@ grown in place and 38.2 s sized right, with identical V/V_H (docs/algorithms.md,
 """
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -76,11 +77,8 @@ def run_line(scene, parameters, seeds, start_capacity):
         sized, fixed = scene.with_static(capacity=MAX_CAPACITY), False
     else:
         automatic = sized_static(scene, parameters)
-        sized, fixed = scene.with_static(**{
-            "capacity": start_capacity,
-            "max_formations_per_step": automatic.max_formations_per_step,
-            "events_per_chunk": automatic.events_per_chunk,
-            "chunk_steps": automatic.chunk_steps}), True
+        sized = scene.replace(static=dataclasses.replace(automatic, capacity=start_capacity))
+        fixed = True
     started = time.perf_counter()
     result = simulate(sized, parameters, seeds, fixed_sizes=fixed)
     wall = time.perf_counter() - started
