@@ -17,14 +17,18 @@ path and the allowed range): unknown paths, empty or non-increasing lists, bad r
 out of the key's range, and keys that would change the compiled program (`[scene]`,
 `[analysis]`, choices) are refused.
 
-Time step. dt is static (one compiled program for every point), so a sweep has one dt. A scene
-that sets `scene.dt_s` keeps it. One that does not, with a `flow.shear_rate_per_s` axis, gets
-the measured rule (`jaxad.scene.default_dt_s`) at the axis' LARGEST shear rate: the per-step
-motion, and with it the bias, grows with G·dt, so the largest G's dt keeps every point within
-the rule (the cautious choice; a point at G runs G_max / max(G, 200 1/s) times the steps it
-would alone, 5× for 100 1/s in a sweep up to 1000 1/s). The dt used is written into the
-sweep's document (so every point parses to it), its hash and the dataset's `dt_s` attribute.
-An explicit dt_s above the rule at the largest shear rate gives one
+Time step. dt is static (part of the compiled program). A scene that sets `scene.dt_s` keeps
+it at every point. One that does not, with a `flow.shear_rate_per_s` axis, runs each shear rate
+at the measured rule's dt for that rate (`jaxad.scene.default_dt_s`, min(1e-5 s, 2e-3 s / G)):
+the per-step motion, and with it the bias, grows with G·dt, so every point stays within the
+measured 2% rule exactly as if it were run alone. The points of one dt form a time-step group
+with programs of its own (`Sweep.time_step_by_shear_rate`, `Sweep.point_time_steps`); a point
+at 100 1/s in a sweep up to 1000 1/s takes 5× fewer steps than at the largest rate's dt.
+With "trajectory" recorded, the whole sweep instead runs the dt of the LARGEST shear rate, so
+that every cell's samples share one time axis. The sweep's document carries the largest rate's
+dt (the base scene, sized as the most demanding group); each point's document carries its own.
+The dataset has the variable `time_step_s` over the grid, and the attribute `dt_s` when one dt
+ran everywhere. An explicit dt_s above the rule at the largest shear rate gives one
 `jaxad.scene.TimeStepWarning`.
 
 Cells. The grid's points are numbered in C order over the axes; cell `point · seeds + s` runs
@@ -32,12 +36,13 @@ seed `scene.seed + s` (the same seeds at every point: common random numbers, so 
 neighbouring points differ by their parameters, not their noise; bootstrap over seeds resamples
 seed indices jointly).
 
-Plan (`make_plan`). Points are sorted by an estimate of the bonds they need (`bond_need`),
-split into `capacity_buckets` groups of equal size, and each group into equal chunks of at
-most `chunk_cells` cells (the last padded by repeating a cell). A bucket's sizes (bond capacity,
-formations per step, event supply) are chosen once by `jaxad.simulate.sized_static` for all its
-cells and fixed for its chunks (`simulate(..., fixed_sizes=True)`), so each bucket compiles one
-program, and low-density cells do not pay for the capacity of high-density ones. Overflow
+Plan (`make_plan`). Within each time-step group, points are sorted by an estimate of the bonds
+they need (`bond_need`), split into `capacity_buckets` groups of equal size, and each group
+into equal chunks of at most `chunk_cells` cells (the last padded by repeating a cell). A
+bucket's sizes (bond capacity, formations per step, event supply) are chosen once by
+`jaxad.simulate.sized_static` for all its cells and fixed for its chunks (`simulate(...,
+fixed_sizes=True)`), so each bucket compiles one program, and low-density cells do not pay for
+the capacity of high-density ones. Overflow
 within a chunk is handled by the engine's growth in place (`jaxad.simulate`, "Overflow").
 
 Store (`run`). `DIR/manifest.json` holds the scene text, a hash of the parsed scene with its
@@ -139,7 +144,9 @@ class Axis:
 @dataclasses.dataclass(frozen=True)
 class Sweep:
     """A validated sweep: the base scene, its parsed TOML document (with `scene.dt_s` filled in
-    where the module docstring's time-step rule chose it), the axes and options."""
+    where the module docstring's time-step rule chose it), the axes and options.
+    `time_step_by_shear_rate`: each point runs the rule's dt at its own shear rate rather than
+    the document's (module docstring, "Time step")."""
 
     scene: object
     document: dict
@@ -149,6 +156,7 @@ class Sweep:
     chunk_cells: int
     capacity_buckets: int
     memory_limit_gb: float
+    time_step_by_shear_rate: bool = False
 
     @property
     def shape(self):
@@ -166,11 +174,31 @@ class Sweep:
         return self.scene.seed + np.arange(self.seeds)
 
     def point_document(self, point):
-        """The scene document of grid point `point` (C order over the axes)."""
+        """The scene document of grid point `point` (C order over the axes), with the dt it
+        runs."""
         document = _without_sweep(self.document)
         for axis, index in zip(self.axes, np.unravel_index(point, self.shape), strict=True):
             _set_path(document, axis.path, axis.values[index])
+        if self.time_step_by_shear_rate:
+            document["scene"]["dt_s"] = default_dt_s(_get_path(document, SHEAR_RATE_PATH))
         return document
+
+    def point_time_steps(self):
+        """The time step (s) every grid point runs, C order over the axes."""
+        if not self.time_step_by_shear_rate:
+            return np.full(self.points, self.scene.static.dt_s)
+        axis = [axis.path for axis in self.axes].index(SHEAR_RATE_PATH)
+        rates = np.asarray(self.axes[axis].values)[
+            np.unravel_index(np.arange(self.points), self.shape)[axis]]
+        return np.array([default_dt_s(rate) for rate in rates])
+
+    def scene_at(self, dt_s):
+        """The base scene with time step `dt_s` (s): one time-step group's scene."""
+        if dt_s == self.scene.static.dt_s:
+            return self.scene
+        document = _without_sweep(self.document)
+        document["scene"]["dt_s"] = dt_s
+        return _parse_point(document)
 
     def digest(self):
         """SHA-256 over the parsed document, the resolved values and the jaxad version."""
@@ -178,14 +206,23 @@ class Sweep:
 
     def identity(self):
         """What a store must match to be resumed: document, resolved values, version."""
-        return {"document": self.document, "resolved": _resolved(self.scene),
-                "jaxad_version": __version__}
+        identity = {"document": self.document, "resolved": _resolved(self.scene),
+                    "jaxad_version": __version__}
+        if self.time_step_by_shear_rate:
+            identity["time_step_by_shear_rate"] = True
+        return identity
 
 
 def _without_sweep(document):
     copy = json.loads(json.dumps(document))
     copy.pop("sweep", None)
     return copy
+
+
+def _get_path(document, path):
+    for key in path.split("."):
+        document = document[key]
+    return document
 
 
 def _set_path(document, path, value):
@@ -224,8 +261,10 @@ def parse_sweep(text, source="<string>"):
         raise SceneError(f"{source}: a sweep needs a [sweep] table naming at least one axis, "
                          "e.g. species.selectin.wall_density_per_um2 = [1, 10]")
     entries = [(path, value) for path, value in _flatten(table) if path not in OPTIONS]
-    document = _with_sweep_time_step(document, dict(entries))
-    scene = _parse_point(_without_sweep(document), source=source)
+    filled = _with_sweep_time_step(document, dict(entries))
+    scene = _parse_point(_without_sweep(filled), source=source)
+    by_shear_rate = filled is not document and "trajectory" not in scene.static.effects
+    document = filled
     options = {name: _check(f"sweep.{name}", key, table.get(name, key.default))
                for name, key in OPTIONS.items()}
     if not entries:
@@ -235,7 +274,8 @@ def parse_sweep(text, source="<string>"):
     shear_rates = next((axis.values for axis in axes if axis.path == SHEAR_RATE_PATH),
                        (scene.value_dict()["shear_rate_per_s"],))
     dt_above_rule(scene.static.dt_s, max(shear_rates), stacklevel=2)
-    return Sweep(scene=scene, document=document, text=text, axes=axes, **options)
+    return Sweep(scene=scene, document=document, text=text, axes=axes,
+                 time_step_by_shear_rate=by_shear_rate, **options)
 
 
 def _with_sweep_time_step(document, axes):
@@ -429,7 +469,8 @@ class SweepTooLarge(SceneError):
 
 
 def make_plan(sweep):
-    """Buckets of similar bond need, their fixed sizes, and equal chunks (module docstring).
+    """Per time-step group, buckets of similar bond need, their fixed sizes (and dt), and equal
+    chunks (module docstring).
 
     Refuses (`SweepTooLarge`) before anything runs when even a chunk of `MIN_CHUNK_CELLS`
     cells, the requested `chunk_cells`, or the assembled dataset would exceed the memory limit.
@@ -441,27 +482,33 @@ def make_plan(sweep):
     per_cell = cell_bytes(overall, steps)
     _refuse_if_too_large(sweep, per_cell, result_bytes(overall, steps), limit)
     chunk_cells = sweep.chunk_cells or min(DEFAULT_CHUNK_CELLS, int(limit // per_cell))
-    order = np.argsort(bond_need(scene.static, parameters), kind="stable")
-    cells = (order[:, None] * seeds + np.arange(seeds)).ravel()
-    wanted = sweep.capacity_buckets or _automatic_buckets(sweep)
-    count = min(wanted, -(-len(cells) // chunk_cells))
+    need = bond_need(scene.static, parameters)
+    time_steps = sweep.point_time_steps()
     buckets, chunks = [], []
-    for number, bucket_cells in enumerate(np.array_split(cells, count)):
-        points = np.unique(bucket_cells // seeds)
-        sized = sized_static(scene, _take(parameters, points))
-        pieces = np.array_split(bucket_cells, -(-len(bucket_cells) // chunk_cells))
-        buckets.append({"sizes": _sizes(scene.static, sized), "chunk_size": len(pieces[0]),
-                        "cells": int(len(bucket_cells))})
-        chunks += [{"bucket": number, "cells": [int(c) for c in piece]} for piece in pieces]
+    for dt in sorted(set(time_steps.tolist()), reverse=True):
+        group_scene = sweep.scene_at(dt)
+        group = np.flatnonzero(time_steps == dt)
+        order = group[np.argsort(need[group], kind="stable")]
+        cells = (order[:, None] * seeds + np.arange(seeds)).ravel()
+        wanted = sweep.capacity_buckets or _automatic_buckets(len(cells)
+                                                              * group_scene.total_steps)
+        for bucket_cells in np.array_split(cells, min(wanted, -(-len(cells) // chunk_cells))):
+            points = np.unique(bucket_cells // seeds)
+            sized = sized_static(group_scene, _take(parameters, points))
+            pieces = np.array_split(bucket_cells, -(-len(bucket_cells) // chunk_cells))
+            chunks += [{"bucket": len(buckets), "cells": [int(c) for c in piece]}
+                       for piece in pieces]
+            buckets.append({"dt_s": dt, "sizes": _sizes(group_scene.static, sized),
+                            "chunk_size": len(pieces[0]), "cells": int(len(bucket_cells))})
     return {"chunk_cells": int(chunk_cells), "buckets": buckets, "chunks": chunks,
             "estimated_bytes_per_cell": float(per_cell)}
 
 
-def _automatic_buckets(sweep):
-    """Up to `AUTOMATIC_BUCKETS`, one per `BUCKET_CELL_STEPS` of work: each bucket compiles its
-    own program (about 15 s on 2 CPU cores), which pays only when its run time is longer."""
-    work = sweep.cells * sweep.scene.total_steps
-    return int(max(1, min(AUTOMATIC_BUCKETS, work // BUCKET_CELL_STEPS)))
+def _automatic_buckets(cell_steps):
+    """Up to `AUTOMATIC_BUCKETS`, one per `BUCKET_CELL_STEPS` of a group's `cell_steps`: each
+    bucket compiles its own program (about 15 s on 2 CPU cores), which pays only when its run
+    time is longer."""
+    return int(max(1, min(AUTOMATIC_BUCKETS, cell_steps // BUCKET_CELL_STEPS)))
 
 
 def _refuse_if_too_large(sweep, per_cell, result_per_cell, limit):
@@ -507,7 +554,9 @@ def run_chunk(sweep, plan, index, progress=False):
     bucket = plan["buckets"][chunk["bucket"]]
     cells = np.asarray(chunk["cells"], np.int64)
     padded = np.concatenate([cells, np.full(bucket["chunk_size"] - len(cells), cells[-1])])
-    scene = sweep.scene.with_static(**bucket["sizes"])
+    # plans written before time-step groups have no "dt_s": they ran the sweep's one dt
+    dt = bucket.get("dt_s", sweep.scene.static.dt_s)
+    scene = sweep.scene_at(dt).with_static(**bucket["sizes"])
     points, rows = np.unique(padded // sweep.seeds, return_inverse=True)
     result = simulate(scene, _take(point_parameters(sweep, points), rows),
                       sweep.scene.seed + padded % sweep.seeds, progress=progress,
@@ -814,10 +863,14 @@ def assemble(out):
                                         scene_key=axis.path,
                                         spacing="log" if axis.log else "linear")
     dataset["seed"].attrs.update(long_name="random seed (jaxad.simulate)", units="1")
+    time_steps = sweep.point_time_steps()
+    dataset["time_step_s"] = (names[:-1], time_steps.reshape(sweep.shape),
+                              {"units": "s", "long_name": "time step the point ran"})
     dataset.attrs.update(
         title="jaxad sweep", scene_text=sweep.text, sweep_hash=manifest["sweep_hash"],
         jaxad_version=__version__, duration_s=sweep.scene.duration_s,
-        dt_s=sweep.scene.static.dt_s, axes=" ".join(names[:-1]),
-        scene_keys=" ".join(axis.path for axis in sweep.axes))
+        axes=" ".join(names[:-1]), scene_keys=" ".join(axis.path for axis in sweep.axes))
+    if np.all(time_steps == time_steps[0]):
+        dataset.attrs["dt_s"] = float(time_steps[0])
     return dataset
 

@@ -1,12 +1,14 @@
 """The default time step is the measured 2% rule, dt = min(1e-5 s, 2e-3 / G) (docs/accuracy.md,
-"Defaults"): scenes, sweeps over shear, and the fit's scenes. Parse-only, except one sweep of a
-free sphere over 100 steps that checks the dataset records the dt it ran."""
+"Defaults"): scenes, sweeps over shear (each shear rate at its own rule dt), and the fit's
+scenes. Parse-only, except short sweeps that check the dataset records the dt each point ran and
+that a time-step group gives what its points give run alone."""
 
 import warnings
 
+import numpy as np
 import pytest
 
-from jaxad import fit, sweep
+from jaxad import fit, step, sweep
 from jaxad.scene import (
     DEFAULT_DT_S,
     DEFAULT_DT_SHEAR_PRODUCT,
@@ -15,6 +17,7 @@ from jaxad.scene import (
     parse_scene,
     schema_table,
 )
+from jaxad.simulate import simulate
 
 
 def scene_at(shear_rate, dt=None):
@@ -85,13 +88,30 @@ def sweep_quietly(text):
     return parsed, [w for w in caught if issubclass(w.category, TimeStepWarning)]
 
 
-def test_sweep_over_shear_uses_the_largest_shear_rates_dt():
+def test_sweep_over_shear_runs_each_shear_rate_at_its_own_rule_dt():
     parsed, caught = sweep_quietly(SHEAR_SWEEP.format(dt=""))
-    assert parsed.scene.static.dt_s == pytest.approx(2e-6, rel=1e-12) and not caught
-    for point in range(parsed.points):  # every point, G = 100 included, parses to that dt
+    assert parsed.time_step_by_shear_rate and not caught
+    rules = [1e-5, 5e-6, 2e-6]  # min(1e-5, 2e-3 / G) at G = 100, 400, 1000 1/s
+    np.testing.assert_allclose(parsed.point_time_steps(), rules, rtol=1e-12)
+    for point, rule in enumerate(rules):  # each point's document parses to the dt it runs
+        assert parse_scene(parsed.point_document(point)).static.dt_s == pytest.approx(
+            rule, rel=1e-12)
+    # the base scene is the most demanding group's: sizes and memory are bounded by it
+    assert parsed.scene.static.dt_s == pytest.approx(2e-6, rel=1e-12)
+    plan = sweep.make_plan(parsed)
+    assert sorted(bucket["dt_s"] for bucket in plan["buckets"]) == pytest.approx(sorted(rules))
+
+
+def test_sweep_over_shear_recording_trajectories_runs_one_dt():
+    """Trajectory samples share one time axis, so the largest shear rate's dt runs everywhere."""
+    parsed, _ = sweep_quietly(SHEAR_SWEEP.format(dt="").replace(
+        "effects = []", 'effects = ["trajectory"]'))
+    assert not parsed.time_step_by_shear_rate
+    np.testing.assert_allclose(parsed.point_time_steps(), 2e-6, rtol=1e-12)
+    for point in range(parsed.points):
         assert parse_scene(parsed.point_document(point)).static.dt_s == parsed.scene.static.dt_s
     low, _ = sweep_quietly(SHEAR_SWEEP.format(dt="").replace("400, 1000", "150, 200"))
-    assert low.scene.static.dt_s == 1e-5
+    assert low.scene.static.dt_s == 1e-5 and np.all(low.point_time_steps() == 1e-5)
 
 
 def test_sweep_keeps_an_explicit_dt_and_warns_once_at_the_largest_shear():
@@ -109,15 +129,51 @@ def test_sweep_without_shear_axis_keeps_the_scene_default():
     assert "dt_s" not in parsed.document.get("scene", {})
 
 
-@pytest.mark.parametrize("dt_line, dt, warned", [("", 2e-6, 0), ("dt_s = 4e-6\n", 4e-6, 1)])
-def test_sweep_dataset_records_the_dt_it_ran(dt_line, dt, warned, tmp_path):
-    """The dataset's dt_s attribute is the dt run; parsing and running warn once at most."""
+@pytest.mark.parametrize("dt_line, dts, warned", [("", [1e-5, 5e-6, 2e-6], 0),
+                                                   ("dt_s = 4e-6\n", [4e-6] * 3, 1)])
+def test_sweep_dataset_records_the_dt_it_ran(dt_line, dts, warned, tmp_path):
+    """`time_step_s` is the dt each point ran, and the `dt_s` attribute is there only when one
+    dt ran everywhere; parsing and running warn once at most."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         data = sweep.run(sweep.parse_sweep(SHEAR_SWEEP.format(dt=dt_line)), tmp_path / "store",
                          progress=False)
-    assert data.attrs["dt_s"] == pytest.approx(dt, rel=1e-12)
+    np.testing.assert_allclose(data["time_step_s"].values, dts, rtol=1e-12)
+    assert data["time_step_s"].attrs["units"] == "s"
+    assert data.attrs.get("dt_s") == (pytest.approx(dts[0], rel=1e-12)
+                                      if len(set(dts)) == 1 else None)
     assert len([w for w in caught if issubclass(w.category, TimeStepWarning)]) == warned
+
+
+def test_time_step_groups_match_points_run_alone(tmp_path):
+    """A sweep over G = 100 and 1000 1/s with bonds (100 and 500 steps) gives, at each shear
+    rate, the events of that point run alone at its own default dt; one program per group."""
+    body = ('[scene]\nduration_s = 1e-3\neffects = ["gravity", "repulsion"]\n'
+            "[species.selectin]\nwall_density_per_um2 = 1000.0\n")
+    traces = []
+    original = step.make_step
+
+    def counting(static, *arguments, **keywords):
+        traces.append(static)
+        return original(static, *arguments, **keywords)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(step, "make_step", counting)
+        data = sweep.run(sweep.parse_sweep(body + "[sweep]\nseeds = 2\n"
+                                           "flow.shear_rate_per_s = [100, 1000]\n"),
+                         tmp_path / "store", progress=False)
+    assert sorted(static.dt_s for static in traces) == pytest.approx([2e-6, 1e-5])
+    for shear in (100.0, 1000.0):
+        alone = simulate(parse_scene(body.replace("[species", f"[flow]\nshear_rate_per_s = "
+                                                             f"{shear}\n[species", 1)),
+                         seeds=[0, 1], progress=False)
+        point = data.sel(flow_shear_rate_per_s=shear)
+        assert point["time_step_s"] == alone.scene.static.dt_s
+        np.testing.assert_array_equal(point["formations_selectin"], alone.formations["selectin"])
+        assert np.all(point["formations_selectin"] > 0), "the test needs bonds to mean anything"
+        # float sums over slots may round differently at another capacity (simulate docs)
+        np.testing.assert_allclose(point["mean_velocity_um_per_s"],
+                                   alone.mean_velocity_um_per_s, rtol=1e-5)
 
 
 def test_fit_scenes_take_the_default_dt():
