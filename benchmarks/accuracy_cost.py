@@ -12,7 +12,8 @@ rolls) it runs, on the same seeds:
 - explicit Euler at 1e-7 and 1e-6 s, over a short `explicit_duration` (it needs 1e7 steps per
   simulated second), against the reference over the same short duration, together with the
   implicit steps over that duration;
-- the implicit default (1e-5 s) over several durations, for the statistical error.
+- implicit 1e-5 s (the default until 2026-12-15) over several durations, for the statistical
+  error.
 
 Error. Each setting's bias in mean V/V_H, paused fraction, mean bonds (all species) and mean
 bond lifetime (pooled over species) is the mean over seeds of the per-seed paired difference

@@ -3,7 +3,7 @@
 The sweep: the two-receptor scene on the calibrated defaults, selectin 10 /µm², ICAM-1 0 and
 4 /µm², G = 100, 400 and 1000 1/s. It runs twice in this process:
 - `grouped`: the default, each shear rate at the measured rule's dt, min(1e-5 s, 2e-3 s / G):
-  1e-5, 5e-6 and 2e-6 s (`jaxad.sweep`, "Time step");
+  2e-5, 5e-6 and 2e-6 s (`jaxad.sweep`, "Time step");
 - `one_dt`: `scene.dt_s = 2e-6` everywhere, the largest rate's dt, which every shear sweep ran
   before the time-step groups.
 

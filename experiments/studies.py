@@ -21,7 +21,7 @@ LOG_GRID_FULL = "{log_from = 1, to = 100, points = 15, with_zero = true}"
 
 QUICK_DT_S = 1e-5
 """dt (s) of the boundary studies' `--quick` runs (a pipeline check: 2 seeds × 0.2 s). Their
-full runs take the default, the rule at each shear rate (1e-5, 5e-6 and 2e-6 s at 100, 400 and
+full runs take the default, the rule at each shear rate (2e-5, 5e-6 and 2e-6 s at 100, 400 and
 1000 1/s; `jaxad.sweep`, "Time step"). Measured here (2 shared cores), when a shear sweep ran
 the largest rate's 2e-6 s everywhere: E6's quick run took 35 s at 1e-5 s and 64 s at 2e-6 s;
 E9's ran past 15 minutes at either dt under load 5 (both killed), so 5× its steps is not
@@ -51,7 +51,7 @@ def parse(description, study, argv, quick_seeds=2, quick_duration=0.2):
 def scene_text(duration, seeds, body, axes, trajectory=False, dt_s=None):
     """A sweep scene: `body` (tables such as [species.selectin]) and `axes` (lines of [sweep]).
 
-    `dt_s` None leaves dt to the scene default: 1e-5 s at G = 100 1/s, and for a sweep over
+    `dt_s` None leaves dt to the scene default: 2e-5 s at G = 100 1/s, and for a sweep over
     shear the rule at each shear rate (`jaxad.sweep`, "Time step")."""
     effects = list(DEFAULT_EFFECTS) + (["trajectory"] if trajectory else [])
     interval = f"trajectory_interval_s = {max(1e-3, duration / 400):g}\n" if trajectory else ""

@@ -34,7 +34,7 @@ DURATION_S = 0.002
 BASE_SCENE = f"""
 [scene]
 duration_s = {DURATION_S}
-dt_s = 1e-5
+dt_s = 2e-5
 seed = 0
 
 [species.selectin]

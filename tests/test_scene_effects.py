@@ -17,6 +17,7 @@ CAPACITY = 37  # a size no other array has, so slot arrays can be counted by sha
 def build(species_tables, effects='["gravity", "repulsion"]', extra=""):
     scene = parse_scene(f"""
 [scene]
+dt_s = 1e-5
 effects = {effects}
 capacity = {CAPACITY}
 chunk_steps = 100

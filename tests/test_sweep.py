@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 BASE = """
 [scene]
 duration_s = 0.2
-chunk_steps = 4000
+chunk_steps = 5000
 effects = ["gravity", "repulsion"]
 [species.selectin]
 """
@@ -249,7 +249,7 @@ effects = ["gravity", "repulsion"]
 seeds = 3
 chunk_cells = 64
 species.selectin.wall_density_per_um2 = [1, 3, 10, 30]
-flow.shear_rate_per_s = [50, 100, 150]
+flow.shear_rate_per_s = [50, 75, 100]
 """
 
 

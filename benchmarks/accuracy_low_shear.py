@@ -1,0 +1,75 @@
+"""The three G = 100 1/s scenes of `accuracy_cost.py` with 4× its seeds: the default dt (JSON).
+
+Runs the `rolling` (selectin 10 /µm²), `boundary` (10, ICAM-1 1.2) and `firm` (10, 4)
+reference scenes with the implicit integrator in float32 at dt 1e-6 (the paired reference),
+1e-5, 2e-5, 3e-5 and 5e-5 s, 128 seeds × 1 s, and prints per dt the per-seed paired bias (% of
+the reference, with its 95% CI) of mean V/V_H, paused fraction, mean bonds and mean bond
+lifetime, whether each is under 2% with its CI (`accuracy_cost.qualifies`), and the wall
+seconds per simulated cell-second. `cheapest_qualifying_dt_s` is the largest dt at which every
+statistic of every scene qualifies. About 15 minutes on the 2-core machine when quiet.
+
+Written because `accuracy_cost.py`'s 32 seeds left the rolling scene's paused fraction at
+2e-5 s unresolved (+0.73 ± 1.83%), which had held the default at 1e-5 s; the default dt rule
+(`jaxad.scene.DEFAULT_DT_S`) is taken from this run (docs/accuracy.md, "Defaults").
+
+    python benchmarks/accuracy_low_shear.py [--seeds 128] [--out FILE]
+"""
+
+import argparse
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+import accuracy_cost  # noqa: E402
+
+TIME_STEPS_S = (1e-6, 1e-5, 2e-5, 3e-5, 5e-5)
+SCENES = ("rolling", "boundary", "firm")
+THRESHOLD = 0.02
+
+
+def scene_report(runner, scene):
+    """Per dt: bias and CI (%) of each statistic against the 1e-6-s run, and the cost."""
+    records = {dt: runner.run(scene, accuracy_cost.Setting(dt_s=dt), 1.0)
+               for dt in TIME_STEPS_S}
+    references = {"float32": records[TIME_STEPS_S[0]]}
+    report = {}
+    for dt in TIME_STEPS_S[1:]:
+        biases = accuracy_cost.summarise(references, records[dt]) or {}
+        report[f"{dt:g}"] = {
+            "bias_percent": {name: 100 * b["relative_bias"] for name, b in biases.items()},
+            "ci_percent": {name: 100 * b["relative_ci"] for name, b in biases.items()},
+            "qualifies": {name: accuracy_cost.qualifies(biases.get(name), THRESHOLD)
+                          for name in accuracy_cost.STATISTICS},
+            "wall_s_per_simulated_cell_s": records[dt]["cost"]["wall_s_per_simulated_cell_s"],
+        }
+    return {"description": scene.description,
+            "reference": accuracy_cost.reference_summary(records[TIME_STEPS_S[0]]),
+            "by_dt_s": report}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=128)
+    parser.add_argument("--out", help="also write the JSON to this file")
+    arguments = parser.parse_args(argv)
+    runner = accuracy_cost.Runner(arguments.seeds,
+                                  lambda message: print(message, file=sys.stderr))
+    scenes = {scene.name: scene_report(runner, scene)
+              for scene in accuracy_cost.reference_scenes(1.2) if scene.name in SCENES}
+    passing = [dt for dt in TIME_STEPS_S[1:]
+               if all(verdict == "yes" for scene in scenes.values()
+                      for verdict in scene["by_dt_s"][f"{dt:g}"]["qualifies"].values())]
+    text = json.dumps({"reference_dt_s": TIME_STEPS_S[0], "seeds": arguments.seeds,
+                       "duration_s": 1.0, "threshold": THRESHOLD,
+                       "cheapest_qualifying_dt_s": max(passing, default=None),
+                       "scenes": scenes}, indent=1)
+    print(text)
+    if arguments.out:
+        with open(arguments.out, "w") as handle:
+            handle.write(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
