@@ -1,13 +1,13 @@
 """The high-shear scene of `accuracy_cost.py` at small dt: where its bias reaches 2% (JSON).
 
 Runs the `high_shear` reference scene (selectin 100 /µm², G = 1000 1/s) with the implicit
-integrator in float32 at dt 1e-6 (the paired reference), 2e-6, 5e-6 and 1e-5 s, 32 seeds × 1 s,
-and prints the per-seed paired bias (% of the reference, with its 95% CI) of mean V/V_H, mean
-bonds and mean bond lifetime, and the wall seconds per simulated cell-second. About 4 minutes
-on the 2-core machine when quiet. Written to complete accuracy_cost.py's dt range at high
-shear (docs/accuracy.md).
+integrator in float32 at dt 1e-6 (the paired reference), 2e-6, 3e-6, 5e-6 and 1e-5 s,
+`--seeds` (32) × 1 s, and prints the per-seed paired bias (% of the reference, with its 95% CI)
+of mean V/V_H, mean bonds and mean bond lifetime, and the wall seconds per simulated
+cell-second. About 4 minutes on the 2-core machine when quiet at 32 seeds, 4 at 64. Written to
+complete accuracy_cost.py's dt range at high shear (docs/accuracy.md).
 
-    python benchmarks/accuracy_high_shear.py [--out FILE]
+    python benchmarks/accuracy_high_shear.py [--seeds 32] [--out FILE]
 """
 
 import argparse
@@ -19,15 +19,17 @@ sys.path.insert(0, os.path.dirname(__file__))
 
 import accuracy_cost  # noqa: E402
 
-TIME_STEPS_S = (1e-6, 2e-6, 5e-6, 1e-5)
+TIME_STEPS_S = (1e-6, 2e-6, 3e-6, 5e-6, 1e-5)
 STATISTICS = ("velocity_ratio", "mean_bonds", "mean_lifetime_s")
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=32)
     parser.add_argument("--out", help="also write the JSON to this file")
     arguments = parser.parse_args(argv)
-    runner = accuracy_cost.Runner(32, lambda message: print(message, file=sys.stderr))
+    runner = accuracy_cost.Runner(arguments.seeds,
+                                  lambda message: print(message, file=sys.stderr))
     scene = next(s for s in accuracy_cost.reference_scenes(1.2) if s.name == "high_shear")
     records = {dt: runner.run(scene, accuracy_cost.Setting(dt_s=dt), 1.0)
                for dt in TIME_STEPS_S}
@@ -43,7 +45,8 @@ def main(argv=None):
             "wall_s_per_simulated_cell_s": records[dt]["cost"]["wall_s_per_simulated_cell_s"],
         }
     text = json.dumps({"scene": scene.description, "reference_dt_s": TIME_STEPS_S[0],
-                       "seeds": 32, "duration_s": 1.0, "by_dt_s": report}, indent=1)
+                       "seeds": arguments.seeds, "duration_s": 1.0, "by_dt_s": report},
+                      indent=1)
     print(text)
     if arguments.out:
         with open(arguments.out, "w") as handle:
