@@ -288,6 +288,36 @@ def seeds_for_relative_ci(seed_sd, mean, half_width):
     return max(2, math.ceil((1.96 * seed_sd / (half_width * abs(mean))) ** 2))
 
 
+def bias_by_dt(records, statistics=STATISTICS, threshold=0.02):
+    """The biases of runs at several dt against the first, the paired reference: `records` is
+    {dt (s): `Runner.run` record}, in order. Per later dt (keyed "%g"): bias and 95% CI in % of
+    the reference mean, whether each statistic `qualifies` under `threshold`, and the wall
+    seconds per simulated cell-second. A run with an invalid cell has no biases."""
+    reference, *others = records
+    report = {}
+    for dt in others:
+        record = records[dt]
+        biases = ({} if record["invalid_cells"] else
+                  {name: paired_bias(record["statistics"][name],
+                                     records[reference]["statistics"][name])
+                   for name in statistics})
+        report[f"{dt:g}"] = {
+            "bias_percent": {name: 100 * b["relative_bias"] for name, b in biases.items()},
+            "ci_percent": {name: 100 * b["relative_ci"] for name, b in biases.items()},
+            "qualifies": {name: qualifies(biases.get(name), threshold) for name in statistics},
+            "wall_s_per_simulated_cell_s": record["cost"]["wall_s_per_simulated_cell_s"],
+        }
+    return report
+
+
+def print_json(value, out=None):
+    """Print `value` as indented JSON, and write it to the file `out` too when given."""
+    text = json.dumps(value, indent=1)
+    print(text)
+    if out:
+        Path(out).write_text(text + "\n")
+
+
 def qualifies(bias, threshold):
     """Whether a statistic's bias is under `threshold` (relative): "yes" when the whole 95% CI
     is, "unresolved" when the CI is wider than the threshold and holds zero, else "no"."""

@@ -11,7 +11,6 @@ complete accuracy_cost.py's dt range at high shear (docs/accuracy.md).
 """
 
 import argparse
-import json
 import os
 import sys
 
@@ -33,24 +32,10 @@ def main(argv=None):
     scene = next(s for s in accuracy_cost.reference_scenes(1.2) if s.name == "high_shear")
     records = {dt: runner.run(scene, accuracy_cost.Setting(dt_s=dt), 1.0)
                for dt in TIME_STEPS_S}
-    reference = records[TIME_STEPS_S[0]]["statistics"]
-    report = {}
-    for dt in TIME_STEPS_S[1:]:
-        statistics = records[dt]["statistics"]
-        biases = {name: accuracy_cost.paired_bias(statistics[name], reference[name])
-                  for name in STATISTICS}
-        report[f"{dt:g}"] = {
-            "bias_percent": {name: 100 * bias["relative_bias"] for name, bias in biases.items()},
-            "ci_percent": {name: 100 * bias["relative_ci"] for name, bias in biases.items()},
-            "wall_s_per_simulated_cell_s": records[dt]["cost"]["wall_s_per_simulated_cell_s"],
-        }
-    text = json.dumps({"scene": scene.description, "reference_dt_s": TIME_STEPS_S[0],
-                       "seeds": arguments.seeds, "duration_s": 1.0, "by_dt_s": report},
-                      indent=1)
-    print(text)
-    if arguments.out:
-        with open(arguments.out, "w") as handle:
-            handle.write(text + "\n")
+    accuracy_cost.print_json(
+        {"scene": scene.description, "reference_dt_s": TIME_STEPS_S[0],
+         "seeds": arguments.seeds, "duration_s": 1.0,
+         "by_dt_s": accuracy_cost.bias_by_dt(records, STATISTICS)}, arguments.out)
 
 
 if __name__ == "__main__":

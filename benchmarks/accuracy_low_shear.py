@@ -16,7 +16,6 @@ Written because `accuracy_cost.py`'s 32 seeds left the rolling scene's paused fr
 """
 
 import argparse
-import json
 import os
 import sys
 
@@ -33,20 +32,9 @@ def scene_report(runner, scene):
     """Per dt: bias and CI (%) of each statistic against the 1e-6-s run, and the cost."""
     records = {dt: runner.run(scene, accuracy_cost.Setting(dt_s=dt), 1.0)
                for dt in TIME_STEPS_S}
-    references = {"float32": records[TIME_STEPS_S[0]]}
-    report = {}
-    for dt in TIME_STEPS_S[1:]:
-        biases = accuracy_cost.summarise(references, records[dt]) or {}
-        report[f"{dt:g}"] = {
-            "bias_percent": {name: 100 * b["relative_bias"] for name, b in biases.items()},
-            "ci_percent": {name: 100 * b["relative_ci"] for name, b in biases.items()},
-            "qualifies": {name: accuracy_cost.qualifies(biases.get(name), THRESHOLD)
-                          for name in accuracy_cost.STATISTICS},
-            "wall_s_per_simulated_cell_s": records[dt]["cost"]["wall_s_per_simulated_cell_s"],
-        }
     return {"description": scene.description,
             "reference": accuracy_cost.reference_summary(records[TIME_STEPS_S[0]]),
-            "by_dt_s": report}
+            "by_dt_s": accuracy_cost.bias_by_dt(records, threshold=THRESHOLD)}
 
 
 def main(argv=None):
@@ -61,15 +49,10 @@ def main(argv=None):
     passing = [dt for dt in TIME_STEPS_S[1:]
                if all(verdict == "yes" for scene in scenes.values()
                       for verdict in scene["by_dt_s"][f"{dt:g}"]["qualifies"].values())]
-    text = json.dumps({"reference_dt_s": TIME_STEPS_S[0], "seeds": arguments.seeds,
-                       "duration_s": 1.0, "threshold": THRESHOLD,
-                       "cheapest_qualifying_dt_s": max(passing, default=None),
-                       "scenes": scenes}, indent=1)
-    print(text)
-    if arguments.out:
-        with open(arguments.out, "w") as handle:
-            handle.write(text + "\n")
-
+    accuracy_cost.print_json({"reference_dt_s": TIME_STEPS_S[0], "seeds": arguments.seeds,
+                              "duration_s": 1.0, "threshold": THRESHOLD,
+                              "cheapest_qualifying_dt_s": max(passing, default=None),
+                              "scenes": scenes}, arguments.out)
 
 if __name__ == "__main__":
     main()
