@@ -106,9 +106,10 @@ scenes (rolling, the firm/rolling boundary, firm; 128 seeds × 1 s, paired again
 every statistic's bias is under 2% with its 95% CI at 1e-5, 2e-5 and 3e-5 s, the largest
 |bias| + CI being 1.5% (rolling's paused fraction, +0.48 ± 0.98% at 2e-5 s); at 5e-5 s the
 rolling paused fraction's is not (+0.76 ± 1.49%). 2e-5 s is the rule dt·G = 2e-3
-(`DEFAULT_DT_SHEAR_PRODUCT`) at 100 1/s, so one law covers 100–1000 1/s; 3e-5 s also passed at
-100 1/s, but dt·G = 3e-3 is unmeasured at 1000 1/s. Below 100 1/s the dt stays at this
-measured value. docs/accuracy.md, "Defaults"; reproduce with
+(`DEFAULT_DT_SHEAR_PRODUCT`) at 100 1/s, so one law covers 100–1000 1/s. dt·G = 3e-3 passed
+at both ends too (3e-5 s here; 3e-6 s at 1000 1/s with 64 seeds), but 3e-5 s divides neither
+1 ms nor 10 s (docs/accuracy.md, "High shear with 64 seeds"). Below 100 1/s the dt stays at
+this measured value. docs/accuracy.md, "Defaults"; reproduce with
 `python benchmarks/accuracy_low_shear.py` (earlier, with 32 seeds, `accuracy_cost.py` left the
 paused fraction at 2e-5 s unresolved, +0.73 ± 1.83%, and the default was 1e-5 s)."""
 

@@ -23,7 +23,7 @@ at the measured rule's dt for that rate (`jaxad.scene.default_dt_s`, min(2e-5 s,
 the per-step motion, and with it the bias, grows with G·dt, so every point stays within the
 measured 2% rule exactly as if it were run alone. The points of one dt form a time-step group
 with programs of its own (`Sweep.time_step_by_shear_rate`, `Sweep.point_time_steps`); a point
-at 100 1/s in a sweep up to 1000 1/s takes 5× fewer steps than at the largest rate's dt.
+at 100 1/s in a sweep up to 1000 1/s takes 10× fewer steps than at the largest rate's dt.
 With "trajectory" recorded, the whole sweep instead runs the dt of the LARGEST shear rate, so
 that every cell's samples share one time axis. The sweep's document carries the largest rate's
 dt (the base scene, sized as the most demanding group); each point's document carries its own.
