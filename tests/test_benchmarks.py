@@ -120,8 +120,9 @@ def test_cost_scaling_quick(tmp_path):
 def test_tangent_growth_ends_at_the_differentiable_runs_derivative():
     """The tangent-growth benchmark's last record is the forward-mode derivative that
     `jaxad.differentiable.run_cells` gives for the same seed and length (another program:
-    checkpointed segments, so agreement to float32 rounding over 2000 steps, 1e-3 relative),
-    and its V/V_H is the run's."""
+    checkpointed segments, so agreement to float32 rounding over 20 segments, 1e-3 relative),
+    and its V/V_H is the run's. The length is 20 whole segments: `run_cells` rounds a run down
+    to whole segments (75 steps at the shipped scene's dt 2e-5 s)."""
     import jax
     import jax.numpy as jnp
     from gradient_memory import differentiable_parameters
@@ -130,12 +131,14 @@ def test_tangent_growth_ends_at_the_differentiable_runs_derivative():
     from jaxad import differentiable
     from jaxad.scene import example_scene_path, load_scene
 
-    growth = tangent_growth(seed=7, steps=2000, record_every=100)
+    scene = load_scene(example_scene_path("two_receptor"))
+    segment = differentiable.plan(scene).segment_steps
+    growth = tangent_growth(seed=7, steps=20 * segment, record_every=segment)
     assert len(growth["distance_um"]) == len(growth["tangent_um_per_unit_kf0"]) == 20
     assert all(len(counts) == 20 for counts in growth["bonds"].values())
-    scene = load_scene(example_scene_path("two_receptor"))
-    scene = scene.replace(duration_s=2000 * scene.static.dt_s)
+    scene = scene.replace(duration_s=20 * segment * scene.static.dt_s)
     run_plan, base = differentiable.plan(scene), scene.parameters()
+    assert run_plan.segment_steps * run_plan.segments == 20 * segment
 
     def ratio(kf0):
         return differentiable.run_cells(
