@@ -177,10 +177,12 @@ class Sweep:
         """The scene document of grid point `point` (C order over the axes), with the dt it
         runs."""
         document = _without_sweep(self.document)
-        for axis, index in zip(self.axes, np.unravel_index(point, self.shape), strict=True):
-            _set_path(document, axis.path, axis.values[index])
+        values = {axis.path: axis.values[index] for axis, index
+                  in zip(self.axes, np.unravel_index(point, self.shape), strict=True)}
+        for path, value in values.items():
+            _set_path(document, path, value)
         if self.time_step_by_shear_rate:
-            document["scene"]["dt_s"] = default_dt_s(_get_path(document, SHEAR_RATE_PATH))
+            document["scene"]["dt_s"] = default_dt_s(values[SHEAR_RATE_PATH])
         return document
 
     def point_time_steps(self):
@@ -217,12 +219,6 @@ def _without_sweep(document):
     copy = json.loads(json.dumps(document))
     copy.pop("sweep", None)
     return copy
-
-
-def _get_path(document, path):
-    for key in path.split("."):
-        document = document[key]
-    return document
 
 
 def _set_path(document, path, value):
@@ -262,8 +258,9 @@ def parse_sweep(text, source="<string>"):
                          "e.g. species.selectin.wall_density_per_um2 = [1, 10]")
     entries = [(path, value) for path, value in _flatten(table) if path not in OPTIONS]
     filled = _with_sweep_time_step(document, dict(entries))
-    scene = _parse_point(_without_sweep(filled), source=source)
-    by_shear_rate = filled is not document and "trajectory" not in scene.static.effects
+    scene = _parse_point(_without_sweep(filled), source=source)  # [scene] is a table past here
+    rule_chose_dt = "dt_s" not in document.get("scene", {}) and "dt_s" in filled.get("scene", {})
+    by_shear_rate = rule_chose_dt and "trajectory" not in scene.static.effects
     document = filled
     options = {name: _check(f"sweep.{name}", key, table.get(name, key.default))
                for name, key in OPTIONS.items()}
