@@ -30,10 +30,16 @@ VARIANTS = {
 }
 
 
+DT_S = 1e-5
+"""Time step (s) of every case, fixed so that `--steps` are steps and a trajectory sample is
+every 10 of them, whatever the default dt (`jaxad.scene.default_dt_s`)."""
+
+
 def rate(effects, species, steps, cells):
     scene = parse_scene(f"""
 [scene]
-duration_s = {steps * 1e-5}
+duration_s = {steps * DT_S}
+dt_s = {DT_S}
 capacity = 64
 chunk_steps = {steps}
 effects = {effects}
