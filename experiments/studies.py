@@ -20,9 +20,10 @@ LOG_GRID_FULL = "{log_from = 1, to = 100, points = 15, with_zero = true}"
 """E2's density axes in full mode: 0 and 1–100 /µm² on a 15-point log grid (16 values)."""
 
 QUICK_DT_S = 1e-5
-"""dt (s) of the boundary studies' `--quick` runs (a pipeline check: 2 seeds × 0.2 s). Their
-full runs take the default, the rule at each shear rate (2e-5, 5e-6 and 2e-6 s at 100, 400 and
-1000 1/s; `jaxad.sweep`, "Time step"). Measured here (2 shared cores), when a shear sweep ran
+"""dt (s) of the `--quick` runs (a pipeline check: 2 seeds × 0.2 s) of the boundary studies
+that sweep the shear rate (E6, E9); the others take the default. Their full runs take the
+default, the rule at each shear rate (3e-5, 7.5e-6 and 3e-6 s at 100, 400 and 1000 1/s;
+`jaxad.sweep`, "Time step"). Measured here (2 shared cores), when a shear sweep ran
 the largest rate's 2e-6 s everywhere: E6's quick run took 35 s at 1e-5 s and 64 s at 2e-6 s;
 E9's ran past 15 minutes at either dt under load 5 (both killed), so 5× its steps is not
 affordable in a pipeline check. Quick mode keeps 1e-5 s and prints the `TimeStepWarning` (a
@@ -51,7 +52,7 @@ def parse(description, study, argv, quick_seeds=2, quick_duration=0.2):
 def scene_text(duration, seeds, body, axes, trajectory=False, dt_s=None):
     """A sweep scene: `body` (tables such as [species.selectin]) and `axes` (lines of [sweep]).
 
-    `dt_s` None leaves dt to the scene default: 2e-5 s at G = 100 1/s, and for a sweep over
+    `dt_s` None leaves dt to the scene default: 3e-5 s at G = 100 1/s, and for a sweep over
     shear the rule at each shear rate (`jaxad.sweep`, "Time step")."""
     effects = list(DEFAULT_EFFECTS) + (["trajectory"] if trajectory else [])
     interval = f"trajectory_interval_s = {max(1e-3, duration / 400):g}\n" if trajectory else ""
@@ -170,7 +171,8 @@ def boundary_main(argv, doc, study, body, families, x, y, title):
     arguments, out = parse(doc.splitlines()[0], study, argv)
     pick = 1 if arguments.quick else 2
     axes = "".join(f"{axis[0]} = {axis[pick]}\n" for axis in (*families, x, y))
-    dt_s = QUICK_DT_S if arguments.quick else None
+    sweeps_shear = any(axis[0] == "flow.shear_rate_per_s" for axis in (*families, x, y))
+    dt_s = QUICK_DT_S if arguments.quick and sweeps_shear else None
     data = run(scene_text(arguments.duration, arguments.seeds, body, axes, dt_s=dt_s), out, study)
     name = lambda key: key.removeprefix("species.").replace(".", "_")  # noqa: E731
     figure, panels = plt.subplots(1, 2, figsize=(14, 5.4))

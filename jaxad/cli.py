@@ -207,7 +207,8 @@ def build_parser():
     run.add_argument("scene", help="scene TOML file, or the name of a shipped scene ("
                                    + ", ".join(shipped_scene_names()) + ")")
     run.add_argument("--json", action="store_true", help="print one JSON object")
-    run.add_argument("--trajectory", metavar="OUT.csv", help="write x(t), gap and bonds (1 ms)")
+    run.add_argument("--trajectory", metavar="OUT.csv", help="write x(t), gap and bonds every "
+                     "scene.trajectory_interval_s (1 ms, to whole steps)")
     run.add_argument("--seed", type=int, help="override scene.seed")
     run.add_argument("--quiet", action="store_true", help="no progress on stderr")
     commands.add_parser("scene-keys", help="print every scene and [sweep] key with default and "

@@ -172,7 +172,7 @@ def map_rows(rows, genotypes=tuple(GENOTYPE_SPECIES)):
 @dataclasses.dataclass(frozen=True)
 class Settings:
     """Run settings of a fit: simulated time per cell (s), dt (s; None: the scene default at each
-    group's shear rate, `jaxad.scene.default_dt_s`, 2e-6 s at E10's 1000 1/s), seeds, optimiser
+    group's shear rate, `jaxad.scene.default_dt_s`, 3e-6 s at E10's 1000 1/s), seeds, optimiser
     steps and restarts, Adam's learning rate (per unit log θ), the smoothing temperature, the
     estimator ("pathwise" | "spsa"), SPSA's perturbation (log units), the random seed of the
     starts."""
@@ -192,9 +192,9 @@ class Settings:
 QUICK = Settings(duration_s=0.1, dt_s=1e-5, seeds=(0, 1), steps=8, restarts=2,
                  learning_rate=0.25)
 """A pipeline check on this project's 2-core CI (numbers are indicative only). Its dt stays
-1e-5 s, 5× the measured 2% rule at E10's 1000 1/s (a V/V_H bias of about −3.5%, and a
-`jaxad.scene.TimeStepWarning`): at the rule's 2e-6 s the quick E10 run would take about 5×
-its 5 minutes here."""
+1e-5 s, 3.3× the measured 2% rule at E10's 1000 1/s (a V/V_H bias of about −3.3%, and a
+`jaxad.scene.TimeStepWarning`): at the rule's 3e-6 s the quick E10 run would take about 3.3×
+its 2–3 minutes here."""
 
 
 def genotype_scene(genotype, shear_rate_per_s=E10_SHEAR_RATE_PER_S, settings=Settings(),

@@ -9,7 +9,7 @@ values become dynamic arrays through `Scene.parameters`.
 
 Keys, units and defaults (defaults are DESIGN.md's table; `jaxad scene-keys` prints this table):
 see `SCHEMA` below. `scene.dt_s` has no fixed default: a scene without it gets
-`default_dt_s(G)` = min(2e-5 s, 2e-3 / G), the measured 2% rule (docs/accuracy.md); an explicit
+`default_dt_s(G)` = min(3e-5 s, 3e-3 / G), the measured 2% rule (docs/accuracy.md); an explicit
 dt_s above the rule is run as given, with a `TimeStepWarning`. The contract:
 
     [scene]   duration_s, dt_s, integrator ("implicit" | "explicit"), seed, precision
@@ -100,37 +100,38 @@ DT_LIMIT_S = {"explicit": 1e-6, "implicit": 1e-4}
 """
 
 
-DEFAULT_DT_S = 2e-5
-"""Default time step (s) at wall shear rates up to 100 1/s. On the three G = 100 1/s reference
-scenes (rolling, the firm/rolling boundary, firm; 128 seeds × 1 s, paired against dt 1e-6 s)
-every statistic's bias is under 2% with its 95% CI at 1e-5, 2e-5 and 3e-5 s, the largest
-|bias| + CI being 1.5% (rolling's paused fraction, +0.48 ± 0.98% at 2e-5 s); at 5e-5 s the
-rolling paused fraction's is not (+0.76 ± 1.49%). 2e-5 s is the rule dt·G = 2e-3
-(`DEFAULT_DT_SHEAR_PRODUCT`) at 100 1/s, so one law covers 100–1000 1/s. dt·G = 3e-3 passed
-at both ends too (3e-5 s here; 3e-6 s at 1000 1/s with 64 seeds), but 3e-5 s divides neither
-1 ms nor 10 s (docs/accuracy.md, "High shear with 64 seeds"). Below 100 1/s the dt stays at
-this measured value. docs/accuracy.md, "Defaults"; reproduce with
-`python benchmarks/accuracy_low_shear.py` (earlier, with 32 seeds, `accuracy_cost.py` left the
-paused fraction at 2e-5 s unresolved, +0.73 ± 1.83%, and the default was 1e-5 s)."""
+DEFAULT_DT_S = 3e-5
+"""Default time step (s) at wall shear rates up to 100 1/s: the cheapest dt measured with every
+statistic's bias under 2% with its 95% CI on the three G = 100 1/s reference scenes (rolling,
+the firm/rolling boundary, firm; 128 seeds × 1 s, paired against dt 1e-6 s). 1e-5, 2e-5 and
+3e-5 s pass, the largest |bias| + CI at 3e-5 s being 1.3% (rolling's paused fraction, +0.10 ±
+1.21%); 5e-5 s does not (rolling's paused fraction, +0.76 ± 1.49%). It is the rule dt·G = 3e-3
+(`DEFAULT_DT_SHEAR_PRODUCT`) at 100 1/s, so one law covers 100–1000 1/s. Below 100 1/s the dt
+stays at this measured value. At 3e-5 s a millisecond is not a whole number of steps: the
+default 1-ms trajectory is sampled every 33 steps (0.99 ms; the times are exact), and a run
+is cut into equal chunks (`jaxad.simulate.even_chunk_steps`). docs/accuracy.md, "Defaults";
+reproduce with `python benchmarks/accuracy_low_shear.py` (the default was 1e-5 s until
+2026-12-15 and 2e-5 s until 2026-12-19)."""
 
-DEFAULT_DT_SHEAR_PRODUCT = 2e-3
+DEFAULT_DT_SHEAR_PRODUCT = 3e-3
 """Default dt × G (dimensionless) above 100 1/s: the bias is first order in the per-step motion
-V_H·dt ∝ G·dt, and at G = 1000 1/s (selectin 100 /µm²) the V/V_H bias was −3.49 ± 0.85% at
-dt 1e-5 s, −1.44 ± 0.73% at 5e-6 s and −0.76 ± 0.52% at 2e-6 s, every CI inside ±2% only at
-2e-6 s = 2e-3 / G. docs/accuracy.md ("High shear at small dt"); reproduce with
-`python benchmarks/accuracy_high_shear.py`."""
+V_H·dt ∝ G·dt. At G = 1000 1/s (selectin 100 /µm², 64 seeds × 1 s against dt 1e-6 s) the V/V_H
+bias was −0.38 ± 0.37% at dt 2e-6 s, −0.65 ± 0.35% at 3e-6 s = 3e-3 / G (bonds +0.27 ± 0.18%,
+lifetime +0.48 ± 0.28%), −1.24 ± 0.42% at 5e-6 s and −3.2 ± 0.6% at 1e-5 s. docs/accuracy.md
+("High shear with 64 seeds"); reproduce with `python benchmarks/accuracy_high_shear.py
+--seeds 64`."""
 
-BIAS_PER_SHEAR_PRODUCT = 0.007
+BIAS_PER_SHEAR_PRODUCT = 0.01
 """Rough size of the V/V_H bias (fraction) per unit of dt·G / `DEFAULT_DT_SHEAR_PRODUCT`, for
-`dt_above_rule`'s warning: at G = 1000 1/s, dt 1e-5 s is 5 units and read −3.5% (−1.4% at 2.5,
-−0.8% at 1). At G = 100 1/s it overstates (−1.2 ± 0.4% measured at 1e-4 s, 5 units), so it is
-a guide to the order of the bias, not a correction."""
+`dt_above_rule`'s warning: at G = 1000 1/s, dt 1e-5 s is 3.3 units and read −3.2% (−1.2% at
+1.7, −0.65% at 1). At G = 100 1/s it overstates (−1.2 ± 0.4% measured at 1e-4 s, 3.3 units),
+so it is a guide to the order of the bias, not a correction."""
 
 
 def default_dt_s(shear_rate_per_s):
     """The default time step (s) at wall shear rate G (1/s): min(`DEFAULT_DT_S`,
     `DEFAULT_DT_SHEAR_PRODUCT` / G), the measured rule keeping every statistic's bias under 2%
-    with its CI (2e-5 s up to G = 100 1/s, 1e-5 s at 200, 2e-6 s at 1000 1/s). docs/accuracy.md,
+    with its CI (3e-5 s up to G = 100 1/s, 1.5e-5 s at 200, 3e-6 s at 1000 1/s). docs/accuracy.md,
     "Defaults"."""
     return min(DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT / shear_rate_per_s)
 
@@ -180,7 +181,7 @@ SCHEMA = {
     "scene": {
         "duration_s": Key(10.0, high=1e5, unit="s", doc="simulated time per run", **_POSITIVE),
         "dt_s": Key(None, unit="s", doc="time step (limit depends on integrator); absent: "
-                    "min(2e-5 s, 2e-3 / flow.shear_rate_per_s), the measured 2% rule",
+                    "min(3e-5 s, 3e-3 / flow.shear_rate_per_s), the measured 2% rule",
                     **_POSITIVE),
         "integrator": Key("implicit", choices=("implicit", "explicit"), doc="time integrator"),
         "seed": Key(0, low=0, high=2**31 - 1, doc="random seed (see jaxad.simulate)"),

@@ -294,19 +294,40 @@ def _cell_rate_bounds(static, p):
 _rate_bounds_batched = jax.jit(jax.vmap(_cell_rate_bounds, in_axes=(None, 0)), static_argnums=0)
 
 
+EVEN_CHUNK_SHORTEST = 0.25
+"""`even_chunk_steps` accepts an even chunk down to this fraction of the scene's chunk length."""
+
+
+def even_chunk_steps(total_steps, chunk_steps, stride_steps=0):
+    """The chunk length (steps) for a run of `total_steps`: the longest length up to
+    `chunk_steps` (and up to the run) that divides the run into equal chunks and is a multiple
+    of the trajectory stride `stride_steps` (0: no trajectory), if one is at least
+    `EVEN_CHUNK_SHORTEST` × `chunk_steps`; otherwise `chunk_steps` rounded down to the stride,
+    with a shorter last chunk. Each chunk length is a compiled program (seconds on a CPU), so an
+    uneven last chunk would compile a second one: 10 s at dt 3e-5 s is 333 333 steps, run as 77
+    chunks of 4329 instead of 66 of 5000 and one of 3333. Results do not depend on the chunk
+    length (module docstring)."""
+    stride = max(1, stride_steps)
+    longest = min(chunk_steps, total_steps)
+    longest = max(stride, longest // stride * stride)
+    shortest = max(stride, math.ceil(EVEN_CHUNK_SHORTEST * longest))
+    for length in range(longest, shortest - 1, -stride):
+        if total_steps % length == 0:
+            return length
+    return longest
+
+
 def sized_for_steps(static, parameters, total_steps):
     """Choose chunk length, formations per step, event supply and capacity for a run.
 
+    - chunk length: `even_chunk_steps`;
     - formations per step: the smallest k whose Poisson tail P(N > k) at the fastest rate is
       below 1e-6 per step;
     - events per chunk: 1.5 × the expected events + 6 standard deviations + 16, to a power of 2;
     - capacity: the scene's, or less where `CAPACITY_HEADROOM` × the molecules of a full
       contact disk (`_rate_bounds`) is lower, at least 8; growth in place enlarges it.
     """
-    chunk = min(static.chunk_steps, total_steps)
-    stride = static.trajectory_stride_steps
-    if stride:
-        chunk = max(stride, chunk // stride * stride)
+    chunk = even_chunk_steps(total_steps, static.chunk_steps, static.trajectory_stride_steps)
     rate, molecules = _rate_bounds(static, parameters)
     per_step = rate * static.dt_s
     formations = max(1, int(poisson.isf(1e-6, per_step))) if per_step > 0 else 1

@@ -185,7 +185,9 @@ def test_shipped_scene_names(capsys, scene_path, tmp_path, monkeypatch):
         assert example_scene_path(name).is_file()
     assert load_scene(str(scene_path)).source == str(scene_path)
 
-    base, _ = run_json(capsys, "simulate", scene_path, "--trajectory", tmp_path / "a.csv",
+    default_dt = tmp_path / "default_dt.toml"  # the base scene at the default dt, as shipped
+    default_dt.write_text(BASE_SCENE.replace("dt_s = 2e-5\n", ""), encoding="utf-8")
+    base, _ = run_json(capsys, "simulate", default_dt, "--trajectory", tmp_path / "a.csv",
                        "--quiet")
     loaded = shortened(monkeypatch)
     shipped, _ = run_json(capsys, "simulate", "two_receptor", "--trajectory",

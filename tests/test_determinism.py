@@ -1,11 +1,13 @@
 """Reproducibility: same seed, same result; a vmapped element equals its single run; runs in
 one process do not affect each other."""
 
+import jax
 import numpy as np
 import pytest
 
+from jaxad import step
 from jaxad.scene import parse_scene
-from jaxad.simulate import simulate
+from jaxad.simulate import even_chunk_steps, simulate
 
 SCENE = """
 [scene]
@@ -65,6 +67,45 @@ def test_results_do_not_depend_on_chunk_length():
     assert fingerprint(long_chunks)[0] == fingerprint(short_chunks)[0]
     np.testing.assert_allclose(fingerprint(long_chunks)[1], fingerprint(short_chunks)[1],
                                rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("total, longest, stride, expected", [
+    (333_333, 5000, 0, 4329),   # 10 s at 3e-5 s: 3²·7·11·13·37 steps
+    (333_333, 5000, 33, 3663),  # with a trajectory every 33 steps: a multiple of 33 = 3·11
+    (500_000, 5000, 50, 5000),  # even already
+    (120, 5000, 0, 120),        # a run shorter than a chunk is one chunk
+    (7919, 5000, 0, 5000),      # a prime: no even length, the old rule (and a shorter last)
+    (7, 5000, 2, 6)])           # no even multiple of the stride: rounded down to it
+def test_even_chunk_length_divides_the_run(total, longest, stride, expected):
+    length = even_chunk_steps(total, longest, stride)
+    assert length == expected and length <= longest and length % max(stride, 1) == 0
+
+
+def test_a_run_of_uneven_steps_compiles_one_chunk_program(monkeypatch):
+    """3333 steps (0.1 s at 3e-5 s) with chunk_steps 3000 run as three chunks of 1111: the step
+    is traced once, where the split 3000 + 333 (`even_chunk_steps` replaced by the plain
+    `min`) traces it twice, and gives the same result (module docstring of `jaxad.simulate`)."""
+    import jaxad.simulate as simulate_module
+
+    scene = parse_scene(SCENE.replace("duration_s = 0.1", "duration_s = 0.1\ndt_s = 3e-5"))
+    assert scene.total_steps == 3333 and scene.static.chunk_steps == 3000
+
+    def run_counting_traces():
+        jax.clear_caches()  # an earlier test may have traced the same program
+        traces = []
+        original = step.make_step
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(step, "make_step",
+                          lambda static, *a, **k: (traces.append(1), original(static, *a, **k))[1])
+            return simulate(scene, progress=False), len(traces)
+
+    even, even_traces = run_counting_traces()
+    monkeypatch.setattr(simulate_module, "even_chunk_steps",
+                        lambda total, longest, stride: min(total, longest))
+    uneven, uneven_traces = run_counting_traces()
+    assert (even_traces, uneven_traces) == (1, 2)
+    assert fingerprint(even)[0] == fingerprint(uneven)[0]
+    np.testing.assert_allclose(fingerprint(even)[1], fingerprint(uneven)[1], rtol=1e-5, atol=1e-7)
 
 
 def test_two_simulations_in_one_process_do_not_interfere():

@@ -1,10 +1,10 @@
 """Sweeps: parsing and errors, the grid against individual runs, the resumable store (kill -9,
 corruption, changed scenes), sharding, one compiled program per capacity bucket, and the CLI.
 
-Runs are short (0.2 s simulated, selectin only, without the slip-dependent on rate: the sweep
-machinery does not depend on the physics) and share one scene, so that the compiled chunk
-programs are reused between tests; subprocesses share them through the persistent compilation
-cache set up in conftest.py.
+Runs are short (0.2 s simulated at dt 2e-5 s, two whole 5000-step chunks, selectin only,
+without the slip-dependent on rate: the sweep machinery does not depend on the physics) and
+share one scene, so that the compiled chunk programs are reused between tests; subprocesses
+share them through the persistent compilation cache set up in conftest.py.
 """
 
 import json
@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 BASE = """
 [scene]
 duration_s = 0.2
+dt_s = 2e-5
 chunk_steps = 5000
 effects = ["gravity", "repulsion"]
 [species.selectin]
