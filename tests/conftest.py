@@ -1,6 +1,7 @@
 """Shared fixtures: building scenes and hand-placed bond states for mechanics tests."""
 
 import dataclasses
+import gc
 import os
 import tempfile
 
@@ -53,6 +54,18 @@ def run_steps(step, state, parameters, steps, record):
         return current, record(current)
 
     return jax.lax.scan(body, state, None, length=steps)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def release_compiled_programs():
+    """Drop this module's compiled programs when it ends. XLA's CPU backend maps memory for each
+    executable it keeps, and one process running the whole suite kept them all: the map count
+    grew past 35 000 by the suite's middle (20:11 UTC, 2026-12-19), and near the end a compile
+    segfaulted, at the kernel's limit of 65 530 maps (`vm.max_map_count`). A later module that
+    needs a dropped program loads it from the persistent cache above."""
+    yield
+    jax.clear_caches()
+    gc.collect()
 
 
 @pytest.fixture
