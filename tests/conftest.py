@@ -60,9 +60,10 @@ def run_steps(step, state, parameters, steps, record):
 def release_compiled_programs():
     """Drop this module's compiled programs when it ends. XLA's CPU backend maps memory for each
     executable it keeps, and one process running the whole suite kept them all: the map count
-    grew past 35 000 by the suite's middle (20:11 UTC, 2026-12-19), and near the end a compile
-    segfaulted, at the kernel's limit of 65 530 maps (`vm.max_map_count`). A later module that
-    needs a dropped program loads it from the persistent cache above."""
+    grew steadily, past 36 000 at 42% of the suite (2026-12-19), and a compile near the end
+    segfaulted in two runs out of two, where the count extrapolates to the kernel's limit of
+    65 530 maps (`vm.max_map_count`). Dropped per module, it peaked at 20 800 and the suite
+    passed. A later module that needs a dropped program loads it from the persistent cache."""
     yield
     jax.clear_caches()
     gc.collect()
