@@ -5,12 +5,16 @@ integrator in float32 at dt 1e-6 (the paired reference), 2e-6, 3e-6, 5e-6 and 1e
 `--seeds` (32) × 1 s, and prints the per-seed paired bias (% of the reference, with its 95% CI)
 of mean V/V_H, mean bonds and mean bond lifetime, and the wall seconds per simulated
 cell-second. About 4 minutes on the 2-core machine when quiet at 32 seeds, 4 at 64. Written to
-complete accuracy_cost.py's dt range at high shear (docs/accuracy.md).
+complete accuracy_cost.py's dt range at high shear (docs/accuracy.md). `--shear-rate` and
+`--time-steps` run the same densities at another shear rate and dts (the first dt is the
+reference), to check the rule dt·G = 3e-3 between its two measured ends.
 
     python benchmarks/accuracy_high_shear.py [--seeds 32] [--out FILE]
+    python benchmarks/accuracy_high_shear.py --shear-rate 400 --time-steps 1e-6 7.5e-6 1.5e-5
 """
 
 import argparse
+import dataclasses
 import os
 import sys
 
@@ -26,14 +30,21 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=32)
     parser.add_argument("--out", help="also write the JSON to this file")
+    parser.add_argument("--shear-rate", type=float, default=1000.0, help="G (1/s)")
+    parser.add_argument("--time-steps", type=float, nargs="+", default=TIME_STEPS_S,
+                        help="dts (s), the first the paired reference")
     arguments = parser.parse_args(argv)
     runner = accuracy_cost.Runner(arguments.seeds,
                                   lambda message: print(message, file=sys.stderr))
     scene = next(s for s in accuracy_cost.reference_scenes(1.2) if s.name == "high_shear")
+    if arguments.shear_rate != scene.shear_rate_per_s:
+        scene = dataclasses.replace(
+            scene, name=f"shear_{arguments.shear_rate:g}", shear_rate_per_s=arguments.shear_rate,
+            description=f"selectin 100 /µm², G {arguments.shear_rate:g} 1/s")
     records = {dt: runner.run(scene, accuracy_cost.Setting(dt_s=dt), 1.0)
-               for dt in TIME_STEPS_S}
+               for dt in arguments.time_steps}
     accuracy_cost.print_json(
-        {"scene": scene.description, "reference_dt_s": TIME_STEPS_S[0],
+        {"scene": scene.description, "reference_dt_s": arguments.time_steps[0],
          "seeds": arguments.seeds, "duration_s": 1.0,
          "by_dt_s": accuracy_cost.bias_by_dt(records, STATISTICS)}, arguments.out)
 
