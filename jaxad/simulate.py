@@ -295,18 +295,18 @@ _rate_bounds_batched = jax.jit(jax.vmap(_cell_rate_bounds, in_axes=(None, 0)), s
 
 
 EVEN_CHUNK_SHORTEST = 0.25
-"""`even_chunk_steps` accepts an even chunk down to this fraction of the scene's chunk length."""
+"""`even_chunk_steps` accepts an even chunk down to this fraction of the longest allowed."""
 
 
 def even_chunk_steps(total_steps, chunk_steps, stride_steps=0):
-    """The chunk length (steps) for a run of `total_steps`: the longest length up to
-    `chunk_steps` (and up to the run) that divides the run into equal chunks and is a multiple
-    of the trajectory stride `stride_steps` (0: no trajectory), if one is at least
-    `EVEN_CHUNK_SHORTEST` × `chunk_steps`; otherwise `chunk_steps` rounded down to the stride,
-    with a shorter last chunk. Each chunk length is a compiled program (seconds on a CPU), so an
-    uneven last chunk would compile a second one: 10 s at dt 3e-5 s is 333 333 steps, run as 77
-    chunks of 4329 instead of 66 of 5000 and one of 3333. Results do not depend on the chunk
-    length (module docstring)."""
+    """The chunk length (steps) for a run of `total_steps`. The longest allowed is
+    min(`chunk_steps`, `total_steps`) rounded down to a multiple of the trajectory stride
+    `stride_steps` (0: no trajectory). The result is the longest multiple of the stride, from
+    there down to `EVEN_CHUNK_SHORTEST` of it, that divides the run into equal chunks, or else
+    the longest allowed, with a shorter last chunk. Each chunk length is a compiled program
+    (seconds on a CPU), so an uneven last chunk would compile a second one: 10 s at dt 3e-5 s is
+    333 333 steps, run as 77 chunks of 4329 instead of 66 of 5000 and one of 3333. Results do
+    not depend on the chunk length (module docstring)."""
     stride = max(1, stride_steps)
     longest = min(chunk_steps, total_steps)
     longest = max(stride, longest // stride * stride)

@@ -5,6 +5,7 @@ import jax
 import numpy as np
 import pytest
 
+from jaxad import simulate as simulate_module
 from jaxad import step
 from jaxad.scene import parse_scene
 from jaxad.simulate import even_chunk_steps, simulate
@@ -85,8 +86,6 @@ def test_a_run_of_uneven_steps_compiles_one_chunk_program(monkeypatch):
     """3333 steps (0.1 s at 3e-5 s) with chunk_steps 3000 run as three chunks of 1111: the step
     is traced once, where the split 3000 + 333 (`even_chunk_steps` replaced by the plain
     `min`) traces it twice, and gives the same result (module docstring of `jaxad.simulate`)."""
-    import jaxad.simulate as simulate_module
-
     scene = parse_scene(SCENE.replace("duration_s = 0.1", "duration_s = 0.1\ndt_s = 3e-5"))
     assert scene.total_steps == 3333 and scene.static.chunk_steps == 3000
 
