@@ -1,5 +1,6 @@
 """Shared fixtures: building scenes and hand-placed bond states for mechanics tests."""
 
+import contextlib
 import dataclasses
 import gc
 import os
@@ -15,6 +16,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from jaxad import simulate as simulate_module  # noqa: E402
+from jaxad import step as step_module  # noqa: E402
 from jaxad.scene import parse_scene  # noqa: E402
 
 
@@ -54,6 +56,24 @@ def run_steps(step, state, parameters, steps, record):
         return current, record(current)
 
     return jax.lax.scan(body, state, None, length=steps)
+
+
+@contextlib.contextmanager
+def counting_step_traces():
+    """Within the block, record the `StaticConfig` of every trace of the step (each call of
+    `jaxad.step.make_step`, which `jaxad.simulate` makes once per compiled chunk program);
+    yields the list. Clear JAX's caches first where an earlier test may have compiled the same
+    program, or it is not traced again."""
+    traces = []
+    original = step_module.make_step
+
+    def counting(static, *arguments, **keywords):
+        traces.append(static)
+        return original(static, *arguments, **keywords)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(step_module, "make_step", counting)
+        yield traces
 
 
 @pytest.fixture(autouse=True, scope="module")

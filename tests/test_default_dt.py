@@ -7,8 +7,9 @@ import warnings
 
 import numpy as np
 import pytest
+from conftest import counting_step_traces
 
-from jaxad import fit, step, sweep
+from jaxad import fit, sweep
 from jaxad.scene import (
     DEFAULT_DT_S,
     DEFAULT_DT_SHEAR_PRODUCT,
@@ -150,15 +151,7 @@ def test_time_step_groups_match_points_run_alone(tmp_path):
     rate, the events of that point run alone at its own default dt; one program per group."""
     body = ('[scene]\nduration_s = 1e-3\neffects = ["gravity", "repulsion"]\n'
             "[species.selectin]\nwall_density_per_um2 = 1000.0\n")
-    traces = []
-    original = step.make_step
-
-    def counting(static, *arguments, **keywords):
-        traces.append(static)
-        return original(static, *arguments, **keywords)
-
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(step, "make_step", counting)
+    with counting_step_traces() as traces:
         data = sweep.run(sweep.parse_sweep(body + "[sweep]\nseeds = 2\n"
                                            "flow.shear_rate_per_s = [100, 1000]\n"),
                          tmp_path / "store", progress=False)

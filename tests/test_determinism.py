@@ -4,9 +4,9 @@ one process do not affect each other."""
 import jax
 import numpy as np
 import pytest
+from conftest import counting_step_traces
 
 from jaxad import simulate as simulate_module
-from jaxad import step
 from jaxad.scene import parse_scene
 from jaxad.simulate import even_chunk_steps, simulate
 
@@ -91,11 +91,7 @@ def test_a_run_of_uneven_steps_compiles_one_chunk_program(monkeypatch):
 
     def run_counting_traces():
         jax.clear_caches()  # an earlier test may have traced the same program
-        traces = []
-        original = step.make_step
-        with pytest.MonkeyPatch.context() as patch:
-            patch.setattr(step, "make_step",
-                          lambda static, *a, **k: (traces.append(1), original(static, *a, **k))[1])
+        with counting_step_traces() as traces:
             return simulate(scene, progress=False), len(traces)
 
     even, even_traces = run_counting_traces()

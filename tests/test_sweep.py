@@ -19,8 +19,9 @@ import jax
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import counting_step_traces
 
-from jaxad import cli, step, sweep
+from jaxad import cli, sweep
 from jaxad.analysis import STATES, label_states
 from jaxad.scene import SceneError, parse_scene
 from jaxad.simulate import simulate
@@ -54,18 +55,8 @@ def environment(**changes):
 def uninterrupted(tmp_path_factory):
     """The shared sweep run once, uninterrupted, counting traces of the chunk program."""
     out = tmp_path_factory.mktemp("sweep") / "store"
-    traces = []
-    original = step.make_step
-
-    def counting(static):
-        traces.append(static)
-        return original(static)
-
-    step.make_step = counting
-    try:
+    with counting_step_traces() as traces:
         dataset = sweep.run(sweep.parse_sweep(SWEEP), out, progress=False)
-    finally:
-        step.make_step = original
     return out, dataset, traces
 
 
