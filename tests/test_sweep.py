@@ -23,7 +23,7 @@ from conftest import counting_step_traces
 
 from jaxad import cli, sweep
 from jaxad.analysis import STATES, label_states
-from jaxad.scene import SceneError, parse_scene
+from jaxad.scene import SceneError, TimeStepWarning, parse_scene
 from jaxad.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -90,11 +90,14 @@ def test_bad_sweeps_name_the_problem(table, message):
 def test_missing_sweep_table_and_ranges():
     with pytest.raises(SceneError, match="needs a \\[sweep\\] table"):
         sweep.parse_sweep(BASE)
-    parsed = sweep.parse_sweep(BASE + """[sweep]
+    # BASE's dt 2e-5 s is above the rule's min(3e-5, 3e-3/G) s from G = 150 1/s: one warning
+    with pytest.warns(TimeStepWarning, match="dt_s") as caught:
+        parsed = sweep.parse_sweep(BASE + """[sweep]
 seeds = 4
 species.selectin.wall_density_per_um2 = {log_from = 1, to = 100, points = 3, with_zero = true}
 flow.shear_rate_per_s = {from = 100, to = 400, points = 4}
 """)
+    assert len(caught) == 1
     density, shear = parsed.axes
     np.testing.assert_allclose(density.values, [0, 1, 10, 100])
     np.testing.assert_allclose(shear.values, [100, 200, 300, 400])
