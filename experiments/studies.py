@@ -85,6 +85,8 @@ def boundary_families(data, families, x, y, levels, axes):
         member = stacked.isel(family=number)
         label = ", ".join(plot.value_label(data[f], float(member[f])) for f in families)
         groups.append((label, member.drop_vars(["family", *families])))
+    for label, member in groups:
+        print(f"{label}: {_point_states(member)}")
     for ax, level in zip(axes, levels, strict=True):
         plot.overlay_boundaries(groups, x, y, level, ax=ax)
         for label, member in groups:
@@ -138,6 +140,21 @@ def trajectory_study(data, axis, fixed, out, study, title):
     plot.velocity_distributions(distributions, ax=middle)
     plot.pause_curves([(fixed, values, seed_band(data["paused_fraction"]))], name, ax=right)
     save(figure, out, study, title)
+
+
+def _point_states(member):
+    """'12 no adhesion, 40 rolling, 204 firm adhesion points; of 1024 cells 0 flagged, 0
+    overflowed': the points of `member` by `point_state` (the state of the geometric-mean V/V_H
+    over seeds, whose level sets are the boundaries), and its cells with any `jaxad.step` flag
+    or an unresolved capacity overflow."""
+    from jaxad.analysis import STATES
+
+    codes = member["point_state"].values.ravel()
+    counts = ", ".join(f"{np.sum(codes == k)} {s.replace('_', ' ')}"
+                       for k, s in enumerate(STATES))
+    flags, overflow = member["flags"].values, member["overflow"].values
+    return (f"{counts} points; of {flags.size} cells {np.sum(flags != 0)} flagged, "
+            f"{np.sum(overflow != 0)} overflowed")
 
 
 def _state_summary(point):

@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +103,16 @@ def test_boundary_studies_quick(name, families, tmp_path, capsys):
     _check_sweep_output(tmp_path / f"{name}.nc", {**families, "seed": 2})
     printed = capsys.readouterr().out.splitlines()  # (the tmp path's name holds "boundary")
     assert sum(line.startswith("V/V_H = ") and "boundary" in line for line in printed) == 2 * 6
+    # one line per family: its points by state, summing over the families to the dataset's
+    summary = re.compile(r": (\d+) no adhesion, (\d+) rolling, (\d+) firm adhesion points; "
+                         r"of (\d+) cells (\d+) flagged, (\d+) overflowed$")
+    counts = np.array([[int(g) for g in m.groups()] for m in map(summary.search, printed) if m])
+    assert counts.shape == (6, 6)
+    with xr.open_dataset(tmp_path / f"{name}.nc") as data:
+        states = data["point_state"].values
+        assert list(counts[:, :3].sum(axis=0)) == [np.sum(states == k) for k in range(3)]
+        assert counts[:, 3].sum() == data["flags"].size
+        assert counts[:, 4].sum() == np.sum(data["flags"].values != 0)
 
 
 def test_calibration_loss_keeps_published_states_first():
