@@ -40,7 +40,7 @@ def main(argv=None):
     if arguments.shear_rate != scene.shear_rate_per_s:
         scene = dataclasses.replace(
             scene, name=f"shear_{arguments.shear_rate:g}", shear_rate_per_s=arguments.shear_rate,
-            description=f"selectin 100 /µm², G {arguments.shear_rate:g} 1/s")
+            description=f"selectin {scene.selectin:g} /µm², G {arguments.shear_rate:g} 1/s")
     records = {dt: runner.run(scene, accuracy_cost.Setting(dt_s=dt), 1.0)
                for dt in arguments.time_steps}
     accuracy_cost.print_json(

@@ -113,6 +113,7 @@ def test_boundary_studies_quick(name, families, tmp_path, capsys):
         assert list(counts[:, :3].sum(axis=0)) == [np.sum(states == k) for k in range(3)]
         assert counts[:, 3].sum() == data["flags"].size
         assert counts[:, 4].sum() == np.sum(data["flags"].values != 0)
+        assert counts[:, 5].sum() == np.sum(data["overflow"].values != 0)
 
 
 def test_calibration_loss_keeps_published_states_first():
