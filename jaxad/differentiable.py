@@ -76,13 +76,12 @@ def plan(scene, parameters=None, kinetics="smoothed", headroom=2.0):
     static = dataclasses.replace(scene.static, chunk_steps=total, events_per_chunk=0,
                                  trajectory_stride_steps=0,
                                  effects=scene.static.effects - {"trajectory"})
-    sized = simulate_module.sized_for_steps(static, batched, total)
-    wanted = max(sized.capacity, int(np.ceil(headroom * sized.capacity)))
+    sized = simulate_module.sized_for_steps(static, batched, total, growable=False)
     static = dataclasses.replace(
         sized, kinetics=kinetics,
-        capacity=1 << (wanted - 1).bit_length(),
         events_per_chunk=1 << int(np.ceil(np.log2(headroom * sized.events_per_chunk))),
-    )
+    ).with_capacities({name: 1 << (max(slots, int(np.ceil(headroom * slots))) - 1).bit_length()
+                       for name, slots in sized.capacities.items()})
     segment = _segment_length(static.pause_window_steps, total)
     segments = max(1, total // segment)
     window_segments = max(1, round(static.pause_window_steps / segment))

@@ -306,8 +306,10 @@ class Problem:
             group["plans"] = {
                 mode: dataclasses.replace(
                     run_plan, static=dataclasses.replace(
-                        run_plan.static, capacity=PLAN_GROWTH * run_plan.static.capacity,
-                        events_per_chunk=PLAN_GROWTH * run_plan.static.events_per_chunk))
+                        run_plan.static,
+                        events_per_chunk=PLAN_GROWTH * run_plan.static.events_per_chunk,
+                    ).with_capacities({name: PLAN_GROWTH * slots for name, slots
+                                       in run_plan.static.capacities.items()}))
                 for mode, run_plan in group["plans"].items()}
 
     def simulate(self, log_values, kinetics="smoothed"):

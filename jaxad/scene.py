@@ -298,7 +298,9 @@ on-rate convention; the bond stiffness comes from the preset."""
 class StaticConfig:
     """Everything the compiled step depends on; hashable, so it keys JAX's compile cache.
 
-    `species` is a tuple of (name, limiting side); `capacity` the bond slots per species;
+    `species` is a tuple of (name, limiting side); `capacity` the bond slots per species, or
+    with `species_capacities` (slots per species, in `species` order; set by
+    `jaxad.simulate`'s sizing and growth through `with_capacities`) the largest of them;
     `max_formations_per_step` and `events_per_chunk` bound the formation sampler (0 means
     chosen by `jaxad.simulate`); `trajectory_stride_steps` is 0 unless "trajectory" is on;
     `pause_window_steps` the steps per pause window; `depletion`, `on_rate` and `slip_form`
@@ -327,6 +329,33 @@ class StaticConfig:
     kinetics: str = "exact"
     smoothing_temperature: float = 0.1
     tether_species: tuple = ()
+    species_capacities: tuple = ()
+
+    def __post_init__(self):
+        # sizes read back from JSON (a sweep's plan) come as lists; the config must be hashable
+        object.__setattr__(self, "species_capacities", tuple(self.species_capacities))
+
+    def capacity_of(self, name):
+        """Bond slots of species `name`."""
+        if not self.species_capacities:
+            return self.capacity
+        return self.species_capacities[self.species_names.index(name)]
+
+    @property
+    def capacities(self):
+        """Bond slots per species name."""
+        return {name: self.capacity_of(name) for name in self.species_names}
+
+    def with_capacities(self, capacities):
+        """This config with `capacities` (a dict of slots per species name, or one count for
+        every species); `capacity` becomes the largest."""
+        if not isinstance(capacities, dict):
+            return dataclasses.replace(self, capacity=int(capacities), species_capacities=())
+        slots = tuple(int(capacities[name]) for name in self.species_names)
+        if len(set(slots)) <= 1:
+            return dataclasses.replace(self, capacity=max(slots, default=self.capacity),
+                                       species_capacities=())
+        return dataclasses.replace(self, capacity=max(slots), species_capacities=slots)
 
     @property
     def dtype(self):

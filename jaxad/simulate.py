@@ -18,23 +18,25 @@ capacity (up to float rounding of sums over slots). The uniforms are drawn in fl
 precisions (`EVENT_UNIFORM_DTYPE`), so a float64 run of a seed sees the same events as the
 float32 run and the two differ only by arithmetic: precision is compared per seed, paired.
 
-Sizes. Before a run, `sized_for_steps` estimates the bonds a species holds (twice the
-molecules of a full contact disk) and bounds the formations per step, and shrinks the capacity
-to the estimate where that is below the scene's (fewer slots, less work per step); growth in
-place enlarges it where a cell needs more.
+Sizes. Before a run, `sized_for_steps` estimates the bonds each species holds (twice the
+molecules of its full contact disk), bounds the formations per step and the pre-drawn events
+per chunk (at most `EVENTS_PER_CHUNK_START_CAP` to start), and shrinks each species' capacity
+to its estimate where that is below the scene's (fewer slots, less work per step); growth in
+place enlarges the capacity of a species, or the event supply, where a cell needs more.
 
 Overflow: growth in place. After every chunk the host reads the cells' bitmasks. When a cell
 newly says that a formation found no free slot, or that the chunk's pre-drawn events ran out,
 the chunk is repeated for the whole batch from the state it started from, with every cell's
-bond arrays padded by empty slots (as many as the chunk's lost formations say were missing,
-`missing_slots`, at least a third more, to a size of `capacity_ladder`), or twice the events
-per chunk; the run then goes on at the larger sizes. Nothing was lost before that chunk and
-slots are filled first-free, so the repeated run is the run a larger capacity would have made
-from the start (up to float rounding of sums over slots). Each growth costs one chunk and one
-compilation, where a rerun from t = 0 of the few cells that overflowed would pay a small
-batch's per-step overhead for the whole run. At most `MAX_GROWTHS` growths per run;
-`SimulationResult.reruns` counts the growths each cell triggered, `.capacity` is the final
-size, and `.overflow` is true only where a loss could not be avoided.
+bond arrays of the species that overflowed padded by empty slots (as many as the chunk's lost
+formations say were missing, `missing_slots`, at least a third more, to a size of
+`capacity_ladder`), or twice the events per chunk; the run then goes on at the larger sizes.
+Nothing was lost before that chunk and slots are filled first-free, so the repeated run is the
+run a larger capacity would have made from the start (up to float rounding of sums over
+slots). Each growth costs one chunk and one compilation, where a rerun from t = 0 of the few
+cells that overflowed would pay a small batch's per-step overhead for the whole run. At most
+`MAX_GROWTHS` growths per run; `SimulationResult.reruns` counts the growths each cell
+triggered, `.capacity` is the final size (of the species with the most slots), and `.overflow`
+is true only where a loss could not be avoided.
 """
 
 import dataclasses
@@ -101,8 +103,8 @@ def initial_state(static, parameters):
         tip_gap_um=parameters.equilibrium_tip_gap_um().astype(dtype),
         distance_um=zero,
         distance_compensation=zero,
-        bonds={name: _empty_bonds(static, name, static.capacity)
-               for name in static.species_names},
+        bonds={name: _empty_bonds(static, name, slots)
+               for name, slots in static.capacities.items()},
         formation={
             name: FormationClock(
                 hazard=zero, hazard_compensation=zero,
@@ -199,7 +201,9 @@ class SimulationResult:
     `formations`, `breakages`, `mean_lifetime_s` (NaN where no bond broke). `flags` is the final
     error bitmask (`jaxad.step`), `overflow` whether a capacity problem remained, `reruns` how
     many times each cell made its batch grow its sizes (a chunk repeated, module docstring),
-    `capacity` the final bond slots.
+    `capacity` the final bond slots (of the species with the most), `final_static` the static
+    config the batch ended with (its sizes: `.capacities` per species, formations per step,
+    events per chunk), which `simulate(..., fixed_sizes=True)` can start from.
     `first_nonfinite_step` is the (0-based) step whose result was first NaN or infinite, −1 if
     none. `valid` is false where a cell went non-finite, needed the gap guard (a step beyond
     the integrator's stability, `jaxad.step.FLAG_GAP_GUARD`) or kept an overflow: its float
@@ -230,6 +234,7 @@ class SimulationResult:
     capacity: np.ndarray
     trajectory: dict | None
     wall_time_s: float
+    final_static: object = None
 
     @property
     def velocity_ratio(self):
@@ -249,8 +254,8 @@ SLIP_SPEED_MARGIN = 1.5
 
 
 def _rate_bounds(static, parameters):
-    """Host-side estimates for sizing: (fastest formation rate in 1/s, molecules of the
-    largest contact disk).
+    """Host-side estimates for sizing: (fastest formation rate in 1/s, over species and cells;
+    per species name, the molecules of the largest contact disk over cells).
 
     The rate is that of fresh contact at the equilibrium gap with the on-rate convention, times
     the slip factor at `SLIP_SPEED_MARGIN` × the free sphere's contact slip speed |U − aΩ|.
@@ -259,11 +264,15 @@ def _rate_bounds(static, parameters):
     estimate, not a bound, and growth in place handles the rest.
     """
     rate, molecules = _rate_bounds_batched(static, parameters)
-    return float(jnp.max(rate)), float(jnp.max(molecules))
+    molecules = np.asarray(molecules, np.float64)
+    largest = {name: float(molecules[..., index].max())
+               for index, name in enumerate(static.species_names)}
+    return float(jnp.max(rate)), largest
 
 
 def _cell_rate_bounds(static, p):
-    """`_rate_bounds` of one cell (jitted and vmapped as `_rate_bounds_batched`)."""
+    """`_rate_bounds` of one cell (jitted and vmapped as `_rate_bounds_batched`): the fastest
+    formation rate over species (1/s) and the contact disk's molecules per species (S,)."""
     use_slip = static.has("slip_on_rate")
     gap = p.equilibrium_tip_gap_um()
     slip_factor = jnp.ones(())
@@ -274,7 +283,7 @@ def _cell_rate_bounds(static, p):
         slip_factor = jnp.maximum(1.0, kinetics.slip_on_rate_factor(
             slip_speed, p.slip_encounter_length_um, p.slip_diffusivity_um2_per_s,
             form=static.slip_form, max_enhancement=p.slip_max_enhancement))
-    rates, molecules = [jnp.zeros(())], [jnp.zeros(())]
+    rates, molecules = [jnp.zeros(())], []
     for name, side in static.species:
         species = p.species[name]
         density = species.limiting_density_per_um2(side)
@@ -288,7 +297,7 @@ def _cell_rate_bounds(static, p):
                                              p.spring_constant, p.thermal_energy)
         molecules.append(density * formation.contact_disk_area(0.0, p.tip_radius_um,
                                                                cutoff))
-    return jnp.max(jnp.stack(rates)), jnp.max(jnp.stack(molecules))
+    return jnp.max(jnp.stack(rates)), jnp.stack(molecules) if molecules else jnp.zeros((0,))
 
 
 _rate_bounds_batched = jax.jit(jax.vmap(_cell_rate_bounds, in_axes=(None, 0)), static_argnums=0)
@@ -317,15 +326,29 @@ def even_chunk_steps(total_steps, chunk_steps, stride_steps=0):
     return longest
 
 
-def sized_for_steps(static, parameters, total_steps):
+EVENTS_PER_CHUNK_START_CAP = 4096
+"""Most pre-drawn formation events per chunk and species a run that can grow starts with. The
+sizing rule takes the fastest rate, an empty contact disk's at 1.5× a free sphere's slip, which
+a dense cell holds only until its disk fills: E7's densest cell (selectin and ICAM-1 100 /µm²,
+γ_int 4 Å, k_f0,int 1000 1/s) was given 131 072 events per 5000-step chunk and formed at most
+87 in one. Drawing and holding them (5 uniforms each, 2.6 MB per cell) cost 1.4–1.8× its
+step time (benchmarks/dense_cell.py, docs/performance.md), with results bit-identical at
+any supply. A run that needs more doubles its supply in place (one chunk repeated, module
+docstring)."""
+
+
+def sized_for_steps(static, parameters, total_steps, growable=True):
     """Choose chunk length, formations per step, event supply and capacity for a run.
 
     - chunk length: `even_chunk_steps`;
     - formations per step: the smallest k whose Poisson tail P(N > k) at the fastest rate is
       below 1e-6 per step;
     - events per chunk: 1.5 × the expected events + 6 standard deviations + 16, to a power of 2;
-    - capacity: the scene's, or less where `CAPACITY_HEADROOM` × the molecules of a full
-      contact disk (`_rate_bounds`) is lower, at least 8; growth in place enlarges it.
+      with `growable` (a run that grows in place) at most `EVENTS_PER_CHUNK_START_CAP`;
+    - capacity, per species: the scene's, or less where `CAPACITY_HEADROOM` × the molecules
+      of the species' full contact disk (`_rate_bounds`) + the formations per step is lower,
+      at least 8; growth in place enlarges it. A sparse species does not pay for a dense one's
+      slots (each slot costs the same work per step, docs/performance.md).
     """
     chunk = even_chunk_steps(total_steps, static.chunk_steps, static.trajectory_stride_steps)
     rate, molecules = _rate_bounds(static, parameters)
@@ -337,9 +360,13 @@ def sized_for_steps(static, parameters, total_steps):
         expected = rate * chunk * static.dt_s
         wanted = 1.5 * expected + 6.0 * math.sqrt(expected) + 16
         changes["events_per_chunk"] = 1 << math.ceil(math.log2(wanted))
-    estimate = math.ceil(CAPACITY_HEADROOM * molecules) + changes["max_formations_per_step"]
-    changes["capacity"] = max(1, min(static.capacity, max(8, estimate)))
-    return dataclasses.replace(static, **changes)
+        if growable:
+            changes["events_per_chunk"] = min(changes["events_per_chunk"],
+                                              EVENTS_PER_CHUNK_START_CAP)
+    capacities = {name: max(1, min(static.capacity_of(name), max(8, math.ceil(
+        CAPACITY_HEADROOM * count) + changes["max_formations_per_step"])))
+        for name, count in molecules.items()}
+    return dataclasses.replace(static, **changes).with_capacities(capacities)
 
 
 SPLIT_FROM_CELLS = 32
@@ -459,6 +486,7 @@ def _chunk_growing(static, steps, slices, gather, flags, growths, allowed):
             *[jax.device_get(state.reducers.species) for state, _ in outcomes])
         disk_molecules = gather([np.asarray(_rate_bounds_batched(static, part[1])[1])
                                  for part in slices]).astype(np.float64)
+        disk_molecules = dict(zip(static.species_names, disk_molecules.T, strict=True))
         grown = _grown(static, int(np.bitwise_or.reduce(ended[new])),
                        missing_slots(reducers, new, steps * static.dt_s, disk_molecules))
         if grown is None:
@@ -478,8 +506,9 @@ fluctuating count lies above its mean."""
 
 
 def missing_slots(species_reducers, cells, duration_s, disk_molecules):
-    """Slots the overflowing `cells` lacked in a chunk `duration_s` long, from its reducers
-    (`SpeciesReducers` of (cells,) arrays by species; the largest over `cells` and species).
+    """Slots the overflowing `cells` lacked in a chunk `duration_s` long, per species name (the
+    largest over `cells`), from its reducers (`SpeciesReducers` of (cells,) arrays by species)
+    and the contact disks' molecules (by species, (cells,) arrays).
 
     A formation that finds no slot is lost, so the count of lost formations is a flux, not a
     number of bonds: a cell with fast turnover loses thousands while lacking a few hundred
@@ -490,16 +519,16 @@ def missing_slots(species_reducers, cells, duration_s, disk_molecules):
     µm with bonds that live seconds loses formations at the rate of its disk's free molecules,
     where slots would let those molecules bind at once), so the estimate is also capped at
     `MISSING_SLOTS_HEADROOM` × the cell's `disk_molecules`; a cell still short grows again."""
-    wanted = 0
-    for sums in species_reducers.values():
+    wanted = {}
+    for name, sums in species_reducers.items():
         lost = sums.overflowed_formations[cells].astype(np.float64)
         broke = sums.breakages[cells]
         lifetime = np.where(broke > 0, sums.lifetime_sum_s[cells] / np.maximum(broke, 1),
                             duration_s)
         mean_missing = lost / duration_s * lifetime
         need = np.minimum(lost, np.ceil(MISSING_SLOTS_HEADROOM * mean_missing) + 1)
-        need = np.minimum(need, np.ceil(MISSING_SLOTS_HEADROOM * disk_molecules[cells]))
-        wanted = max(wanted, int(need.max()))
+        need = np.minimum(need, np.ceil(MISSING_SLOTS_HEADROOM * disk_molecules[name][cells]))
+        wanted[name] = int(need.max())
     return wanted
 
 
@@ -514,24 +543,27 @@ def capacity_ladder(wanted):
 
 def _grown(static, bits, missing):
     """Static sizes grown where `bits` say they were too small, or None when they cannot grow:
-    the capacity by the `missing` slots (`missing_slots`), at least a third, to
-    `capacity_ladder`'s size; the event supply doubled."""
+    the capacity of each species that overflowed by its `missing` slots (`missing_slots`), at
+    least a third, to `capacity_ladder`'s size (the others keep theirs); the event supply
+    doubled."""
+    capacities = static.capacities
+    for name, capacity in static.capacities.items():
+        if bits & step_module.capacity_flag(name):
+            if capacity >= MAX_CAPACITY:
+                return None
+            capacities[name] = capacity_ladder(capacity + max(missing[name],
+                                                              -(-capacity // 3)))
     changes = {}
-    if any(bits & step_module.capacity_flag(name) for name in static.species_names):
-        if static.capacity >= MAX_CAPACITY:
-            return None
-        capacity = static.capacity
-        changes["capacity"] = capacity_ladder(capacity + max(missing, -(-capacity // 3)))
     if bits & step_module.FLAG_EVENTS_EXHAUSTED:
         changes["events_per_chunk"] = 2 * static.events_per_chunk
-    return dataclasses.replace(static, **changes)
+    return dataclasses.replace(static, **changes).with_capacities(capacities)
 
 
 def _resized(static, state):
-    """One cell's `state` with its bond arrays padded by empty slots to `static.capacity` and
+    """One cell's `state` with its bond arrays padded by empty slots to `static.capacities` and
     room for `static.events_per_chunk` events (drawn afresh at the next chunk's start)."""
     def padded(name, bonds):
-        extra = _empty_bonds(static, name, static.capacity - bonds.active.shape[0])
+        extra = _empty_bonds(static, name, static.capacity_of(name) - bonds.active.shape[0])
         return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), bonds, extra)
 
     events = lambda clock: jnp.zeros((static.events_per_chunk, EVENT_FIELDS),  # noqa: E731
@@ -714,4 +746,5 @@ def _result(scene, outcome, wall_time_s):
         capacity=np.full(len(seeds), static.capacity),
         trajectory=trajectory,
         wall_time_s=wall_time_s,
+        final_static=static,
     )

@@ -456,7 +456,7 @@ def _form_bonds(static, kinetics_rule, name, clock, breakage, motion, species, p
         progress = kinetics_rule.advance_progress(progress, ~free, rate * static.dt_s)
     (clock_hazard, clock_compensation, event_count), events = _formation_events(
         static, kinetics_rule, clock, (clock_hazard, clock_compensation), motion, species, p,
-        pieces)
+        pieces, free.shape[0])
     fired = (event_count - clock.event_count).astype(jnp.int32)  # the fired events: a prefix
     free_slots = jnp.sum(free, dtype=jnp.int32)
     formed = jnp.minimum(fired, free_slots)
@@ -537,11 +537,13 @@ def _candidate_bonds(uniforms, motion, species, p, pieces):
 
 
 @_phase
-def _formation_events(static, kinetics_rule, clock, clock_state, motion, species, p, pieces):
+def _formation_events(static, kinetics_rule, clock, clock_state, motion, species, p, pieces,
+                      slots):
     """Decide the step's formations (per-cell work only). The k-th possible formation uses
     the pre-drawn event `event_count + k` (fired events are consecutive); it fires if the
     formation clock has passed its Exp(1) gap, which is then subtracted (Kahan, in order).
-    Returns the final (clock hazard, compensation, event count) and the `FormationEvents`.
+    Returns the final (clock hazard, compensation, event count) and the `FormationEvents`;
+    `slots` is the species' capacity.
 
     Up to `UNROLLED_FORMATIONS` candidates are handled one by one as per-cell scalars: batched,
     each is a (cells,) array that vectorizes, where a (cells, K) array with its short minor
@@ -549,7 +551,7 @@ def _formation_events(static, kinetics_rule, clock, clock_state, motion, species
     candidates are decided in a `lax.scan` and placed as (K,) arrays."""
     supply = clock.events.shape[0]
     count = static.max_formations_per_step
-    placeable = min(count, static.capacity)  # only the first C candidates can find a slot
+    placeable = min(count, slots)  # only the first C candidates can find a slot
     index = clock.event_count - clock.events_start + jnp.arange(count)
     uniforms = clock.events[jnp.minimum(index, supply - 1)].T  # (5, K)
     gaps = exponential_from_uniform(uniforms[0])

@@ -85,7 +85,7 @@ from .scene import (
     parse_scene,
     read_scene_text,
 )
-from .simulate import simulate, sized_static
+from .simulate import EVENTS_PER_CHUNK_START_CAP, simulate, sized_static
 from .state import SPECIES, make_parameters
 
 STORE_FORMAT = 1
@@ -235,6 +235,8 @@ def _canonical(value):
 def _resolved(scene):
     static = dataclasses.asdict(scene.static)
     static["effects"] = sorted(static["effects"])
+    if not static["species_capacities"]:  # set by sizing only; stores before it lack it
+        del static["species_capacities"]
     return {"duration_s": scene.duration_s, "seed": scene.seed, "static": static,
             "values": json.loads(_canonical(scene.values))}
 
@@ -434,7 +436,8 @@ def cell_bytes(static, total_steps):
     results."""
     itemsize = 8 if static.precision == "float64" else 4
     species = len(static.species)
-    state = species * (static.capacity * 9 + max(static.events_per_chunk, 64) * 5) * itemsize
+    slots = sum(static.capacities.values())
+    state = (slots * 9 + species * max(static.events_per_chunk, 64) * 5) * itemsize
     trajectory = 0
     if static.trajectory_stride_steps:
         fields = 2 + species
@@ -553,7 +556,10 @@ def run_chunk(sweep, plan, index, progress=False):
     padded = np.concatenate([cells, np.full(bucket["chunk_size"] - len(cells), cells[-1])])
     # plans written before time-step groups have no "dt_s": they ran the sweep's one dt
     dt = bucket.get("dt_s", sweep.scene.static.dt_s)
-    scene = sweep.scene_at(dt).with_static(**bucket["sizes"])
+    sizes = dict(bucket["sizes"])
+    if "events_per_chunk" in sizes:  # plans written before the cap start at most at it
+        sizes["events_per_chunk"] = min(sizes["events_per_chunk"], EVENTS_PER_CHUNK_START_CAP)
+    scene = sweep.scene_at(dt).with_static(**sizes)
     points, rows = np.unique(padded // sweep.seeds, return_inverse=True)
     result = simulate(scene, _take(point_parameters(sweep, points), rows),
                       sweep.scene.seed + padded % sweep.seeds, progress=progress,

@@ -261,6 +261,69 @@ kf0_per_s = 10000.0
                                rtol=1e-5)
 
 
+def test_each_species_is_sized_and_grown_on_its_own():
+    """E7's densest cell (selectin 10, ICAM-1 30 /µm², γ_int 4 Å, k_f0,int 1000 1/s) starts
+    with 30 selectin and 58 integrin slots (twice its contact disk's molecules plus the
+    formations per step); the integrin grows, the selectin keeps its 30. Its events depend
+    on the seed only, so with both species at the integrin's slots it forms and breaks the
+    same bonds (counts equal exactly; velocities to float rounding of sums over slots of other
+    lengths, 1e-5 relative)."""
+    scene = parse_scene("""
+[scene]
+duration_s = 0.03
+[species.selectin]
+wall_density_per_um2 = 10.0
+[species.integrin]
+wall_density_per_um2 = 30.0
+gamma_angstrom = 4.0
+kf0_per_s = 1000.0
+""")
+    seeds = [0, 1, 2]
+    sized = simulate_module.sized_static(scene, scene.parameters())
+    assert sized.capacities == {"selectin": 30, "integrin": 58}
+    own = simulate(scene, seeds=seeds)
+    grown = own.final_static.capacities
+    assert grown["selectin"] == 30 < own.final_static.capacity == grown["integrin"]
+    assert np.any(own.reruns >= 1) and not np.any(own.overflow)
+    larger = grown["integrin"]
+    uniform = simulate(scene.replace(static=own.final_static.with_capacities(larger)),
+                       seeds=seeds, fixed_sizes=True)
+    assert uniform.final_static.capacities == {"selectin": larger, "integrin": larger}
+    for name in ("selectin", "integrin"):
+        for field in ("formations", "breakages", "max_bonds"):
+            np.testing.assert_array_equal(getattr(own, field)[name], getattr(uniform, field)[name])
+    np.testing.assert_allclose(own.mean_velocity_um_per_s, uniform.mean_velocity_um_per_s,
+                               rtol=1e-5)
+
+
+def test_an_event_supply_started_below_the_need_grows_and_changes_nothing(monkeypatch):
+    """A run starts with at most `EVENTS_PER_CHUNK_START_CAP` pre-drawn events per chunk and
+    doubles them in place when a cell runs out (its chunk repeated). The n-th event of a cell
+    depends on its seed and n only, so a run started at 8 events per chunk, which the fresh
+    contact of selectin 100 /µm² outruns (15–16 formations in 0.03 s, more than 8 in a 200-step
+    chunk, or it would not grow), ends with the same events, bonds and velocities as one that
+    started with the sizing rule's supply."""
+    scene = parse_scene("""
+[scene]
+duration_s = 0.03
+chunk_steps = 200
+[species.selectin]
+wall_density_per_um2 = 100.0
+""")
+    seeds = [0, 1]
+    ample = simulate(scene, seeds=seeds)
+    monkeypatch.setattr(simulate_module, "EVENTS_PER_CHUNK_START_CAP", 8)
+    short = simulate(scene, seeds=seeds)
+    assert np.all(ample.reruns == 0) and np.any(short.reruns >= 1)
+    assert short.final_static.events_per_chunk > 8
+    assert ample.final_static.events_per_chunk > short.final_static.events_per_chunk
+    for field in ("formations", "breakages", "max_bonds", "mean_bonds"):
+        np.testing.assert_array_equal(getattr(short, field)["selectin"],
+                                      getattr(ample, field)["selectin"])
+    np.testing.assert_array_equal(short.mean_velocity_um_per_s, ample.mean_velocity_um_per_s)
+    assert not np.any(short.overflow) and np.all(short.formations["selectin"] > 8)
+
+
 # --- long float32 runs ---------------------------------------------------------------------------
 
 
@@ -332,11 +395,13 @@ def test_missing_slots_counts_bonds_not_lost_formations():
     sums = {"integrin": SimpleNamespace(overflowed_formations=np.array([10_000, 30, 0]),
                                         breakages=np.array([5_000, 0, 0]),
                                         lifetime_sum_s=np.array([50.0, 0.0, 0.0]))}
-    ample = np.full(3, 1e6)
-    assert simulate_module.missing_slots(sums, np.array([0]), 1.0, ample) == 201
-    assert simulate_module.missing_slots(sums, np.array([1]), 1.0, ample) == 30
-    assert simulate_module.missing_slots(sums, np.array([0, 1, 2]), 1.0, ample) == 201
-    assert simulate_module.missing_slots(sums, np.array([0]), 1.0, np.full(3, 40.0)) == 80
+    ample = {"integrin": np.full(3, 1e6)}
+    missing = lambda cells, disks=ample: simulate_module.missing_slots(  # noqa: E731
+        sums, np.array(cells), 1.0, disks)["integrin"]
+    assert missing([0]) == 201
+    assert missing([1]) == 30
+    assert missing([0, 1, 2]) == 201
+    assert missing([0], {"integrin": np.full(3, 40.0)}) == 80
 
 
 def test_capacity_ladder_grows_by_a_third_to_a_half():

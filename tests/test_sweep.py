@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import jax
@@ -233,6 +234,25 @@ def test_changed_scene_refuses_to_resume(uninterrupted, tmp_path):
     resumed = sweep.run(sweep.parse_sweep(same), out, progress=False)
     xr.testing.assert_equal(resumed, reference)  # attrs differ only by the scene text
     assert resumed.attrs["sweep_hash"] == reference.attrs["sweep_hash"]
+
+COMMITTED_STORES = sorted((Path(__file__).resolve().parent.parent / "docs" / "studies")
+                          .glob("*_run/store/*/manifest.json"))
+"""The full studies' stores in docs/studies (E2's complete, E7's while it runs): hours of work
+each, which their commands rebuild or resume only if the sweep still hashes the same."""
+
+
+@pytest.mark.parametrize("manifest", COMMITTED_STORES, ids=lambda path: path.parent.name)
+def test_committed_study_stores_still_match_their_sweeps(manifest):
+    """The sweep hash covers the resolved scene, every `StaticConfig` field included: a field
+    added to it must not change the hash of scenes that leave it at its default (a
+    per-species capacity, set only by sizing, once made E7's store refuse to resume)."""
+    record = json.loads(manifest.read_text())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TimeStepWarning)
+        parsed = sweep.parse_sweep(record["scene_text"])
+    assert parsed.digest() == record["sweep_hash"], sweep._differences(record["identity"],
+                                                                       parsed.identity())
+
 
 
 SHARDED = """
