@@ -30,7 +30,6 @@ must be identical to `shipped`'s: `identical_to_shipped`.
 import argparse
 import dataclasses
 import json
-import sys
 import time
 
 import jax
@@ -136,4 +135,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main() and 0)
+    main()

@@ -235,10 +235,11 @@ def test_changed_scene_refuses_to_resume(uninterrupted, tmp_path):
     xr.testing.assert_equal(resumed, reference)  # attrs differ only by the scene text
     assert resumed.attrs["sweep_hash"] == reference.attrs["sweep_hash"]
 
+
 COMMITTED_STORES = sorted((Path(__file__).resolve().parent.parent / "docs" / "studies")
                           .glob("*_run/store/*/manifest.json"))
-"""The full studies' stores in docs/studies (E2's complete, E7's while it runs): hours of work
-each, which their commands rebuild or resume only if the sweep still hashes the same."""
+"""The full studies' stores in docs/studies (E2's and E7's): hours of work each, which their
+commands rebuild or resume only if the sweep still hashes the same."""
 
 
 @pytest.mark.parametrize("manifest", COMMITTED_STORES, ids=lambda path: path.parent.name)
@@ -252,7 +253,6 @@ def test_committed_study_stores_still_match_their_sweeps(manifest):
         parsed = sweep.parse_sweep(record["scene_text"])
     assert parsed.digest() == record["sweep_hash"], sweep._differences(record["identity"],
                                                                        parsed.identity())
-
 
 
 SHARDED = """
