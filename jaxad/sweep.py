@@ -554,17 +554,45 @@ def run_chunk(sweep, plan, index, progress=False):
     bucket = plan["buckets"][chunk["bucket"]]
     cells = np.asarray(chunk["cells"], np.int64)
     padded = np.concatenate([cells, np.full(bucket["chunk_size"] - len(cells), cells[-1])])
-    # plans written before time-step groups have no "dt_s": they ran the sweep's one dt
-    dt = bucket.get("dt_s", sweep.scene.static.dt_s)
-    sizes = dict(bucket["sizes"])
-    if "events_per_chunk" in sizes:  # plans written before the cap start at most at it
-        sizes["events_per_chunk"] = min(sizes["events_per_chunk"], EVENTS_PER_CHUNK_START_CAP)
-    scene = sweep.scene_at(dt).with_static(**sizes)
+    scene = _bucket_scene(sweep, bucket)
     points, rows = np.unique(padded // sweep.seeds, return_inverse=True)
     result = simulate(scene, _take(point_parameters(sweep, points), rows),
                       sweep.scene.seed + padded % sweep.seeds, progress=progress,
                       fixed_sizes=True)
     return _chunk_dataset(result, cells)
+
+
+def _bucket_scene(sweep, bucket):
+    """The scene a bucket of a plan runs: its time-step group's dt and its sizes."""
+    # plans written before time-step groups have no "dt_s": they ran the sweep's one dt
+    dt = bucket.get("dt_s", sweep.scene.static.dt_s)
+    sizes = dict(bucket["sizes"])
+    if "events_per_chunk" in sizes:  # plans written before the cap start at most at it
+        sizes["events_per_chunk"] = min(sizes["events_per_chunk"], EVENTS_PER_CHUNK_START_CAP)
+    return sweep.scene_at(dt).with_static(**sizes)
+
+
+ETA_SLOTS_PER_CELL = 5
+"""The progress estimate's per-cell cost of a step, in bond slots' worth: about 150 ns of
+per-cell work against about 30 ns per slot (docs/performance.md, "At the calibrated
+defaults")."""
+
+
+def chunk_work(sweep, plan, indices):
+    """The progress estimate's cost of each chunk in `indices` (arbitrary units): cell-steps
+    × (the bucket's bond slots + `ETA_SLOTS_PER_CELL`). A chunk at 1000 1/s (dt 3e-6 s) takes
+    10× the steps of one at 100 1/s, and a dense bucket's slots cost per step, so counting
+    cells alone put E9's first estimates several times too low."""
+    scenes = {}
+    work = []
+    for index in indices:
+        chunk = plan["chunks"][index]
+        if chunk["bucket"] not in scenes:
+            scenes[chunk["bucket"]] = _bucket_scene(sweep, plan["buckets"][chunk["bucket"]])
+        scene = scenes[chunk["bucket"]]
+        slots = sum(scene.static.capacities.values())
+        work.append(len(chunk["cells"]) * scene.total_steps * (slots + ETA_SLOTS_PER_CELL))
+    return work
 
 
 def _chunk_dataset(result, cells):
@@ -761,25 +789,29 @@ def run_stored_chunk(out, index, progress=False):
 
 class _Progress:
     """Progress over chunks on `stream`: one updating line on a terminal, plain lines
-    otherwise. The ETA uses the seconds per cell measured without compile time."""
+    otherwise. The ETA is the seconds per unit of work (`chunk_work`) measured without compile
+    time, times the work left."""
 
-    def __init__(self, total_chunks, total_cells, stream, enabled):
-        self.total_chunks, self.total_cells = total_chunks, total_cells
+    def __init__(self, total_chunks, total_cells, total_work, stream, enabled):
+        self.total_chunks, self.total_cells, self.total_work = (total_chunks, total_cells,
+                                                                total_work)
         self.stream, self.enabled = stream, enabled
         self.terminal = enabled and hasattr(stream, "isatty") and stream.isatty()
         self.start = time.perf_counter()
-        self.chunks = self.cells = 0
+        self.chunks = self.cells = self.work = 0
         self.run_seconds = self.compile_seconds = 0.0
 
-    def chunk_done(self, info):
+    def chunk_done(self, info, work):
+        """After a chunk whose `run_stored_chunk` record is `info` and cost `work`."""
         self.chunks += 1
         self.cells += info["cells"]
+        self.work += work
         self.compile_seconds += info["compile_time_s"]
         self.run_seconds += max(info["wall_time_s"] - info["compile_time_s"], 0.0)
         if not self.enabled:
             return
         elapsed = time.perf_counter() - self.start
-        left = (self.total_cells - self.cells) * self.run_seconds / max(self.cells, 1)
+        left = (self.total_work - self.work) * self.run_seconds / max(self.work, 1)
         line = (f"[jaxad sweep] chunk {self.chunks}/{self.total_chunks} "
                 f"({self.cells}/{self.total_cells} cells), {elapsed:.0f} s elapsed "
                 f"({self.compile_seconds:.0f} s compiling), ~{left:.0f} s left")
@@ -801,8 +833,9 @@ def run(sweep, out, progress=True, scheduler=None, stream=None):
     manifest = open_store(sweep, out)
     chunks = manifest["plan"]["chunks"]
     pending = [i for i in range(len(chunks)) if not chunk_done(out, i)]
-    bar = _Progress(len(pending), sum(len(chunks[i]["cells"]) for i in pending), stream,
-                    progress)
+    work = dict(zip(pending, chunk_work(sweep, manifest["plan"], pending), strict=True))
+    bar = _Progress(len(pending), sum(len(chunks[i]["cells"]) for i in pending),
+                    sum(work.values()), stream, progress)
     if progress:
         stream.write(f"[jaxad sweep] {sweep.cells} cells ({sweep.points} points × "
                      f"{sweep.seeds} seeds) in {len(chunks)} chunks of "
@@ -812,23 +845,24 @@ def run(sweep, out, progress=True, scheduler=None, stream=None):
         # a single chunk would show nothing until it ends: show its progress over steps
         within = progress and len(pending) == 1
         for index in pending:
-            bar.chunk_done(run_stored_chunk(out, index, within))
+            bar.chunk_done(run_stored_chunk(out, index, within), work[index])
     else:
-        _run_on_dask(scheduler, out, pending, bar)
+        _run_on_dask(scheduler, out, work, bar)
     return assemble(out)
 
 
-def _run_on_dask(scheduler, out, pending, bar):
+def _run_on_dask(scheduler, out, work, bar):
+    """Run the chunks `work` names (index: cost) as one Dask task each, reporting to `bar`."""
     from dask.distributed import Client, as_completed
 
     if not isinstance(scheduler, Client):  # an address, or a cluster object
         scheduler = getattr(scheduler, "scheduler_address", scheduler)
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
     try:
-        futures = [client.submit(run_stored_chunk, str(out), index, pure=False)
-                   for index in pending]
+        futures = {client.submit(run_stored_chunk, str(out), index, pure=False): index
+                   for index in work}
         for future in as_completed(futures):
-            bar.chunk_done(future.result())
+            bar.chunk_done(future.result(), work[futures[future]])
     finally:
         if client is not scheduler:
             client.close()

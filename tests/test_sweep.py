@@ -7,6 +7,7 @@ share one scene, so that the compiled chunk programs are reused between tests; s
 share them through the persistent compilation cache set up in conftest.py.
 """
 
+import io
 import json
 import os
 import shutil
@@ -359,3 +360,31 @@ def test_a_single_chunk_shows_its_progress_over_steps(tmp_path, monkeypatch):
         sweep.run(sweep.parse_sweep(SWEEP), tmp_path / "several", stream=quiet)
     sweep.run(sweep.parse_sweep(single), tmp_path / "off", progress=False)
     assert shown[1:] == [False] * (len(shown) - 1) and len(shown) == 1 + 4 + 1
+
+
+def test_progress_estimate_counts_each_chunks_steps_and_slots():
+    """Chunks of a 1000-1/s time-step group (dt 3e-6 s) take 10× the steps of the 100-1/s
+    group's (3e-5 s), and the estimate of the time left weighs them so: after a cheap chunk, the
+    expensive one left is estimated at 10× its time, not at its share of the cells."""
+    text = BASE.replace("dt_s = 2e-5\n", "") + """wall_density_per_um2 = 10.0
+[sweep]
+seeds = 2
+chunk_cells = 2
+flow.shear_rate_per_s = [100, 1000]
+"""
+    shear_sweep = sweep.parse_sweep(text)
+    plan = sweep.make_plan(shear_sweep)
+    time_steps = [bucket["dt_s"] for bucket in plan["buckets"]]
+    assert sorted(time_steps) == [3e-6, 3e-5]
+    work = sweep.chunk_work(shear_sweep, plan, range(len(plan["chunks"])))
+    by_dt = {plan["buckets"][chunk["bucket"]]["dt_s"]: w for chunk, w in
+             zip(plan["chunks"], work, strict=True)}
+    slots = {bucket["dt_s"]: sum(sweep._bucket_scene(shear_sweep, bucket).static.capacities
+                                 .values()) for bucket in plan["buckets"]}
+    assert slots[3e-6] == slots[3e-5]  # the same cells: only the steps differ
+    assert by_dt[3e-6] / by_dt[3e-5] == pytest.approx(round(0.2 / 3e-6) / round(0.2 / 3e-5))
+    stream = io.StringIO()
+    bar = sweep._Progress(2, 4, by_dt[3e-5] + by_dt[3e-6], stream, True)
+    bar.chunk_done({"cells": 2, "wall_time_s": 31.0, "compile_time_s": 30.0}, by_dt[3e-5])
+    seconds_left = float(stream.getvalue().rsplit("~", 1)[1].split(" s left")[0])
+    assert seconds_left == pytest.approx(by_dt[3e-6] / by_dt[3e-5], abs=0.5)
