@@ -414,16 +414,30 @@ def _optimise(problem, gradient_function, start, key, progress):
 
 def _curvature(problem, log_values):
     """At `log_values`: the Gauss–Newton covariance of log θ, pinv(JᵀWJ), its information's
-    eigenvalues, and the simulated means and sems per group (one compiled pass)."""
-    def simulated(values):
-        means, errors, _ = problem.simulate(values)
+    eigenvalues, and the simulated means and sems per group.
+
+    The model is the estimator's: a pathwise fit differentiates the smoothed model (one
+    compiled pass); an SPSA fit takes the exact model's means and central differences of them
+    over ± `spsa_perturbation` in each log-parameter, on the fit's seeds (common random
+    numbers), so that its interval and simulated means belong to the model it fitted."""
+    def simulated(values, kinetics="smoothed"):
+        means, errors, _ = problem.simulate(values, kinetics)
         per_row = jnp.stack([means[g] for g, group in enumerate(problem.groups)
                              for _ in group["rows"]])
         return per_row, (means, errors)
 
-    jacobian, (means, errors) = jax.jit(lambda v: differentiable.jacobian(simulated, v))(
-        jnp.asarray(log_values, jnp.float32))
-    jacobian = np.asarray(jacobian, np.float64)
+    values = jnp.asarray(log_values, jnp.float32)
+    if problem.settings.estimator == "spsa":
+        exact = jax.jit(lambda v: simulated(v, "exact"))
+        step = problem.settings.spsa_perturbation
+        _, (means, errors) = exact(values)
+        offsets = step * jnp.eye(len(values), dtype=values.dtype)
+        jacobian = jnp.stack([(exact(values + offset)[0] - exact(values - offset)[0])
+                              / (2 * step) for offset in offsets], axis=1)
+    else:
+        jacobian, (means, errors) = jax.jit(lambda v: differentiable.jacobian(simulated, v))(
+            values)
+    jacobian = np.asarray(jacobian, np.float64).reshape(len(problem.rows), len(values))
     noise = np.concatenate([np.full(len(group["rows"]), float(errors[g]))
                             for g, group in enumerate(problem.groups)])
     sem = np.concatenate([problem.sem[group["rows"]] for group in problem.groups])

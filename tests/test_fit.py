@@ -106,6 +106,25 @@ def test_spsa_estimator_agrees_in_sign_with_pathwise():
     assert float(spsa[0]) > 0 and float(pathwise[0]) > 0
 
 
+@pytest.mark.slow
+def test_spsa_fit_reports_the_exact_models_velocities():
+    """An SPSA fit fits the exact model, so its report's simulated velocities are the exact
+    model's at the fitted value: `fit.predict` there, on the same seeds, gives them again (to
+    float32 rounding), and its curvature interval is finite."""
+    settings = fit.Settings(duration_s=0.03, seeds=(0, 1, 2, 3), steps=1, restarts=1,
+                            estimator="spsa", spsa_perturbation=0.2)
+    parameter = fit.FitParameter("selectin.density_per_um2", 30.0, 1.0, 100.0)
+    rows = [fit.Row(0, "target", "CD18-/-", 60.0, 6.0, 100.0, "")]
+    report = fit.fit(rows, (parameter,), settings)
+    fitted = report["fitted"]["selectin.density_per_um2"]
+    assert np.isfinite(fitted["log_sigma"])
+    species = {name: dict(values) for name, values in fit.E10_SPECIES.items()}
+    species["selectin"]["wall_density_per_um2"] = fitted["value"]
+    predicted = fit.predict(rows, settings, species)
+    assert report["groups"][0]["simulated_um_per_s"] == pytest.approx(
+        predicted[0]["simulated_um_per_s"], rel=1e-4)
+
+
 @pytest.mark.parametrize("key, field, unit", [
     ("kf0_per_s", "unstressed_on_rate_per_s", 1.0),
     ("kr0_per_s", "unstressed_off_rate_per_s", 1.0),
