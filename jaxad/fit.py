@@ -437,7 +437,7 @@ def _curvature(problem, log_values):
     else:
         jacobian, (means, errors) = jax.jit(lambda v: differentiable.jacobian(simulated, v))(
             values)
-    jacobian = np.asarray(jacobian, np.float64).reshape(len(problem.rows), len(values))
+    jacobian = np.asarray(jacobian, np.float64)
     noise = np.concatenate([np.full(len(group["rows"]), float(errors[g]))
                             for g, group in enumerate(problem.groups)])
     sem = np.concatenate([problem.sem[group["rows"]] for group in problem.groups])

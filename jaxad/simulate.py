@@ -547,7 +547,7 @@ def _grown(static, bits, missing):
     least a third, to `capacity_ladder`'s size (the others keep theirs); the event supply
     doubled."""
     capacities = static.capacities
-    for name, capacity in static.capacities.items():
+    for name, capacity in capacities.items():  # reassigns values only, never keys
         if bits & step_module.capacity_flag(name):
             if capacity >= MAX_CAPACITY:
                 return None
