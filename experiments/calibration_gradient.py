@@ -21,7 +21,7 @@ the "state" loss, whose optimum sits on the state boundary, it is indicative onl
 Writes `calibration_gradient.json` under `--out` and prints it.
 
     python experiments/calibration_gradient.py [--quick] [--seeds 4] [--duration 1]
-        [--steps 15] [--starts 0.3 2.0] [--loss state|log] [--estimator pathwise|spsa]
+        [--steps 15] [--starts 0.3 2.0] [--loss state|log] [--estimator pathwise|spsa|differences]
         [--out DIR]
 """
 
@@ -64,7 +64,7 @@ class CalibrationProblem(fit.Problem):
         self.groups = []
         for selectin, icam in POINTS:
             scene = parse_scene(calibration.scene_text(selectin, icam, settings.duration_s, {}))
-            modes = ("exact",) if settings.estimator == "spsa" else ("smoothed",)
+            modes = ("exact",) if settings.exact else ("smoothed",)
             self.groups.append(dict(scene=scene, point=(selectin, icam), plans={
                 mode: self._plan(scene, mode, fit.PLAN_HEADROOM) for mode in modes}))
         self.hydrodynamic = np.array([  # V_H (µm/s) does not depend on the bond stiffness
@@ -88,15 +88,15 @@ def gauss_newton_log_sigma(problem, log_value):
     """Standard error of ln σ_b from the seeds' noise (module docstring) and the ratios.
 
     The slopes ∂ ln r_i/∂ ln σ_b are the pathwise gradients of the smoothed model, or, for the
-    SPSA estimator, central differences of the exact model with common random numbers at ± the
-    SPSA perturbation (unbiased up to the curvature over that step)."""
+    exact-model estimators, central differences of the exact model with common random numbers
+    at ± their perturbation (unbiased up to the curvature over that step)."""
     start = jnp.asarray([log_value], jnp.float32)
-    if problem.settings.estimator == "spsa":
-        step = problem.settings.spsa_perturbation
+    if problem.settings.exact:
         exact = jax.jit(lambda values: problem.ratios(values, "exact")[:2])
         ratios, errors = exact(start)
-        plus, minus = (np.log(np.asarray(exact(start + shift)[0])) for shift in (step, -step))
-        slope = (plus - minus) / (2 * step)
+        slopes, _ = fit.central_differences(lambda values: jnp.log(exact(values)[0]), start,
+                                            problem.settings.perturbation)
+        slope = np.asarray(slopes)[:, 0]
     else:
         def log_ratios(values):
             ratios, errors, _ = problem.ratios(values)
@@ -153,9 +153,9 @@ def main(argv=None):
     parser.add_argument("--starts", type=float, nargs="+", default=[0.3, 2.0],
                         help="dyn/cm")
     parser.add_argument("--loss", choices=("state", "log"), default="state")
-    parser.add_argument("--estimator", choices=("pathwise", "spsa"), default="pathwise",
-                        help="pathwise gradients of the smoothed model, or CRN-SPSA of the "
-                             "exact model (jaxad.fit)")
+    parser.add_argument("--estimator", choices=fit.ESTIMATORS, default="pathwise",
+                        help="pathwise gradients of the smoothed model, or CRN-SPSA or CRN "
+                             "central differences of the exact model (jaxad.fit)")
     parser.add_argument("--out", default="jaxad-output/calibration")
     arguments = parser.parse_args(argv)
     if arguments.quick:

@@ -8,10 +8,12 @@ density 10 /µm², integrin k_f0 30 1/s, where the wild-type cell rolls and its 
 on both) the **exact** model (`jaxad.fit.predict`) gives each genotype's mean velocity and its
 standard error over `--target-seeds` seeds that the fit never uses. `jaxad.fit.fit` then fits
 both parameters at once from `START` (2.5× and 10× off), with the pathwise gradient of the
-smoothed model on its own seeds (`--seeds`), or with `--estimator spsa` CRN-SPSA of the exact
-model. The fitted values, their 68% curvature intervals, the relative errors and whether each
-interval holds the truth are printed as JSON and written to `parameter_recovery.json` with a
-figure of the parameter paths (`parameter_recovery.png`) under `--out`.
+smoothed model on its own seeds (`--seeds`), or with `--estimator spsa` CRN-SPSA, or
+`--estimator differences` CRN central differences, of the exact model; `--final-learning-rate`
+decays Adam's step to it (cosine) by the last step. The fitted values, their 68% curvature
+intervals, the relative errors and whether each interval holds the truth are printed as JSON
+and written to `parameter_recovery.json` with a figure of the parameter paths
+(`parameter_recovery.png`) under `--out`.
 
 What limits the recovery is the targets' own noise: their standard error over seeds sets the
 interval a perfect fitter would report (the curvature interval of `jaxad.fit`, which weights
@@ -19,7 +21,8 @@ each row by sem² + the fit's own noise²).
 
     python experiments/parameter_recovery.py [--quick] [--duration 2] [--seeds 16]
         [--target-seeds 32] [--steps 30] [--restarts 1] [--learning-rate 0.2]
-        [--estimator pathwise|spsa] [--out jaxad-output/parameter_recovery]
+        [--estimator pathwise|spsa|differences] [--perturbation 0.1]
+        [--final-learning-rate LR] [--out jaxad-output/parameter_recovery]
 """
 
 import argparse
@@ -129,7 +132,11 @@ def main(argv=None):
                         help="starts (the first START, the others random in the box)")
     parser.add_argument("--learning-rate", type=float, default=0.2,
                         help="Adam's step (per unit ln θ; START is up to ln 10 = 2.3 away)")
-    parser.add_argument("--estimator", choices=("pathwise", "spsa"), default="pathwise")
+    parser.add_argument("--final-learning-rate", type=float, default=None,
+                        help="Adam's step at the last step (cosine decay; default constant)")
+    parser.add_argument("--estimator", choices=fit.ESTIMATORS, default="pathwise")
+    parser.add_argument("--perturbation", type=float, default=fit.Settings.perturbation,
+                        help="the exact-model estimators' ± step in ln θ")
     parser.add_argument("--out", default="jaxad-output/parameter_recovery")
     arguments = parser.parse_args(argv)
     if arguments.quick:
@@ -140,7 +147,9 @@ def main(argv=None):
     settings = fit.Settings(duration_s=arguments.duration, seeds=tuple(range(arguments.seeds)),
                             steps=arguments.steps, restarts=arguments.restarts,
                             learning_rate=arguments.learning_rate,
-                            estimator=arguments.estimator)
+                            estimator=arguments.estimator,
+                            perturbation=arguments.perturbation,
+                            final_learning_rate=arguments.final_learning_rate)
     started = time.perf_counter()
     target_groups = targets(settings, range(TARGET_SEED_OFFSET,
                                             TARGET_SEED_OFFSET + arguments.target_seeds))

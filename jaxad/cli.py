@@ -4,7 +4,7 @@ statistics; fit its rates to measured rolling velocities.
     jaxad simulate SCENE.toml [--json] [--trajectory OUT.csv] [--seed N] [--quiet]
     jaxad simulate two_receptor          (a shipped scene, by name)
     jaxad scene-keys                     (every scene key, its default and allowed range)
-    jaxad fit DATA.csv [--quick] [--out DIR] [--estimator pathwise|spsa]
+    jaxad fit DATA.csv [--quick] [--out DIR] [--estimator pathwise|spsa|differences]
     jaxad sweep SCENE.toml --out DIR [--scheduler ADDRESS]   (a [sweep] grid, resumable)
     jaxad diagram [--quick] [--out DIR]  (the two-receptor state diagram: PNG + netCDF)
 
@@ -237,8 +237,10 @@ def build_parser():
     fitting.add_argument("--quick", action="store_true", help="short runs, few steps (minutes)")
     fitting.add_argument("--out", default="jaxad-output/fit",
                          help="folder for fit.json, velocities.png, loss.png")
-    fitting.add_argument("--estimator", choices=("pathwise", "spsa"), default="pathwise",
-                         help="gradient: smoothed pathwise, or CRN-SPSA of the exact model")
+    fitting.add_argument("--estimator", choices=("pathwise", "spsa", "differences"),
+                         default="pathwise",
+                         help="gradient: smoothed pathwise, or CRN-SPSA or CRN central "
+                              "differences of the exact model (jaxad.fit.ESTIMATORS)")
     fitting.add_argument("--parameter", action="append", type=_fit_parameter,
                          metavar="NAME:LOW:HIGH[:START]",
                          help="a parameter to fit, e.g. selectin.density_per_um2:0.1:1000 "

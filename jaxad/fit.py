@@ -13,7 +13,12 @@
 - Gradients: "pathwise" (smoothed kinetics, `jaxad.differentiable`; forward mode for up to
   `jaxad.differentiable.FORWARD_MODE_MAX_PARAMETERS` parameters, reverse mode beyond) or
   "spsa" (simultaneous perturbation of the exact stochastic model with common random numbers:
-  the same seeds on both sides; Spall 1992, IEEE TAC 37:332), chosen by `estimator`.
+  the same seeds on both sides; Spall 1992, IEEE TAC 37:332; two exact runs per step whatever
+  the number of parameters P) or "differences" (central differences of the exact model in each
+  log-parameter in turn, with common random numbers; 2P exact runs per step, but no parameter's
+  difference leaks into another's estimate, as SPSA's does: its estimate of ∂L/∂θ_k is
+  ∂L/∂θ_k + Σ_{j≠k} ∂L/∂θ_j Δ_j Δ_k, whose second term has a random sign and, for a parameter the
+  loss is less sensitive to than to another, dominates), chosen by `estimator`.
 - Uncertainty: Gauss–Newton curvature at the optimum, cov(log θ) = (Jᵀ W J)⁺ with J = ∂V_sim/∂
   log θ (pathwise) and W = diag(1/σ²); a direction the data do not constrain is reported as
   unidentified (eigenvalue of Jᵀ W J below `IDENTIFIABLE_CURVATURE`).
@@ -174,8 +179,10 @@ class Settings:
     """Run settings of a fit: simulated time per cell (s), dt (s; None: the scene default at each
     group's shear rate, `jaxad.scene.default_dt_s`, 3e-6 s at E10's 1000 1/s), seeds, optimiser
     steps and restarts, Adam's learning rate (per unit log θ), the smoothing temperature, the
-    estimator ("pathwise" | "spsa"), SPSA's perturbation (log units), the random seed of the
-    starts."""
+    estimator (`ESTIMATORS`), the exact-model estimators' perturbation (log units: SPSA's ± c
+    and the central differences' ± h), the random seed of the starts, and the learning rate at
+    the last step (None: constant; otherwise a cosine decay to it, Loshchilov & Hutter 2017,
+    so that a fit on noisy gradients settles instead of jittering by ± the learning rate)."""
 
     duration_s: float = 2.0
     dt_s: float | None = None
@@ -185,8 +192,32 @@ class Settings:
     learning_rate: float = 0.1
     temperature: float = differentiable.DEFAULT_TEMPERATURE
     estimator: str = "pathwise"
-    spsa_perturbation: float = 0.1
+    perturbation: float = 0.1
     start_seed: int = 0
+    final_learning_rate: float | None = None
+
+    def __post_init__(self):
+        for name in ("learning_rate", "perturbation", "duration_s"):
+            if not getattr(self, name) > 0:
+                raise FitError(f"fit setting {name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("steps", "restarts"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise FitError(f"fit setting {name} must be an integer ≥ 1, got "
+                               f"{getattr(self, name)!r}")
+        if len(self.seeds) == 0:
+            raise FitError("fit setting seeds must name at least one seed")
+        if self.final_learning_rate is not None and not self.final_learning_rate > 0:
+            raise FitError("fit setting final_learning_rate must be > 0 (or None for a "
+                           f"constant learning rate), got {self.final_learning_rate!r}")
+
+    @property
+    def exact(self):
+        """Whether the estimator runs the exact model (SPSA, central differences)."""
+        return self.estimator in EXACT_ESTIMATORS
+
+
+ESTIMATORS = ("pathwise", "spsa", "differences")
+EXACT_ESTIMATORS = ("spsa", "differences")
 
 
 QUICK = Settings(duration_s=0.1, dt_s=1e-5, seeds=(0, 1), steps=8, restarts=2,
@@ -273,11 +304,11 @@ class Problem:
         "exact" for SPSA and predictions); by default what the estimator needs."""
         if not rows:
             raise FitError("no usable data rows (genotypes: " + ", ".join(GENOTYPE_SPECIES) + ")")
-        if settings.estimator not in ("pathwise", "spsa"):
-            raise FitError(f"estimator {settings.estimator!r} is not 'pathwise' or 'spsa'")
+        if settings.estimator not in ESTIMATORS:
+            raise FitError(f"estimator {settings.estimator!r} is not one of "
+                           + ", ".join(ESTIMATORS))
         self.rows, self.fit_parameters, self.settings = rows, tuple(fit_parameters), settings
-        modes = kinetics_modes or (("smoothed", "exact") if settings.estimator == "spsa"
-                                   else ("smoothed",))
+        modes = kinetics_modes or (("smoothed", "exact") if settings.exact else ("smoothed",))
         keys = sorted({(row.genotype, row.wall_shear_rate_per_s or E10_SHEAR_RATE_PER_S)
                        for row in rows})
         self.groups = []
@@ -360,21 +391,43 @@ class Problem:
                 np.log([p.high for p in self.fit_parameters]))
 
 
+def central_differences(function, values, step):
+    """(f(θ + h eᵢ) − f(θ − h eᵢ)) / 2h for each coordinate i, stacked on the last axis, and the
+    mean of the 2P values (P = len(θ)); `function` returns an array (or a scalar)."""
+    offsets = step * jnp.eye(len(values), dtype=values.dtype)
+    sides = [(function(values + offset), function(values - offset)) for offset in offsets]
+    slopes = jnp.stack([(plus - minus) / (2 * step) for plus, minus in sides], axis=-1)
+    return slopes, sum(plus + minus for plus, minus in sides) / (2 * len(sides))
+
+
 def _gradient_function(problem):
-    """(log θ, key) → (loss, gradient, overflowed) for the problem's estimator, jitted."""
-    if problem.settings.estimator == "pathwise":
+    """(log θ, key) → (loss, gradient, overflowed) for the problem's estimator, jitted. The
+    exact-model estimators report the mean of their perturbed losses as the loss."""
+    estimator, step = problem.settings.estimator, problem.settings.perturbation
+    if estimator == "pathwise":
         def pathwise(log_values, key):
             del key
             return differentiable.value_and_gradient(problem.loss, log_values)
         return jax.jit(pathwise)
 
-    perturbation = problem.settings.spsa_perturbation
+    if estimator == "differences":
+        def differences(log_values, key):
+            del key
+            overflows = []
+
+            def loss(values):
+                value, overflowed = problem.loss(values, "exact")
+                overflows.append(overflowed)
+                return value
+            gradient, value = central_differences(loss, log_values, step)
+            return value, gradient, jnp.any(jnp.stack(overflows))
+        return jax.jit(differences)
 
     def spsa(log_values, key):
         direction = jax.random.rademacher(key, log_values.shape, log_values.dtype)
-        plus, overflow_plus = problem.loss(log_values + perturbation * direction, "exact")
-        minus, overflow_minus = problem.loss(log_values - perturbation * direction, "exact")
-        gradient = (plus - minus) / (2 * perturbation) * direction
+        plus, overflow_plus = problem.loss(log_values + step * direction, "exact")
+        minus, overflow_minus = problem.loss(log_values - step * direction, "exact")
+        gradient = (plus - minus) / (2 * step) * direction
         return 0.5 * (plus + minus), gradient, overflow_plus | overflow_minus
     return jax.jit(spsa)
 
@@ -383,7 +436,15 @@ def _optimise(problem, gradient_function, start, key, progress):
     """One start's Adam run; returns ((best loss, best log θ), loss history, log θ history)
     and the gradient function, rebuilt if an overflow grew the plans."""
     low, high = problem.box
-    optimiser = optax.adam(problem.settings.learning_rate)
+    settings = problem.settings
+    learning_rate = settings.learning_rate
+    if settings.final_learning_rate is not None:
+        # The update after the last evaluation is never used: the last used one is number
+        # steps − 2 (from 0), where the schedule reaches the final rate.
+        learning_rate = optax.cosine_decay_schedule(
+            settings.learning_rate, max(settings.steps - 2, 1),
+            settings.final_learning_rate / settings.learning_rate)
+    optimiser = optax.adam(learning_rate)
     log_values = jnp.asarray(start, jnp.float32)
     state = optimiser.init(log_values)
     history, path, best = [], [], (np.inf, np.asarray(start))
@@ -417,9 +478,10 @@ def _curvature(problem, log_values):
     eigenvalues, and the simulated means and sems per group.
 
     The model is the estimator's: a pathwise fit differentiates the smoothed model (one
-    compiled pass); an SPSA fit takes the exact model's means and central differences of them
-    over ± `spsa_perturbation` in each log-parameter, on the fit's seeds (common random
-    numbers), so that its interval and simulated means belong to the model it fitted."""
+    compiled pass); an exact-model fit (SPSA, differences) takes the exact model's means and
+    central differences of them over ± `perturbation` in each log-parameter, on the fit's seeds
+    (common random numbers), so that its interval and simulated means belong to the model it
+    fitted."""
     def simulated(values, kinetics="smoothed"):
         means, errors, _ = problem.simulate(values, kinetics)
         per_row = jnp.stack([means[g] for g, group in enumerate(problem.groups)
@@ -427,13 +489,11 @@ def _curvature(problem, log_values):
         return per_row, (means, errors)
 
     values = jnp.asarray(log_values, jnp.float32)
-    if problem.settings.estimator == "spsa":
+    if problem.settings.exact:
         exact = jax.jit(lambda v: simulated(v, "exact"))
-        step = problem.settings.spsa_perturbation
         _, (means, errors) = exact(values)
-        offsets = step * jnp.eye(len(values), dtype=values.dtype)
-        jacobian = jnp.stack([(exact(values + offset)[0] - exact(values - offset)[0])
-                              / (2 * step) for offset in offsets], axis=1)
+        jacobian, _ = central_differences(lambda v: exact(v)[0], values,
+                                          problem.settings.perturbation)
     else:
         jacobian, (means, errors) = jax.jit(lambda v: differentiable.jacobian(simulated, v))(
             values)

@@ -91,7 +91,7 @@ def test_spsa_estimator_agrees_in_sign_with_pathwise():
     """CRN-SPSA of the exact model and the pathwise gradient of the smoothed model point the
     same way for a density far too high (both must lower it)."""
     settings = fit.Settings(duration_s=0.03, seeds=(0, 1, 2, 3), steps=1, restarts=1,
-                            estimator="spsa", spsa_perturbation=0.2)
+                            estimator="spsa", perturbation=0.2)
     parameter = fit.FitParameter("selectin.density_per_um2", 30.0, 1.0, 100.0)
     row = fit.Row(0, "target", "CD18-/-", 1.0, 0.1, 100.0, "")
     problem = fit.Problem([row], (parameter,), settings)
@@ -112,7 +112,7 @@ def test_spsa_fit_reports_the_exact_models_velocities():
     model's at the fitted value: `fit.predict` there, on the same seeds, gives them again (to
     float32 rounding), and its curvature interval is finite."""
     settings = fit.Settings(duration_s=0.03, seeds=(0, 1, 2, 3), steps=1, restarts=1,
-                            estimator="spsa", spsa_perturbation=0.2)
+                            estimator="spsa", perturbation=0.2)
     parameter = fit.FitParameter("selectin.density_per_um2", 30.0, 1.0, 100.0)
     rows = [fit.Row(0, "target", "CD18-/-", 60.0, 6.0, 100.0, "")]
     report = fit.fit(rows, (parameter,), settings)
@@ -139,3 +139,75 @@ def test_set_parameter_converts_scene_units(key, field, unit):
     untouched = jax.tree_util.tree_leaves(scene.parameters().species["selectin"])
     after = jax.tree_util.tree_leaves(parameters.species["selectin"])
     assert all(float(a) == float(b) for a, b in zip(untouched, after, strict=True))
+
+
+def test_exact_estimators_agree_for_one_parameter_and_differences_do_not_leak():
+    """Two facts of the exact-model estimators (module doc of `jaxad.fit`), on the same seeds:
+
+    - for one parameter, SPSA's estimate is the central difference whatever its ± sign, so the
+      two estimators agree to float32 rounding;
+    - for a parameter the loss does not depend on (the integrin k_f0 of a selectin-only
+      CD18-/- row), the central differences give exactly 0, while SPSA's estimate carries the
+      selectin slope into it, |∂L/∂ ln k_f0| = |∂L/∂ ln selectin density| ≠ 0."""
+    settings = fit.Settings(duration_s=0.02, seeds=(0, 1, 2), steps=1, restarts=1,
+                            perturbation=0.2)
+    selectin = fit.FitParameter("selectin.density_per_um2", 30.0, 1.0, 100.0)
+    kf0 = fit.FitParameter("integrin.kf0_per_s", 100.0, 10.0, 1000.0)
+    rows = [fit.Row(0, "target", "CD18-/-", 60.0, 6.0, 100.0, "")]
+    key = jax.random.key(3)
+
+    def gradient(estimator, parameters, values):
+        problem = fit.Problem(rows, parameters, dataclasses.replace(settings, estimator=estimator))
+        return np.asarray(fit._gradient_function(problem)(jnp.log(jnp.array(values)), key)[1])
+
+    one = {name: gradient(name, (selectin,), [30.0]) for name in ("spsa", "differences")}
+    assert one["spsa"][0] != 0
+    assert one["spsa"] == pytest.approx(one["differences"], rel=1e-5)
+    two = {name: gradient(name, (selectin, kf0), [30.0, 100.0])
+           for name in ("spsa", "differences")}
+    assert two["differences"][1] == 0.0
+    assert two["differences"][0] == pytest.approx(one["differences"][0], rel=1e-5)
+    assert abs(two["spsa"][1]) == pytest.approx(abs(two["spsa"][0]), rel=1e-6)
+    assert abs(two["spsa"][1]) > 0
+
+
+class _ConstantSlopeProblem:
+    """A stand-in for `fit.Problem` in `_optimise`: a wide box, and no growth."""
+
+    def __init__(self, settings):
+        self.settings, self.box = settings, (np.array([-50.0]), np.array([50.0]))
+
+
+def test_learning_rate_decays_to_the_final_value():
+    """Adam on a constant gradient moves each step by its learning rate (bias-corrected
+    m/√v = 1, up to its ε = 1e-8), so the path's steps are the schedule: 0.2 at the first step,
+    the given 0.02 at the last, a cosine between; and 0.2 throughout without a final rate."""
+    settings = fit.Settings(steps=11, learning_rate=0.2, final_learning_rate=0.02)
+
+    def constant_slope(log_values, key):
+        return jnp.sum(log_values), jnp.ones_like(log_values), jnp.array(False)
+
+    for final, expected_last in ((0.02, 0.02), (None, 0.2)):
+        problem = _ConstantSlopeProblem(dataclasses.replace(settings, final_learning_rate=final))
+        (_, _, path), _ = fit._optimise(problem, constant_slope, np.zeros(1), jax.random.key(0),
+                                        None)
+        steps = -np.diff(np.concatenate(path))
+        assert steps[0] == pytest.approx(0.2, rel=1e-5)
+        assert steps[-1] == pytest.approx(expected_last if final else 0.2, rel=1e-4)
+        assert np.all(np.diff(steps) <= 5e-6)  # non-increasing, to float32 rounding of θ
+
+
+@pytest.mark.parametrize("field, value", [("learning_rate", 0.0), ("perturbation", -0.1),
+                                          ("final_learning_rate", 0.0), ("duration_s", 0.0),
+                                          ("steps", 0), ("restarts", 1.5), ("seeds", ())])
+def test_bad_fit_settings_are_named(field, value):
+    with pytest.raises(fit.FitError, match=field):
+        fit.Settings(**{field: value})
+
+
+def test_cli_offers_every_estimator():
+    from jaxad.cli import build_parser
+
+    fitting = build_parser()._subparsers._group_actions[0].choices["fit"]
+    choices = next(action.choices for action in fitting._actions if action.dest == "estimator")
+    assert tuple(choices) == fit.ESTIMATORS
