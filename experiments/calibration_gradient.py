@@ -20,12 +20,13 @@ the "state" loss, whose optimum sits on the state boundary, it is indicative onl
 
 Writes `calibration_gradient.json` under `--out` and prints it.
 
-    python experiments/calibration_gradient.py [--quick] [--seeds 4] [--duration 1]
-        [--steps 15] [--starts 0.3 2.0] [--loss state|log] [--estimator pathwise|spsa|differences]
-        [--out DIR]
+    python experiments/calibration_gradient.py [--quick] [--starts 0.3 2.0] [--loss state|log]
+        [--out DIR] [fit settings: --seeds 4 --duration 1 --steps 15 --learning-rate 0.15
+        --estimator pathwise|spsa|differences …]
 """
 
 import argparse
+import dataclasses
 import functools
 import json
 import math
@@ -139,38 +140,31 @@ def fit_from(start, settings, loss_name, progress=PRINT):
     }
 
 
-QUICK = dict(seeds=2, duration=0.2, steps=6)
+DEFAULTS = fit.Settings(duration_s=1.0, seeds=tuple(range(4)), steps=15, restarts=1,
+                        learning_rate=0.15)
+"""The fits' settings (the learning rate per unit ln σ_b; one start per `--starts` value)."""
+
+QUICK = dataclasses.replace(DEFAULTS, duration_s=0.2, seeds=(0, 1), steps=6)
 """`--quick`: a pipeline check on this project's CPU (its numbers are not converged)."""
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help=str(QUICK))
-    parser.add_argument("--seeds", type=int, default=4)
-    parser.add_argument("--duration", type=float, default=1.0, help="s per run")
-    parser.add_argument("--steps", type=int, default=15, help="Adam steps per start")
-    parser.add_argument("--learning-rate", type=float, default=0.15, help="per unit ln σ_b")
+    parser.add_argument("--quick", action="store_true",
+                        help="a pipeline check: 2 seeds × 0.2 s, 6 steps")
     parser.add_argument("--starts", type=float, nargs="+", default=[0.3, 2.0],
                         help="dyn/cm")
     parser.add_argument("--loss", choices=("state", "log"), default="state")
-    parser.add_argument("--estimator", choices=fit.ESTIMATORS, default="pathwise",
-                        help="pathwise gradients of the smoothed model, or CRN-SPSA or CRN "
-                             "central differences of the exact model (jaxad.fit)")
     parser.add_argument("--out", default="jaxad-output/calibration")
+    fit.add_settings_options(parser, DEFAULTS, omit=("restarts",))  # a start per --starts
     arguments = parser.parse_args(argv)
-    if arguments.quick:
-        for key, value in QUICK.items():
-            setattr(arguments, key, value)
-    settings = fit.Settings(duration_s=arguments.duration, seeds=tuple(range(arguments.seeds)),
-                            steps=arguments.steps, restarts=1,
-                            learning_rate=arguments.learning_rate,
-                            estimator=arguments.estimator)
+    settings = fit.settings_from_options(arguments, QUICK if arguments.quick else DEFAULTS)
     result = {
         "points": [list(point) for point in POINTS],
         "targets": [calibration.TARGETS[point] for point in POINTS],
-        "loss": arguments.loss, "estimator": arguments.estimator, "seeds": arguments.seeds,
-        "duration_s": arguments.duration,
-        "adam_steps": arguments.steps, "learning_rate": arguments.learning_rate,
+        "loss": arguments.loss, "estimator": settings.estimator,
+        "seeds": len(settings.seeds), "duration_s": settings.duration_s,
+        "adam_steps": settings.steps, "learning_rate": settings.learning_rate,
         "temperature": settings.temperature, "grid_calibration": GRID_RESULT,
         "fits": [fit_from(start, settings, arguments.loss) for start in arguments.starts],
     }

@@ -1,6 +1,8 @@
 """E10: in vivo rolling velocities of mouse neutrophils (EXPERIMENTS.md), at G = 1000 1/s.
 
     python experiments/e10_in_vivo.py [--quick] [--data CSV] [--out jaxad-output/e10]
+        [fit settings, `jaxad.fit.SETTINGS_OPTIONS`: --duration 2 --seeds 8 --steps 60
+        --restarts 3 --learning-rate 0.1 --estimator pathwise|spsa|differences …]
 
 Model (`jaxad.fit.E10_SPECIES`): E-selectin γ = 0.18 Å, k_r0 = 2.4 1/s, k_f0 = 84 1/s;
 activated integrin k_r0 = 0.1 1/s. Steps:
@@ -38,8 +40,10 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="short runs, few optimiser steps")
     parser.add_argument("--data", default=str(fit.DATA_PATH))
     parser.add_argument("--out", default="jaxad-output/e10")
+    fit.add_settings_options(parser, fit.Settings())
     arguments = parser.parse_args(argv)
-    settings = fit.QUICK if arguments.quick else fit.Settings()
+    settings = fit.settings_from_options(arguments, fit.QUICK if arguments.quick
+                                         else fit.Settings())
     rows = fit.load_rolling_data(arguments.data)
     by_genotype = {g: [r for r in rows if r.genotype == g] for g in fit.GENOTYPE_SPECIES}
     if not by_genotype["CD18-/-"]:

@@ -19,10 +19,10 @@ What limits the recovery is the targets' own noise: their standard error over se
 interval a perfect fitter would report (the curvature interval of `jaxad.fit`, which weights
 each row by sem² + the fit's own noise²).
 
-    python experiments/parameter_recovery.py [--quick] [--duration 2] [--seeds 16]
-        [--target-seeds 32] [--steps 30] [--restarts 1] [--learning-rate 0.2]
-        [--estimator pathwise|spsa|differences] [--perturbation 0.1]
-        [--final-learning-rate LR] [--out jaxad-output/parameter_recovery]
+    python experiments/parameter_recovery.py [--quick] [--target-seeds 32]
+        [--out jaxad-output/parameter_recovery] [fit settings: --duration 2 --seeds 16
+        --steps 30 --restarts 1 --learning-rate 0.2 --final-learning-rate LR
+        --estimator pathwise|spsa|differences --perturbation 0.1]
 """
 
 import argparse
@@ -53,7 +53,12 @@ RECOVERY_TOLERANCE = 0.15
 TARGET_SEED_OFFSET = 1000
 """The targets' seeds start here, so that the fit's seeds (0, 1, …) never see their noise."""
 
-QUICK = dict(duration=0.05, seeds=2, target_seeds=2, steps=2, restarts=1)
+DEFAULTS = fit.Settings(duration_s=2.0, seeds=tuple(range(16)), steps=30, restarts=1,
+                        learning_rate=0.2)
+"""The fit's settings (START is up to ln 10 = 2.3 from the truth in ln θ)."""
+
+QUICK = dataclasses.replace(DEFAULTS, duration_s=0.05, seeds=(0, 1), steps=2)
+QUICK_TARGET_SEEDS = 2
 
 
 def species_values(values):
@@ -124,32 +129,15 @@ def figure(report, out):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a pipeline check (seconds)")
-    parser.add_argument("--duration", type=float, default=2.0, help="s per run")
-    parser.add_argument("--seeds", type=int, default=16, help="the fit's seeds per genotype")
     parser.add_argument("--target-seeds", type=int, default=32)
-    parser.add_argument("--steps", type=int, default=30, help="optimiser steps per start")
-    parser.add_argument("--restarts", type=int, default=1,
-                        help="starts (the first START, the others random in the box)")
-    parser.add_argument("--learning-rate", type=float, default=0.2,
-                        help="Adam's step (per unit ln θ; START is up to ln 10 = 2.3 away)")
-    parser.add_argument("--final-learning-rate", type=float, default=None,
-                        help="Adam's step at the last step (cosine decay; default constant)")
-    parser.add_argument("--estimator", choices=fit.ESTIMATORS, default="pathwise")
-    parser.add_argument("--perturbation", type=float, default=fit.Settings.perturbation,
-                        help="the exact-model estimators' ± step in ln θ")
     parser.add_argument("--out", default="jaxad-output/parameter_recovery")
+    fit.add_settings_options(parser, DEFAULTS)
     arguments = parser.parse_args(argv)
+    settings = fit.settings_from_options(arguments, QUICK if arguments.quick else DEFAULTS)
     if arguments.quick:
-        for key, value in QUICK.items():
-            setattr(arguments, key, value)
+        arguments.target_seeds = QUICK_TARGET_SEEDS
     out = Path(arguments.out)
     out.mkdir(parents=True, exist_ok=True)
-    settings = fit.Settings(duration_s=arguments.duration, seeds=tuple(range(arguments.seeds)),
-                            steps=arguments.steps, restarts=arguments.restarts,
-                            learning_rate=arguments.learning_rate,
-                            estimator=arguments.estimator,
-                            perturbation=arguments.perturbation,
-                            final_learning_rate=arguments.final_learning_rate)
     started = time.perf_counter()
     target_groups = targets(settings, range(TARGET_SEED_OFFSET,
                                             TARGET_SEED_OFFSET + arguments.target_seeds))

@@ -228,6 +228,45 @@ QUICK = Settings(duration_s=0.1, dt_s=1e-5, seeds=(0, 1), steps=8, restarts=2,
 its 2–3 minutes here."""
 
 
+SETTINGS_OPTIONS = {
+    "duration": ("duration_s", float, "simulated s per run"),
+    "seeds": ("seeds", int, "seeds per group (0, 1, …, N − 1)"),
+    "steps": ("steps", int, "optimiser steps per start"),
+    "restarts": ("restarts", int, "starts (the first at the given start, the others random "
+                                  "in the box)"),
+    "learning_rate": ("learning_rate", float, "Adam's step per unit ln θ"),
+    "final_learning_rate": ("final_learning_rate", float,
+                            "Adam's step at the last step (cosine decay; default constant)"),
+    "estimator": ("estimator", str, "gradient: pathwise (smoothed), spsa or differences "
+                                    "(exact model, common random numbers)"),
+    "perturbation": ("perturbation", float, "the exact-model estimators' ± step in ln θ"),
+}
+"""Command-line options of a fit's `Settings` (option dest → field, type, help)."""
+
+
+def add_settings_options(parser, defaults, omit=()):
+    """Add `SETTINGS_OPTIONS` but those named in `omit` to an argparse `parser`; `defaults` (a
+    `Settings`) is shown in each help text, and an option left out keeps it
+    (`settings_from_options`)."""
+    for dest, (field, kind, text) in SETTINGS_OPTIONS.items():
+        if dest in omit:
+            continue
+        shown = getattr(defaults, field)
+        shown = len(shown) if field == "seeds" else shown
+        parser.add_argument("--" + dest.replace("_", "-"), dest=dest, type=kind, default=None,
+                            choices=ESTIMATORS if field == "estimator" else None,
+                            help=text + ("" if shown is None else f" (default {shown})"))
+
+
+def settings_from_options(arguments, base):
+    """`base` (a `Settings`) with the fields given on the command line replaced."""
+    given = {field: getattr(arguments, dest) for dest, (field, _, _) in SETTINGS_OPTIONS.items()
+             if getattr(arguments, dest, None) is not None}
+    if "seeds" in given:
+        given["seeds"] = tuple(range(given["seeds"]))
+    return dataclasses.replace(base, **given)
+
+
 def genotype_scene(genotype, shear_rate_per_s=E10_SHEAR_RATE_PER_S, settings=Settings(),
                    species_values=E10_SPECIES):
     """The scene of one genotype (`GENOTYPE_SPECIES`) at `shear_rate_per_s`."""

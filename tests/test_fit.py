@@ -211,3 +211,24 @@ def test_cli_offers_every_estimator():
     fitting = build_parser()._subparsers._group_actions[0].choices["fit"]
     choices = next(action.choices for action in fitting._actions if action.dest == "estimator")
     assert tuple(choices) == fit.ESTIMATORS
+
+
+def test_settings_options_replace_only_what_is_given():
+    """`add_settings_options` / `settings_from_options`: an option left out keeps the base's
+    value, a given one replaces it (--seeds N meaning seeds 0 … N − 1), and a bad value fails
+    with the setting's name."""
+    import argparse
+
+    base = fit.Settings(duration_s=2.0, seeds=(0, 1, 2), steps=30, learning_rate=0.2)
+    parser = argparse.ArgumentParser()
+    fit.add_settings_options(parser, base, omit=("restarts",))
+    settings = fit.settings_from_options(
+        parser.parse_args(["--seeds", "5", "--estimator", "differences",
+                           "--final-learning-rate", "0.02"]), base)
+    assert settings == dataclasses.replace(base, seeds=(0, 1, 2, 3, 4), estimator="differences",
+                                           final_learning_rate=0.02)
+    assert fit.settings_from_options(parser.parse_args([]), base) == base
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--restarts", "2"])
+    with pytest.raises(fit.FitError, match="steps"):
+        fit.settings_from_options(parser.parse_args(["--steps", "0"]), base)
