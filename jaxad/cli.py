@@ -5,6 +5,7 @@ statistics; fit its rates to measured rolling velocities.
     jaxad simulate two_receptor          (a shipped scene, by name)
     jaxad scene-keys                     (every scene key, its default and allowed range)
     jaxad fit DATA.csv [--quick] [--out DIR] [--estimator pathwise|spsa|differences]
+        [--duration S] [--seeds N] [--steps N] [--restarts N] [--learning-rate LR] …
     jaxad sweep SCENE.toml --out DIR [--scheduler ADDRESS]   (a [sweep] grid, resumable)
     jaxad diagram [--quick] [--out DIR]  (the two-receptor state diagram: PNG + netCDF)
 
@@ -114,13 +115,12 @@ def _fit_parameter(text):
 
 
 def _fit(arguments):
-    import dataclasses
 
     from . import fit, plot
 
     rows = fit.load_rolling_data(arguments.data)
-    settings = fit.QUICK if arguments.quick else fit.Settings()
-    settings = dataclasses.replace(settings, estimator=arguments.estimator)
+    settings = fit.settings_from_options(arguments, fit.QUICK if arguments.quick
+                                         else fit.Settings())
     parameters = tuple(arguments.parameter) if arguments.parameter else fit.E10_PARAMETERS
 
     def progress(restart, iteration, loss):
@@ -237,10 +237,9 @@ def build_parser():
     fitting.add_argument("--quick", action="store_true", help="short runs, few steps (minutes)")
     fitting.add_argument("--out", default="jaxad-output/fit",
                          help="folder for fit.json, velocities.png, loss.png")
-    fitting.add_argument("--estimator", choices=("pathwise", "spsa", "differences"),
-                         default="pathwise",
-                         help="gradient: smoothed pathwise, or CRN-SPSA or CRN central "
-                              "differences of the exact model (jaxad.fit.ESTIMATORS)")
+    from . import fit
+
+    fit.add_settings_options(fitting, fit.Settings())
     fitting.add_argument("--parameter", action="append", type=_fit_parameter,
                          metavar="NAME:LOW:HIGH[:START]",
                          help="a parameter to fit, e.g. selectin.density_per_um2:0.1:1000 "

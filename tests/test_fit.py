@@ -205,12 +205,12 @@ def test_bad_fit_settings_are_named(field, value):
         fit.Settings(**{field: value})
 
 
-def test_cli_offers_every_estimator():
-    from jaxad.cli import build_parser
-
-    fitting = build_parser()._subparsers._group_actions[0].choices["fit"]
-    choices = next(action.choices for action in fitting._actions if action.dest == "estimator")
-    assert tuple(choices) == fit.ESTIMATORS
+def test_cli_fit_takes_the_settings_options(tmp_path, capsys):
+    """`jaxad fit` passes its settings options to the fit: a bad one is refused by name (exit
+    code 2) before anything runs."""
+    path = _write(tmp_path, HEADER + "a,CD18-/-,20,,,\n")
+    assert main(["fit", str(path), "--quick", "--steps", "0"]) == 2
+    assert "steps must be an integer ≥ 1" in capsys.readouterr().err
 
 
 def test_settings_options_replace_only_what_is_given():
