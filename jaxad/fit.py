@@ -9,7 +9,8 @@
 - Loss: mean over used rows of ((V_sim − V_measured)/σ)², σ² = sem² + (simulation standard
   error over seeds)², with `DEFAULT_RELATIVE_ERROR` × V_measured where the row gives no sem.
 - Optimiser: optax Adam in log-parameter space, clipped to each parameter's box, from several
-  starts (the first at the given start, the others log-uniform in the box, seeded).
+  starts (the first at the given start, the others log-uniform in the box, seeded); its step
+  constant or cosine-decayed to `Settings.final_learning_rate`.
 - Gradients: "pathwise" (smoothed kinetics, `jaxad.differentiable`; forward mode for up to
   `jaxad.differentiable.FORWARD_MODE_MAX_PARAMETERS` parameters, reverse mode beyond) or
   "spsa" (simultaneous perturbation of the exact stochastic model with common random numbers:
