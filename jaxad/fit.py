@@ -404,6 +404,11 @@ class Problem:
     def loss(self, log_values, kinetics="smoothed"):
         """Mean squared standardised residual over rows, and the overflow flag."""
         means, errors, overflowed = self.simulate(log_values, kinetics)
+        return self.residual_loss(means, errors), overflowed
+
+    def residual_loss(self, means, errors):
+        """Mean over rows of ((V_sim − V_measured)/σ)² from each group's simulated mean and sem
+        over seeds (µm/s), σ² = sem_row² + sem_sim² (the sim's part without a gradient)."""
         simulated = jnp.stack([means[g] for g, group in enumerate(self.groups)
                                for _ in group["rows"]])
         measured = np.concatenate([self.measured[group["rows"]] for group in self.groups])
@@ -411,7 +416,7 @@ class Problem:
         noise = jnp.stack([errors[g] for g, group in enumerate(self.groups)
                            for _ in group["rows"]])
         variance = sem**2 + jax.lax.stop_gradient(noise) ** 2
-        return jnp.mean((simulated - measured) ** 2 / variance), overflowed
+        return jnp.mean((simulated - measured) ** 2 / variance)
 
     def report(self, means, errors):
         """Per group: genotype, shear rate, the dt used (s), simulated V ± sem (µm/s) and its
@@ -550,6 +555,11 @@ def fit(rows, fit_parameters=E10_PARAMETERS, settings=Settings(), species_values
         progress=None):
     """Fit `fit_parameters` to the used `rows`; returns a JSON-ready dict (see module doc).
 
+    Its "loss" is that of the reported point's simulated means ("groups"); "optimiser_loss" and
+    "loss_history" are the estimator's values, which for the exact-model estimators are means
+    over their perturbed points, so above the loss at the point by about ½ L'' h² near an
+    optimum.
+
     `progress(restart, iteration, loss)` is called after every optimiser step if given."""
     used, skipped = map_rows(rows)
     problem = Problem(used, fit_parameters, settings, species_values)
@@ -579,7 +589,8 @@ def fit(rows, fit_parameters=E10_PARAMETERS, settings=Settings(), species_values
         "fitted": fitted,
         "identified": bool(identified),
         "curvature_eigenvalues": [float(e) for e in eigenvalues],
-        "loss": float(best_loss),
+        "loss": float(problem.residual_loss(means, errors)),
+        "optimiser_loss": float(best_loss),
         "loss_history": history,
         "parameter_history": {p.name: [float(np.exp(v[i])) for v in path]
                               for i, p in enumerate(problem.fit_parameters)},

@@ -123,6 +123,10 @@ def test_spsa_fit_reports_the_exact_models_velocities():
     predicted = fit.predict(rows, settings, species)
     assert report["groups"][0]["simulated_um_per_s"] == pytest.approx(
         predicted[0]["simulated_um_per_s"], rel=1e-4)
+    group = report["groups"][0]  # the loss is the reported point's, from its own velocities
+    residual = group["simulated_um_per_s"] - group["rows"][0]["measured_um_per_s"]
+    variance = group["rows"][0]["sigma_um_per_s"] ** 2 + group["simulated_sem_um_per_s"] ** 2
+    assert report["loss"] == pytest.approx(residual**2 / variance, rel=1e-4)
 
 
 @pytest.mark.parametrize("key, field, unit", [
