@@ -77,12 +77,13 @@ class CalibrationProblem(fit.Problem):
         means, errors, overflowed = self.simulate(log_values, kinetics)
         return means / self.hydrodynamic, errors / self.hydrodynamic, overflowed
 
-    def loss(self, log_values, kinetics="smoothed"):
-        ratios, errors, overflowed = self.ratios(log_values, kinetics)
+    def residual_loss(self, means, errors):
+        """The calibration's loss (or the log loss) of per-point mean velocities and their
+        sems over seeds (µm/s); `jaxad.fit.Problem.loss` and the exact estimators call it."""
+        ratios, errors = means / self.hydrodynamic, errors / self.hydrodynamic
         if self.loss_name == "state":
-            return calibration._log_loss(ratios, self.targets,
-                                         jax.lax.stop_gradient(errors)), overflowed
-        return jnp.mean((jnp.log(ratios) - np.log(self.targets)) ** 2), overflowed
+            return calibration._log_loss(ratios, self.targets, jax.lax.stop_gradient(errors))
+        return jnp.mean((jnp.log(ratios) - np.log(self.targets)) ** 2)
 
 
 def gauss_newton_log_sigma(problem, log_value):

@@ -445,6 +445,21 @@ def central_differences(function, values, step):
     return slopes, sum(plus + minus for plus, minus in sides) / (2 * len(sides))
 
 
+def _exact_losses(problem, points):
+    """The exact model's loss at each of `points` (log θ), all with one noise term: each
+    group's simulated sem averaged over the points, and whether any run overflowed.
+
+    The loss weighs a residual by 1/(sem_row² + sem_sim²). Were each point to use its own
+    sem_sim, a difference of losses would also measure how the seeds' spread changes with θ,
+    and where sem_sim dominates (a row measured to ± 0.3 µm/s against a simulated ± 2) the
+    optimiser would seek a wider spread, not a better fit. The pathwise estimator holds the
+    noise with a stop-gradient for the same reason."""
+    runs = [problem.simulate(point, "exact") for point in points]
+    noise = sum(errors for _, errors, _ in runs) / len(runs)
+    losses = jnp.stack([problem.residual_loss(means, noise) for means, _, _ in runs])
+    return losses, jnp.any(jnp.stack([overflowed for _, _, overflowed in runs]))
+
+
 def _gradient_function(problem):
     """(log θ, key) → (loss, gradient, overflowed) for the problem's estimator, jitted. The
     exact-model estimators report the mean of their perturbed losses as the loss."""
@@ -455,26 +470,19 @@ def _gradient_function(problem):
             return differentiable.value_and_gradient(problem.loss, log_values)
         return jax.jit(pathwise)
 
-    if estimator == "differences":
-        def differences(log_values, key):
-            del key
-            overflows = []
-
-            def loss(values):
-                value, overflowed = problem.loss(values, "exact")
-                overflows.append(overflowed)
-                return value
-            gradient, value = central_differences(loss, log_values, step)
-            return value, gradient, jnp.any(jnp.stack(overflows))
-        return jax.jit(differences)
-
-    def spsa(log_values, key):
-        direction = jax.random.rademacher(key, log_values.shape, log_values.dtype)
-        plus, overflow_plus = problem.loss(log_values + step * direction, "exact")
-        minus, overflow_minus = problem.loss(log_values - step * direction, "exact")
-        gradient = (plus - minus) / (2 * step) * direction
-        return 0.5 * (plus + minus), gradient, overflow_plus | overflow_minus
-    return jax.jit(spsa)
+    def exact(log_values, key):
+        if estimator == "differences":
+            directions = jnp.eye(len(log_values), dtype=log_values.dtype)
+        else:  # one random ±1 direction (Spall 1992)
+            directions = jax.random.rademacher(key, (1, len(log_values)), log_values.dtype)
+        points = jnp.concatenate([log_values + step * directions,
+                                  log_values - step * directions])
+        losses, overflowed = _exact_losses(problem, points)
+        slopes = (losses[:len(directions)] - losses[len(directions):]) / (2 * step)
+        # differences: slope i is ∂L/∂θ_i; SPSA: the one slope times each Δ_i (1/Δ_i = Δ_i)
+        gradient = slopes @ directions
+        return jnp.mean(losses), gradient, overflowed
+    return jax.jit(exact)
 
 
 def _optimise(problem, gradient_function, start, key, progress):

@@ -170,9 +170,31 @@ def test_exact_estimators_agree_for_one_parameter_and_differences_do_not_leak():
     two = {name: gradient(name, (selectin, kf0), [30.0, 100.0])
            for name in ("spsa", "differences")}
     assert two["differences"][1] == 0.0
-    assert two["differences"][0] == pytest.approx(one["differences"][0], rel=1e-5)
+    # the same selectin slope, up to the noise term's mean over 4 points instead of 2
+    assert two["differences"][0] == pytest.approx(one["differences"][0], rel=1e-2)
     assert abs(two["spsa"][1]) == pytest.approx(abs(two["spsa"][0]), rel=1e-6)
     assert abs(two["spsa"][1]) > 0
+
+
+def test_exact_losses_share_one_noise_term():
+    """The exact estimators' losses at their perturbed points all weigh residuals by the same
+    simulated sem (the points' mean), computed here by hand from each point's runs; with each
+    point's own sem the losses differ, so the check can fail."""
+    settings = fit.Settings(duration_s=0.02, seeds=(0, 1, 2), estimator="differences")
+    parameter = fit.FitParameter("selectin.density_per_um2", 30.0, 1.0, 100.0)
+    rows = [fit.Row(0, "target", "CD18-/-", 60.0, 0.3, 100.0, "")]
+    problem = fit.Problem(rows, (parameter,), settings)
+    points = jnp.log(jnp.array([[20.0], [45.0]]))
+    losses, _ = fit._exact_losses(problem, points)
+    runs = [problem.simulate(point, "exact") for point in points]
+    sems = [float(errors[0]) for _, errors, _ in runs]
+    assert sems[0] != sems[1]
+    shared = np.mean(sems)
+    by_hand = [(float(means[0]) - 60.0) ** 2 / (0.3**2 + shared**2) for means, _, _ in runs]
+    own = [(float(means[0]) - 60.0) ** 2 / (0.3**2 + sem**2)
+           for (means, _, _), sem in zip(runs, sems, strict=True)]
+    assert np.asarray(losses) == pytest.approx(by_hand, rel=1e-5)
+    assert not np.allclose(np.asarray(losses), own, rtol=1e-3)
 
 
 class _ConstantSlopeProblem:
