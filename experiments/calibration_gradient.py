@@ -96,8 +96,8 @@ def gauss_newton_log_sigma(problem, log_value):
     if problem.settings.exact:
         exact = jax.jit(lambda values: problem.ratios(values, "exact")[:2])
         ratios, errors = exact(start)
-        slopes, _ = fit.central_differences(lambda values: jnp.log(exact(values)[0]), start,
-                                            problem.settings.perturbation)
+        slopes = fit.central_differences(lambda values: jnp.log(exact(values)[0]), start,
+                                         problem.settings.perturbation)
         slope = np.asarray(slopes)[:, 0]
     else:
         def log_ratios(values):

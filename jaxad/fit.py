@@ -437,12 +437,11 @@ class Problem:
 
 
 def central_differences(function, values, step):
-    """(f(θ + h eᵢ) − f(θ − h eᵢ)) / 2h for each coordinate i, stacked on the last axis, and the
-    mean of the 2P values (P = len(θ)); `function` returns an array (or a scalar)."""
+    """(f(θ + h eᵢ) − f(θ − h eᵢ)) / 2h for each coordinate i, stacked on the last axis;
+    `function` returns an array (or a scalar)."""
     offsets = step * jnp.eye(len(values), dtype=values.dtype)
-    sides = [(function(values + offset), function(values - offset)) for offset in offsets]
-    slopes = jnp.stack([(plus - minus) / (2 * step) for plus, minus in sides], axis=-1)
-    return slopes, sum(plus + minus for plus, minus in sides) / (2 * len(sides))
+    return jnp.stack([(function(values + offset) - function(values - offset)) / (2 * step)
+                      for offset in offsets], axis=-1)
 
 
 def _exact_losses(problem, points):
@@ -545,8 +544,8 @@ def _curvature(problem, log_values):
     if problem.settings.exact:
         exact = jax.jit(lambda v: simulated(v, "exact"))
         _, (means, errors) = exact(values)
-        jacobian, _ = central_differences(lambda v: exact(v)[0], values,
-                                          problem.settings.perturbation)
+        jacobian = central_differences(lambda v: exact(v)[0], values,
+                                       problem.settings.perturbation)
     else:
         jacobian, (means, errors) = jax.jit(lambda v: differentiable.jacobian(simulated, v))(
             values)
