@@ -21,7 +21,6 @@ Writes `e10.json` (fits with uncertainty, rows used and not used, wild-type pred
 import argparse
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -35,15 +34,6 @@ def _species_with(species_values, report):
         scene_key = {"density_per_um2": "wall_density_per_um2"}.get(key, key)
         values.setdefault(species, {})[scene_key] = entry["value"]
     return values
-
-
-def _progress(step, settings, started):
-    """A progress callback of `jaxad.fit.fit` printing to stderr, for the fit named `step`."""
-    def report(restart, iteration, loss):
-        print(f"[e10] {step}: start {restart + 1}/{settings.restarts}, step {iteration + 1}/"
-              f"{settings.steps}, loss {loss:.4g} ({time.perf_counter() - started:.0f} s)",
-              file=sys.stderr, flush=True)
-    return report
 
 
 def main(argv=None):
@@ -61,12 +51,13 @@ def main(argv=None):
         raise fit.FitError("E10 needs CD18-/- rows to fit the selectin density")
     started = time.perf_counter()
     selectin = fit.fit(by_genotype["CD18-/-"], (fit.E10_PARAMETERS[0],), settings,
-                       progress=_progress("selectin density", settings, started))
+                       progress=fit.progress_printer("e10: selectin density", settings, started))
     species = _species_with(fit.E10_SPECIES, selectin)
     integrin_rows = by_genotype["E-selectin-/-"] or by_genotype["wild-type"]
     integrin_source = "E-selectin-/-" if by_genotype["E-selectin-/-"] else "wild-type"
     integrin = fit.fit(integrin_rows, fit.E10_PARAMETERS[1:], settings, species,
-                       progress=_progress("integrin k_f0 and gamma", settings, started))
+                       progress=fit.progress_printer("e10: integrin k_f0 and γ", settings,
+                                                      started))
     species = _species_with(species, integrin)
     prediction = fit.predict(by_genotype["wild-type"] or integrin_rows, settings, species)
     report = {

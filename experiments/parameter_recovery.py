@@ -28,7 +28,6 @@ each row by sem² + the fit's own noise²).
 import argparse
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -143,13 +142,8 @@ def main(argv=None):
                                             TARGET_SEED_OFFSET + arguments.target_seeds))
     parameters = tuple(fit.FitParameter(name, START[name], *BOX[name]) for name in TRUTH)
 
-    def progress(restart, iteration, loss):
-        print(f"[parameter recovery] start {restart + 1}, step {iteration + 1}/"
-              f"{settings.steps}: loss {loss:.4g} ({time.perf_counter() - started:.0f} s)",
-              file=sys.stderr, flush=True)
-
     report = fit.fit(rows_of(target_groups), parameters, settings, species_values(START),
-                     progress=progress)
+                     progress=fit.progress_printer("parameter recovery", settings, started))
     result = {
         "shear_rate_per_s": SHEAR_RATE_PER_S, "icam_per_um2": ICAM_PER_UM2,
         "targets": target_groups, "target_seeds": arguments.target_seeds,

@@ -115,7 +115,6 @@ def _fit_parameter(text):
 
 
 def _fit(arguments):
-
     from . import fit, plot
 
     rows = fit.load_rolling_data(arguments.data)

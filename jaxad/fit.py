@@ -30,6 +30,8 @@ Units: velocities µm/s; parameters in the scene's units (`FITTABLE`).
 import csv
 import dataclasses
 import math
+import sys
+import time
 from pathlib import Path
 
 import equinox as eqx
@@ -205,6 +207,9 @@ class Settings:
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise FitError(f"fit setting {name} must be an integer ≥ 1, got "
                                f"{getattr(self, name)!r}")
+        if self.estimator not in ESTIMATORS:
+            raise FitError(f"estimator {self.estimator!r} is not one of "
+                           + ", ".join(ESTIMATORS))
         if len(self.seeds) == 0:
             raise FitError("fit setting seeds must name at least one seed")
         if self.final_learning_rate is not None and not self.final_learning_rate > 0:
@@ -266,6 +271,16 @@ def settings_from_options(arguments, base):
     if "seeds" in given:
         given["seeds"] = tuple(range(given["seeds"]))
     return dataclasses.replace(base, **given)
+
+
+def progress_printer(label, settings, started):
+    """A `fit` progress callback printing "[label] start r/R, step i/steps: loss L (t s)" to
+    stderr, t in wall seconds since `started` (a `time.perf_counter()` value)."""
+    def report(restart, iteration, loss):
+        print(f"[{label}] start {restart + 1}/{settings.restarts}, step {iteration + 1}/"
+              f"{settings.steps}: loss {loss:.4g} ({time.perf_counter() - started:.0f} s)",
+              file=sys.stderr, flush=True)
+    return report
 
 
 def genotype_scene(genotype, shear_rate_per_s=E10_SHEAR_RATE_PER_S, settings=Settings(),
@@ -344,9 +359,6 @@ class Problem:
         "exact" for SPSA and predictions); by default what the estimator needs."""
         if not rows:
             raise FitError("no usable data rows (genotypes: " + ", ".join(GENOTYPE_SPECIES) + ")")
-        if settings.estimator not in ESTIMATORS:
-            raise FitError(f"estimator {settings.estimator!r} is not one of "
-                           + ", ".join(ESTIMATORS))
         self.rows, self.fit_parameters, self.settings = rows, tuple(fit_parameters), settings
         modes = kinetics_modes or (("smoothed", "exact") if settings.exact else ("smoothed",))
         keys = sorted({(row.genotype, row.wall_shear_rate_per_s or E10_SHEAR_RATE_PER_S)
