@@ -17,6 +17,7 @@ import argparse
 import csv
 import json
 import sys
+import time
 from pathlib import Path
 
 from . import __version__
@@ -122,11 +123,8 @@ def _fit(arguments):
                                          else fit.Settings())
     parameters = tuple(arguments.parameter) if arguments.parameter else fit.E10_PARAMETERS
 
-    def progress(restart, iteration, loss):
-        if not arguments.quiet:
-            print(f"[jaxad fit] start {restart + 1}/{settings.restarts} step "
-                  f"{iteration + 1}/{settings.steps}: loss {loss:.4g}", file=sys.stderr)
-
+    progress = (None if arguments.quiet
+                else fit.progress_printer("jaxad fit", settings, time.perf_counter()))
     report = fit.fit(rows, parameters, settings, progress=progress)
     out = Path(arguments.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -239,6 +239,32 @@ def test_cli_fit_takes_the_settings_options(tmp_path, capsys):
     assert "steps must be an integer ≥ 1" in capsys.readouterr().err
 
 
+def test_cli_fit_writes_json_figures_and_progress(tmp_path, capsys):
+    """`jaxad fit` as a user runs it, end to end on a short pipeline run: exit code 0, the report
+    on stdout as JSON (the fitted value inside its box and inside its own 68% interval, which
+    is exp(ln value ± log_sigma)), the same report in fit.json, both figures written, and one
+    progress line per optimiser step on stderr."""
+    import json
+
+    path = _write(tmp_path, HEADER + "a,CD18-/-,20,2,100,\n")
+    out = tmp_path / "fit"
+    code = main(["fit", str(path), "--quick", "--parameter",
+                 "selectin.density_per_um2:10:1000:100", "--duration", "0.005", "--seeds", "2",
+                 "--steps", "2", "--restarts", "1", "--out", str(out)])
+    assert code == 0
+    captured = capsys.readouterr()
+    report = json.loads(captured.out)
+    fitted = report["fitted"]["selectin.density_per_um2"]
+    low, high = fitted["interval_68"]
+    assert 10 <= fitted["value"] <= 1000 and low <= fitted["value"] <= high
+    assert np.isclose(high / low, np.exp(2 * fitted["log_sigma"]), rtol=1e-6)
+    assert json.loads((out / "fit.json").read_text()) == report
+    assert all((out / name).stat().st_size > 10_000 for name in ("velocities.png", "loss.png"))
+    progress_lines = [line for line in captured.err.splitlines()
+                      if line.startswith("[jaxad fit] start 1/1, step ")]
+    assert len(progress_lines) == 2 and "step 2/2" in progress_lines[-1]
+
+
 def test_settings_options_replace_only_what_is_given():
     """`add_settings_options` / `settings_from_options`: an option left out keeps the base's
     value, a given one replaces it (--seeds N meaning seeds 0 … N − 1), and a bad value fails
