@@ -109,3 +109,17 @@ class Progress:
             with self.lock:
                 self.stream.write("\n")
                 self.stream.flush()
+
+
+class Callback:
+    """Passes each `update(done_steps)` on to `report(done_steps, total_steps)`, for a caller
+    that shows progress its own way (`jaxad.sweep`'s line over chunks)."""
+
+    def __init__(self, report, total_steps):
+        self.report, self.total = report, total_steps
+
+    def update(self, done_steps):
+        self.report(done_steps, self.total)
+
+    def close(self):
+        pass

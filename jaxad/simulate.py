@@ -50,7 +50,7 @@ from scipy.stats import poisson
 
 from . import step as step_module
 from .physics import formation, hydrodynamics, kinetics
-from .progress import Progress
+from .progress import Callback, Progress
 from .state import (
     EVENT_FIELDS,
     SPECIES,
@@ -644,7 +644,8 @@ def simulate(scene, parameters=None, seeds=None, progress=False, fixed_sizes=Fal
 
     `parameters`: a `jaxad.state.Parameters` (default `scene.parameters()`), its leaves scalars
     or arrays with one leading batch axis. `seeds`: integers, one per cell (module docstring).
-    `progress`: report progress on stderr (off by default in Python; `jaxad.progress`).
+    `progress`: report progress on stderr (off by default in Python; `jaxad.progress`), or a
+    callable `report(done_steps, total_steps)` called after every chunk of steps.
     A float64 scene runs inside `jax.enable_x64(True)`, which it leaves as it found it.
     `fixed_sizes`: start with `scene.static`'s sizes as given (from `sized_static` over a larger
     set of cells, so that several batches share one compiled program, as `jaxad.sweep` does)
@@ -688,7 +689,8 @@ def _simulate(scene, parameters, seeds, progress, fixed_sizes=False):
     parameters = _as_batch(scene, parameters, cells)
     total_steps = scene.total_steps
     started = time.perf_counter()
-    progress_bar = Progress(total_steps, scene.static.dt_s, cells, progress)
+    progress_bar = (Callback(progress, total_steps) if callable(progress)
+                    else Progress(total_steps, scene.static.dt_s, cells, progress))
     static = scene.static if fixed_sizes else sized_for_steps(scene.static, parameters, total_steps)
     outcome = _run(static, parameters, seeds, total_steps, progress_bar)
     progress_bar.close()

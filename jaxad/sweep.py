@@ -72,6 +72,7 @@ import numpy as np
 import tomllib
 
 from . import __version__
+from .progress import TERMINAL_INTERVAL_S
 from .scene import (
     SCHEMA,
     SPECIES_SCHEMA,
@@ -549,7 +550,8 @@ def _listen_for_compiles():
 
 def run_chunk(sweep, plan, index, progress=False):
     """Run chunk `index` of `plan`; returns its results as an `xarray.Dataset` over `cell`.
-    `progress`: show the run's own progress over steps (`jaxad.simulate`) on stderr."""
+    `progress`: `jaxad.simulate`'s: show the run's progress over steps on stderr (True), or a
+    callback `(done_steps, total_steps)`."""
     chunk = plan["chunks"][index]
     bucket = plan["buckets"][chunk["bucket"]]
     cells = np.asarray(chunk["cells"], np.int64)
@@ -769,8 +771,8 @@ def _stored_sweep(out):
 
 def run_stored_chunk(out, index, progress=False):
     """Run chunk `index` of the store `out` unless it is done; returns its record (a dict with
-    the wall and compile seconds). The unit of work of a Dask task. `progress`: show the
-    chunk's progress over steps (`run_chunk`)."""
+    the wall and compile seconds). The unit of work of a Dask task. `progress`: the chunk's
+    progress over steps (`run_chunk`)."""
     _listen_for_compiles()
     data, record = _chunk_paths(out, index)
     if chunk_done(out, index):
@@ -787,19 +789,34 @@ def run_stored_chunk(out, index, progress=False):
     return info
 
 
+WITHIN_CHUNK_LOG_INTERVAL_S = 60.0
+"""Least time (s) between two lines of a running chunk's progress in a log (a file or a pipe);
+on a terminal the line is rewritten at most every `jaxad.progress.TERMINAL_INTERVAL_S`."""
+
+
 class _Progress:
     """Progress over chunks on `stream`: one updating line on a terminal, plain lines
     otherwise. The ETA is the seconds per unit of work (`chunk_work`) measured without compile
-    time, times the work left."""
+    time, times the work left. While a chunk runs, `within_chunk` reports its share of steps
+    done (an E9 chunk runs for about an hour here). `clock`: `time.perf_counter` (replaceable
+    for tests)."""
 
-    def __init__(self, total_chunks, total_cells, total_work, stream, enabled):
+    def __init__(self, total_chunks, total_cells, total_work, stream, enabled,
+                 clock=time.perf_counter):
         self.total_chunks, self.total_cells, self.total_work = (total_chunks, total_cells,
                                                                 total_work)
-        self.stream, self.enabled = stream, enabled
+        self.stream, self.enabled, self.clock = stream, enabled, clock
         self.terminal = enabled and hasattr(stream, "isatty") and stream.isatty()
-        self.start = time.perf_counter()
+        self.start = clock()
         self.chunks = self.cells = self.work = 0
         self.run_seconds = self.compile_seconds = 0.0
+
+    def _write(self, line, last=False):
+        if self.terminal:
+            self.stream.write(f"\r{line:<110}" + ("\n" if last else ""))
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
 
     def chunk_done(self, info, work):
         """After a chunk whose `run_stored_chunk` record is `info` and cost `work`."""
@@ -810,16 +827,41 @@ class _Progress:
         self.run_seconds += max(info["wall_time_s"] - info["compile_time_s"], 0.0)
         if not self.enabled:
             return
-        elapsed = time.perf_counter() - self.start
+        elapsed = self.clock() - self.start
         left = (self.total_work - self.work) * self.run_seconds / max(self.work, 1)
-        line = (f"[jaxad sweep] chunk {self.chunks}/{self.total_chunks} "
-                f"({self.cells}/{self.total_cells} cells), {elapsed:.0f} s elapsed "
-                f"({self.compile_seconds:.0f} s compiling), ~{left:.0f} s left")
-        if self.terminal:
-            self.stream.write("\r" + line + ("\n" if self.chunks == self.total_chunks else ""))
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
+        self._write(f"[jaxad sweep] chunk {self.chunks}/{self.total_chunks} "
+                    f"({self.cells}/{self.total_cells} cells), {elapsed:.0f} s elapsed "
+                    f"({self.compile_seconds:.0f} s compiling), ~{left:.0f} s left",
+                    last=self.chunks == self.total_chunks)
+
+    def within_chunk(self, work):
+        """A `jaxad.simulate` progress callback `(done_steps, total_steps)` for the next chunk
+        to finish, of cost `work`. Its first report only starts the clock (the first block of
+        steps may include compiling); later ones print the chunk's share of steps done and the
+        sweep's time left: this chunk's at its own pace, the rest at the finished chunks'
+        seconds per unit of work (this chunk's while none has finished)."""
+        first, shown = [], []
+
+        def report(done_steps, total_steps):
+            now = self.clock()
+            if not first:
+                first.append((now, done_steps))
+                return
+            interval = (TERMINAL_INTERVAL_S if self.terminal else WITHIN_CHUNK_LOG_INTERVAL_S)
+            if done_steps >= total_steps or (shown and now - shown[-1] < interval):
+                return
+            shown.append(now)
+            first_time, first_steps = first[0]
+            seconds_per_step = (now - first_time) / max(done_steps - first_steps, 1)
+            seconds_per_work = (self.run_seconds / self.work if self.work
+                                else seconds_per_step * total_steps / work)
+            left = ((total_steps - done_steps) * seconds_per_step
+                    + (self.total_work - self.work - work) * seconds_per_work)
+            self._write(f"[jaxad sweep] chunk {self.chunks + 1}/{self.total_chunks}: "
+                        f"{100 * done_steps / total_steps:.0f}% of its steps, "
+                        f"{now - self.start:.0f} s elapsed, ~{left:.0f} s left")
+
+        return report
 
 
 def run(sweep, out, progress=True, scheduler=None, stream=None):
@@ -842,9 +884,8 @@ def run(sweep, out, progress=True, scheduler=None, stream=None):
                      f"{len(manifest['plan']['buckets'])} capacity bucket(s); "
                      f"{len(chunks) - len(pending)} already done\n")
     if scheduler is None:
-        # a single chunk would show nothing until it ends: show its progress over steps
-        within = progress and len(pending) == 1
         for index in pending:
+            within = bar.within_chunk(work[index]) if progress else False
             bar.chunk_done(run_stored_chunk(out, index, within), work[index])
     else:
         _run_on_dask(scheduler, out, work, bar)

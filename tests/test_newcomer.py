@@ -98,6 +98,21 @@ def test_python_api_is_quiet_by_default():
     assert inspect.signature(simulate).parameters["progress"].default is False
 
 
+def test_simulate_calls_a_progress_callback_after_every_chunk():
+    """`simulate(progress=callable)` hands the steps done after each chunk to the callable
+    (how `jaxad.sweep` shows a running chunk), ending at the run's total."""
+    from jaxad.scene import load_scene
+    from jaxad.simulate import simulate
+
+    scene = load_scene("selectin_rolling").replace(duration_s=0.003)
+    scene = scene.with_static(dt_s=1e-5, chunk_steps=100)
+    calls = []
+    simulate(scene, seeds=[0, 1], progress=lambda done, total: calls.append((done, total)))
+    done = [steps for steps, _ in calls]
+    assert {total for _, total in calls} == {300} and done[-1] == 300
+    assert len(done) >= 3 and all(b > a for a, b in zip(done, done[1:]))
+
+
 def test_load_scene_accepts_a_shipped_name(tmp_path, monkeypatch):
     assert load_scene("two_receptor").source == str(example_scene_path("two_receptor"))
     # a path that exists wins over a shipped name

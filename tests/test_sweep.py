@@ -344,22 +344,48 @@ def test_quick_diagram_shows_the_three_calibration_states(tmp_path):
     assert (tmp_path / "state_diagram.png").stat().st_size > 20_000
 
 
-def test_a_single_chunk_shows_its_progress_over_steps(tmp_path, monkeypatch):
-    """Progress over chunks says nothing until a chunk ends, so a local sweep of one chunk
-    passes `progress` on to its run (the step progress of `jaxad.simulate`); with several
-    chunks, or with progress off, the runs stay silent."""
+def test_every_chunk_reports_its_progress_over_steps(tmp_path, monkeypatch):
+    """Progress over chunks says nothing until a chunk ends (an E9 chunk runs for an hour), so a
+    local sweep hands each chunk's run a callback for its progress over steps
+    (`_Progress.within_chunk`); with progress off, the runs stay silent."""
     shown = []
     real = sweep.simulate
     monkeypatch.setattr(sweep, "simulate",
                         lambda *a, **k: shown.append(k["progress"]) or real(*a, **k))
-    single = SWEEP.replace("chunk_cells = 3", "chunk_cells = 12").replace(
-        "capacity_buckets = 2", "capacity_buckets = 1")
     with open(os.devnull, "w") as quiet:
-        sweep.run(sweep.parse_sweep(single), tmp_path / "one", stream=quiet)
-        assert shown == [True]
-        sweep.run(sweep.parse_sweep(SWEEP), tmp_path / "several", stream=quiet)
-    sweep.run(sweep.parse_sweep(single), tmp_path / "off", progress=False)
-    assert shown[1:] == [False] * (len(shown) - 1) and len(shown) == 1 + 4 + 1
+        sweep.run(sweep.parse_sweep(SWEEP), tmp_path / "on", stream=quiet)
+    assert len(shown) == 4 and all(callable(report) for report in shown)
+    sweep.run(sweep.parse_sweep(SWEEP), tmp_path / "off", progress=False)
+    assert shown[4:] == [False] * 4
+
+
+def test_within_chunk_progress_excludes_the_first_block_and_paces_a_log():
+    """A running chunk's line: the first report (which may include compiling) only starts the
+    clock; the time left is this chunk's steps at its own pace plus the other chunks' work at
+    the finished chunks' seconds per unit (this chunk's while none has finished); in a log a
+    new line waits `WITHIN_CHUNK_LOG_INTERVAL_S`."""
+    now = [0.0]
+    stream = io.StringIO()
+    bar = sweep._Progress(3, 6, 4.0, stream, True, clock=lambda: now[0])
+    report = bar.within_chunk(1.0)
+    now[0] = 40.0
+    report(100, 1000)  # compiled and ran its first block: nothing shown
+    assert stream.getvalue() == ""
+    now[0] = 50.0
+    report(600, 1000)  # 0.02 s per step: 8 s left of it, and 3 units more at 20 s each
+    assert stream.getvalue() == (
+        "[jaxad sweep] chunk 1/3: 60% of its steps, 50 s elapsed, ~68 s left\n")
+    now[0] = 55.0
+    report(850, 1000)
+    assert stream.getvalue().count("\n") == 1
+    bar.chunk_done({"cells": 2, "wall_time_s": 60.0, "compile_time_s": 30.0}, 1.0)
+    report = bar.within_chunk(2.0)
+    now[0] = 100.0
+    report(0, 500)
+    now[0] = 110.0
+    report(100, 500)  # 0.1 s per step: 40 s left of it, and 1 unit more at the measured 30 s
+    assert stream.getvalue().splitlines()[-1] == (
+        "[jaxad sweep] chunk 2/3: 20% of its steps, 110 s elapsed, ~70 s left")
 
 
 def test_progress_estimate_counts_each_chunks_steps_and_slots():
