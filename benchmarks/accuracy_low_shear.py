@@ -12,7 +12,13 @@ Written because `accuracy_cost.py`'s 32 seeds left the rolling scene's paused fr
 2e-5 s unresolved (+0.73 ± 1.83%), which had held the default at 1e-5 s; the default dt rule
 (`jaxad.scene.DEFAULT_DT_S`) is taken from this run (docs/accuracy.md, "Defaults").
 
-    python benchmarks/accuracy_low_shear.py [--seeds 128] [--out FILE]
+Options narrow or lengthen the run: `--time-steps` (the later dt, s; the 1e-6-s reference is
+always run first), `--scenes` (of `rolling boundary firm`) and `--duration` (s per run; longer
+runs narrow the paused fraction's CI, which counts 33-ms windows, and leave more of the capture
+transient behind).
+
+    python benchmarks/accuracy_low_shear.py [--seeds 128] [--duration 1] [--out FILE]
+        [--time-steps 1e-5 2e-5 3e-5 5e-5] [--scenes rolling boundary firm]
 """
 
 import argparse
@@ -28,29 +34,42 @@ SCENES = ("rolling", "boundary", "firm")
 THRESHOLD = 0.02
 
 
-def scene_report(runner, scene):
-    """Per dt: bias and CI (%) of each statistic against the 1e-6-s run, and the cost."""
-    records = {dt: runner.run(scene, accuracy_cost.Setting(dt_s=dt), 1.0)
-               for dt in TIME_STEPS_S}
+def scene_report(runner, scene, time_steps_s=TIME_STEPS_S, duration_s=1.0):
+    """Per dt: bias and CI (%) of each statistic against the first dt's run (the 1e-6-s
+    reference), and the cost; runs of `duration_s` seconds."""
+    records = {dt: runner.run(scene, accuracy_cost.Setting(dt_s=dt), duration_s)
+               for dt in time_steps_s}
     return {"description": scene.description,
-            "reference": accuracy_cost.reference_summary(records[TIME_STEPS_S[0]]),
+            "reference": accuracy_cost.reference_summary(records[time_steps_s[0]]),
             "by_dt_s": accuracy_cost.bias_by_dt(records, threshold=THRESHOLD)}
+
+
+def _positive(text):
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number")
+    return value
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=128)
+    parser.add_argument("--duration", type=_positive, default=1.0, help="s per run")
+    parser.add_argument("--time-steps", type=_positive, nargs="+", default=TIME_STEPS_S[1:],
+                        help="dt (s) to compare with the 1e-6-s reference")
+    parser.add_argument("--scenes", nargs="+", choices=SCENES, default=SCENES)
     parser.add_argument("--out", help="also write the JSON to this file")
     arguments = parser.parse_args(argv)
+    time_steps = (TIME_STEPS_S[0], *sorted(arguments.time_steps))
     runner = accuracy_cost.Runner(arguments.seeds,
                                   lambda message: print(message, file=sys.stderr))
-    scenes = {scene.name: scene_report(runner, scene)
-              for scene in accuracy_cost.reference_scenes(1.2) if scene.name in SCENES}
-    passing = [dt for dt in TIME_STEPS_S[1:]
+    scenes = {scene.name: scene_report(runner, scene, time_steps, arguments.duration)
+              for scene in accuracy_cost.reference_scenes(1.2) if scene.name in arguments.scenes}
+    passing = [dt for dt in time_steps[1:]
                if all(verdict == "yes" for scene in scenes.values()
                       for verdict in scene["by_dt_s"][f"{dt:g}"]["qualifies"].values())]
-    accuracy_cost.print_json({"reference_dt_s": TIME_STEPS_S[0], "seeds": arguments.seeds,
-                              "duration_s": 1.0, "threshold": THRESHOLD,
+    accuracy_cost.print_json({"reference_dt_s": time_steps[0], "seeds": arguments.seeds,
+                              "duration_s": arguments.duration, "threshold": THRESHOLD,
                               "cheapest_qualifying_dt_s": max(passing, default=None),
                               "scenes": scenes}, arguments.out)
 

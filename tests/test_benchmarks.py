@@ -102,6 +102,23 @@ def test_accuracy_cost_quick(tmp_path, capsys):
 
 
 @pytest.mark.slow
+def test_accuracy_low_shear_narrowed_to_one_scene_and_dt(capsys):
+    """`accuracy_low_shear.py --scenes rolling --time-steps 5e-5 --duration D`: the 1e-6-s
+    reference and the one dt asked for, on that scene only, over D seconds; the paired biases
+    carry CIs and a verdict per statistic."""
+    import accuracy_low_shear
+
+    accuracy_low_shear.main(["--seeds", "4", "--duration", "0.02", "--scenes", "rolling",
+                             "--time-steps", "5e-5"])
+    report = json.loads(capsys.readouterr().out)
+    assert report["duration_s"] == 0.02 and report["reference_dt_s"] == 1e-6
+    assert report["scenes"].keys() == {"rolling"}
+    (dt, row), = report["scenes"]["rolling"]["by_dt_s"].items()
+    assert dt == "5e-05" and set(row["qualifies"]) == set(accuracy_cost.STATISTICS)
+    assert row["wall_s_per_simulated_cell_s"] > 0
+
+
+@pytest.mark.slow
 def test_cost_scaling_quick(tmp_path):
     import cost_scaling
 

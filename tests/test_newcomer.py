@@ -110,7 +110,7 @@ def test_simulate_calls_a_progress_callback_after_every_chunk():
     simulate(scene, seeds=[0, 1], progress=lambda done, total: calls.append((done, total)))
     done = [steps for steps, _ in calls]
     assert {total for _, total in calls} == {300} and done[-1] == 300
-    assert len(done) >= 3 and all(b > a for a, b in zip(done, done[1:]))
+    assert len(done) >= 3 and all(b > a for a, b in zip(done, done[1:], strict=False))
 
 
 def test_load_scene_accepts_a_shipped_name(tmp_path, monkeypatch):
