@@ -840,18 +840,20 @@ class _Progress:
         steps may include compiling); later ones print the chunk's share of steps done and the
         sweep's time left: this chunk's at its own pace, the rest at the finished chunks'
         seconds per unit of work (this chunk's while none has finished)."""
-        first, shown = [], []
+        first = last_shown = None  # (clock, steps) of the first report; clock of the last line
 
         def report(done_steps, total_steps):
+            nonlocal first, last_shown
             now = self.clock()
-            if not first:
-                first.append((now, done_steps))
+            if first is None:
+                first = (now, done_steps)
                 return
             interval = (TERMINAL_INTERVAL_S if self.terminal else WITHIN_CHUNK_LOG_INTERVAL_S)
-            if done_steps >= total_steps or (shown and now - shown[-1] < interval):
+            if done_steps >= total_steps or (last_shown is not None
+                                             and now - last_shown < interval):
                 return
-            shown.append(now)
-            first_time, first_steps = first[0]
+            last_shown = now
+            first_time, first_steps = first
             seconds_per_step = (now - first_time) / max(done_steps - first_steps, 1)
             seconds_per_work = (self.run_seconds / self.work if self.work
                                 else seconds_per_step * total_steps / work)
