@@ -30,6 +30,41 @@ def _is_terminal(stream):
         return False
 
 
+class Pacing:
+    """The pace of a run, measured from its first report, and when the next line is due.
+
+    The first report may include XLA's compilation (seconds to a minute), so the pace counts
+    only the steps and seconds after it. A line is due at most every `interval_s` (s). Shared
+    by `Progress` (over a whole run) and `jaxad.sweep`'s line within a chunk.
+    """
+
+    def __init__(self, interval_s):
+        self.interval_s = interval_s
+        self.first = None  # (clock s, steps done) at the first report
+        self.last_shown = None  # clock (s) of the last line written
+
+    def first_report(self, now, done_steps):
+        """True (and the pace's origin set) if this is the first report."""
+        if self.first is not None:
+            return False
+        self.first = (now, done_steps)
+        return True
+
+    def due(self, now):
+        """True if `interval_s` has passed since the last line; counts the line as written."""
+        if self.last_shown is not None and now - self.last_shown < self.interval_s:
+            return False
+        self.last_shown = now
+        return True
+
+    def seconds_per_step(self, now, done_steps):
+        """Wall seconds per step since the first report; None until steps were made after it."""
+        first_time, first_steps = self.first
+        if done_steps <= first_steps or now <= first_time:
+            return None
+        return (now - first_time) / (done_steps - first_steps)
+
+
 class Progress:
     """Reports the steps done of `total_steps` (each `dt_s` long) for `cells` cells.
 
@@ -44,8 +79,7 @@ class Progress:
         self.clock = clock
         self.terminal = _is_terminal(self.stream)
         self.started = clock()
-        self.first_chunk = None  # (time, steps) when the first chunk returned
-        self.last_shown = None
+        self.pacing = Pacing(TERMINAL_INTERVAL_S if self.terminal else LOG_INTERVAL_S)
         self.shown = False
         self.lock = threading.Lock()
         self.timer = None
@@ -64,7 +98,7 @@ class Progress:
             self.shown = True
 
     def _compiling(self):
-        if self.first_chunk is None:
+        if self.pacing.first is None:
             self._write(f"[jaxad] compiling and running the first chunk, "
                         f"{self.cells} cell(s)…")
 
@@ -75,17 +109,14 @@ class Progress:
 
     def update(self, done_steps):
         now = self.clock()
-        if self.first_chunk is None:
-            self.first_chunk = (now, done_steps)
+        if self.pacing.first_report(now, done_steps):
             self._cancel_timer()
         elapsed = now - self.started
         finished = done_steps >= self.total
         if not self.enabled or (elapsed < PROGRESS_AFTER_S and not (finished and self.shown)):
             return
-        interval = TERMINAL_INTERVAL_S if self.terminal else LOG_INTERVAL_S
-        if not finished and self.last_shown is not None and now - self.last_shown < interval:
+        if not self.pacing.due(now) and not finished:
             return
-        self.last_shown = now
         fraction = done_steps / self.total
         text = (f"[jaxad] {100 * fraction:5.1f}%  {done_steps * self.dt:.3g}/"
                 f"{self.total * self.dt:.3g} s simulated, {self.cells} cell(s), "
@@ -97,11 +128,10 @@ class Progress:
         self._write(text)
 
     def _time_left(self, now, done_steps):
-        first_time, first_steps = self.first_chunk
-        if done_steps <= first_steps or now <= first_time:
+        seconds_per_step = self.pacing.seconds_per_step(now, done_steps)
+        if seconds_per_step is None:
             return "estimating time left (the first chunk included compilation)"
-        rate = (done_steps - first_steps) / (now - first_time)
-        return f"~{(self.total - done_steps) / rate:.0f} s left"
+        return f"~{(self.total - done_steps) * seconds_per_step:.0f} s left"
 
     def close(self):
         self._cancel_timer()

@@ -48,7 +48,9 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.stats import poisson
 
+from . import __version__
 from . import step as step_module
+from .checkpoint import Checkpoint, fingerprint
 from .physics import formation, hydrodynamics, kinetics
 from .progress import Callback, Progress
 from .state import (
@@ -388,77 +390,108 @@ def _split(cells):
     return devices, -(-per_device // 8) * 8
 
 
-def _run(static, parameters, seeds, total_steps, progress):
+def _run(static, parameters, seeds, total_steps, progress, checkpoint=None):
     """Run a batch from `static`'s sizes, grown in place where a cell overflows
     (`_chunk_growing`); returns host-side sums and the final sizes.
 
     A large batch is cut into one equal slice per device (`jax.devices()`; on CPU one per
     core, see `jaxad/__init__.py`), padded by repeating the last cell (`_split`); every chunk is
     dispatched to all devices before any result is awaited, so the slices run concurrently.
+    `checkpoint`: a `jaxad.checkpoint.Checkpoint` to resume from and to save to between
+    chunks (every cell's state and the sums so far), or None.
     """
     cells = len(seeds)
     devices, per_device = _split(cells)
     padded = np.minimum(np.arange(per_device * len(devices)), cells - 1)
+    identity = (checkpoint and fingerprint(
+        static, seeds, total_steps, __version__,
+        *[np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(parameters)]))
+    resumed = checkpoint and checkpoint.load(identity)
+    if resumed:
+        static, sums = resumed["static"], resumed["sums"]
+        checkpoint.say(f"resuming from checkpoint {checkpoint.path} at step {sums['done']} "
+                       f"of {total_steps}")
+    else:
+        sums = _empty_sums(static, cells)
     slices = []
     for number, device in enumerate(devices):
         rows = padded[number * per_device:(number + 1) * per_device]
         part_parameters, part_seeds = jax.device_put(
-            (_take(parameters, jnp.asarray(rows)), jnp.asarray(seeds[rows], jnp.uint32)), device
-        )
-        slices.append([_initial_batched(static, part_parameters), part_parameters, part_seeds,
+            (_take(parameters, jnp.asarray(rows)), jnp.asarray(seeds[rows], jnp.uint32)), device)
+        state = (jax.device_put(_host_rows(resumed["state"], rows), device) if resumed
+                 else _initial_batched(static, part_parameters))
+        slices.append([state, part_parameters, part_seeds,
                        _hydrodynamic_velocity(part_parameters)])
     gather = lambda parts: np.concatenate([np.asarray(x) for x in parts])[:cells]  # noqa: E731
-    names = static.species_names
-    totals = {key: np.zeros(cells) for key in ("windows", "paused")}
-    histogram = np.zeros((cells, static.histogram_bins))
-    per_species = {name: {key: np.zeros(cells) for key in
-                          ("bond_steps", "max_bonds", "formations", "breakages", "lifetime",
-                           "overflowed")} for name in names}
-    records = []
-    sample_steps = []
-    growths = np.zeros(cells, np.int64)
-    growth_count = done = 0
-    flags = np.zeros(cells, np.int64)
-    while done < total_steps:
-        steps = min(static.chunk_steps, total_steps - done)
+    gathered = lambda tree: jax.tree_util.tree_map(  # noqa: E731
+        lambda *xs: gather(xs), *[jax.device_get(part) for part in tree])
+    while sums["done"] < total_steps:
+        steps = min(static.chunk_steps, total_steps - sums["done"])
         stride = static.trajectory_stride_steps
         if stride:
-            sample_steps += [done + stride * (i + 1) for i in range(steps // stride)]
+            sums["sample_steps"] += [sums["done"] + stride * (i + 1)
+                                     for i in range(steps // stride)]
             if steps % stride:
-                sample_steps.append(done + steps)
-        static, chunk_records, flags, repeats = _chunk_growing(
-            static, steps, slices, gather, flags, growths, MAX_GROWTHS - growth_count)
-        growth_count += repeats
-        reducers = jax.tree_util.tree_map(lambda *xs: gather(xs),
-                                          *[jax.device_get(part[0].reducers) for part in slices])
-        totals["windows"] += reducers.windows
-        totals["paused"] += reducers.paused_windows
-        histogram += reducers.velocity_histogram
-        for name in names:
-            r, sums = reducers.species[name], per_species[name]
-            sums["bond_steps"] += r.bond_steps
-            sums["max_bonds"] = np.maximum(sums["max_bonds"], r.max_bonds)
-            sums["formations"] += r.formations
-            sums["breakages"] += r.breakages
-            sums["lifetime"] += r.lifetime_sum_s
-            sums["overflowed"] += r.overflowed_formations
+                sums["sample_steps"].append(sums["done"] + steps)
+        static, chunk_records, sums["flags"], repeats = _chunk_growing(
+            static, steps, slices, gather, sums["flags"], sums["growths"],
+            MAX_GROWTHS - sums["growth_count"])
+        sums["growth_count"] += repeats
+        _add_reducers(sums, gathered([part[0].reducers for part in slices]))
         if chunk_records[0] is not None:
-            records.append(jax.tree_util.tree_map(lambda *xs: gather(xs),
-                                                  *jax.device_get(chunk_records)))
-        done += steps
-        progress.update(done)
-    final = jax.tree_util.tree_map(lambda *xs: gather(xs),
-                                   *[jax.device_get(part[0]) for part in slices])
+            sums["records"].append(gathered(chunk_records))
+        sums["done"] += steps
+        if checkpoint and sums["done"] < total_steps and checkpoint.due():
+            checkpoint.save(identity, dict(static=static, sums=sums,
+                                           state=gathered([part[0] for part in slices])))
+        progress.update(sums["done"])
+    final = gathered([part[0] for part in slices])
+    totals = sums["totals"]
     totals["distance"] = (np.asarray(final.distance_um, np.float64)
                           - np.asarray(final.distance_compensation, np.float64))
     totals["flags"] = np.asarray(final.flags, np.int64)
     totals["first_nonfinite_step"] = np.asarray(final.first_nonfinite_step, np.int64)
     hydrodynamic_velocity = gather([part[3] for part in slices])
     return dict(
-        static=static, seeds=seeds, steps=done, totals=totals, histogram=histogram,
-        per_species=per_species, records=records, sample_steps=sample_steps, growths=growths,
+        static=static, seeds=seeds, steps=sums["done"], totals=totals,
+        histogram=sums["histogram"], per_species=sums["per_species"], records=sums["records"],
+        sample_steps=sums["sample_steps"], growths=sums["growths"],
         hydrodynamic_velocity=np.asarray(hydrodynamic_velocity, np.float64),
     )
+
+
+def _host_rows(tree, rows):
+    """The rows `rows` of every leaf of a host-side (NumPy) `tree`."""
+    return jax.tree_util.tree_map(lambda leaf: leaf[rows], tree)
+
+
+def _empty_sums(static, cells):
+    """The host-side state of a run before its first chunk (`_run`): float64 sums of the chunk
+    reducers, trajectory records, growths, bitmasks and the steps done."""
+    return dict(
+        totals={key: np.zeros(cells) for key in ("windows", "paused")},
+        histogram=np.zeros((cells, static.histogram_bins)),
+        per_species={name: {key: np.zeros(cells) for key in
+                            ("bond_steps", "max_bonds", "formations", "breakages", "lifetime",
+                             "overflowed")} for name in static.species_names},
+        records=[], sample_steps=[], growths=np.zeros(cells, np.int64), growth_count=0,
+        done=0, flags=np.zeros(cells, np.int64),
+    )
+
+
+def _add_reducers(sums, reducers):
+    """Add one chunk's reducers (host arrays over cells) to the run's `sums` (`_empty_sums`)."""
+    sums["totals"]["windows"] += reducers.windows
+    sums["totals"]["paused"] += reducers.paused_windows
+    sums["histogram"] += reducers.velocity_histogram
+    for name, species_sums in sums["per_species"].items():
+        r = reducers.species[name]
+        species_sums["bond_steps"] += r.bond_steps
+        species_sums["max_bonds"] = np.maximum(species_sums["max_bonds"], r.max_bonds)
+        species_sums["formations"] += r.formations
+        species_sums["breakages"] += r.breakages
+        species_sums["lifetime"] += r.lifetime_sum_s
+        species_sums["overflowed"] += r.overflowed_formations
 
 
 def _chunk_growing(static, steps, slices, gather, flags, growths, allowed):
@@ -639,7 +672,8 @@ def _take(tree, index):
     return jax.tree_util.tree_map(lambda leaf: leaf[index], tree)
 
 
-def simulate(scene, parameters=None, seeds=None, progress=False, fixed_sizes=False):
+def simulate(scene, parameters=None, seeds=None, progress=False, fixed_sizes=False,
+             checkpoint=None):
     """Run `scene` for `scene.duration_s` on one cell or a batch; returns `SimulationResult`.
 
     `parameters`: a `jaxad.state.Parameters` (default `scene.parameters()`), its leaves scalars
@@ -650,11 +684,16 @@ def simulate(scene, parameters=None, seeds=None, progress=False, fixed_sizes=Fal
     `fixed_sizes`: start with `scene.static`'s sizes as given (from `sized_static` over a larger
     set of cells, so that several batches share one compiled program, as `jaxad.sweep` does)
     instead of sizing them for this batch; they still grow in place where a cell overflows.
+    `checkpoint`: a file path (or a `jaxad.checkpoint.Checkpoint`) where a long run saves its
+    state every `jaxad.checkpoint.CHECKPOINT_INTERVAL_S` of wall time; rerun with the same
+    arguments after an interruption, it resumes from there and gives the uninterrupted result.
+    The caller removes the file when it has kept the result (`Checkpoint.discard`).
     Bad input (a non-finite or out-of-range parameter, mismatched batch sizes, bad seeds, a
     scene changed in Python beyond a scene file's ranges) raises `ParameterError` before
     anything runs (`jaxad.validation`).
     """
-    return _in_precision(scene, _simulate, scene, parameters, seeds, progress, fixed_sizes)
+    return _in_precision(scene, _simulate, scene, parameters, seeds, progress, fixed_sizes,
+                         checkpoint)
 
 
 def sized_static(scene, parameters):
@@ -680,7 +719,7 @@ def _as_batch(scene, parameters, cells):
         lambda leaf: jnp.asarray(leaf, scene.static.dtype), parameters), cells)
 
 
-def _simulate(scene, parameters, seeds, progress, fixed_sizes=False):
+def _simulate(scene, parameters, seeds, progress, fixed_sizes=False, checkpoint=None):
     validate_scene(scene)
     parameters = _checked_parameters(scene, parameters)
     batch = _batch_size(parameters)
@@ -692,7 +731,9 @@ def _simulate(scene, parameters, seeds, progress, fixed_sizes=False):
     progress_bar = (Callback(progress, total_steps) if callable(progress)
                     else Progress(total_steps, scene.static.dt_s, cells, progress))
     static = scene.static if fixed_sizes else sized_for_steps(scene.static, parameters, total_steps)
-    outcome = _run(static, parameters, seeds, total_steps, progress_bar)
+    if checkpoint is not None and not isinstance(checkpoint, Checkpoint):
+        checkpoint = Checkpoint(checkpoint)
+    outcome = _run(static, parameters, seeds, total_steps, progress_bar, checkpoint)
     progress_bar.close()
     return _result(scene, outcome, time.perf_counter() - started)
 

@@ -72,7 +72,8 @@ import numpy as np
 import tomllib
 
 from . import __version__
-from .progress import TERMINAL_INTERVAL_S
+from .checkpoint import Checkpoint, replace_atomically
+from .progress import TERMINAL_INTERVAL_S, Pacing
 from .scene import (
     SCHEMA,
     SPECIES_SCHEMA,
@@ -548,10 +549,11 @@ def _listen_for_compiles():
         _listen_for_compiles.done = True
 
 
-def run_chunk(sweep, plan, index, progress=False):
+def run_chunk(sweep, plan, index, progress=False, checkpoint=None):
     """Run chunk `index` of `plan`; returns its results as an `xarray.Dataset` over `cell`.
     `progress`: `jaxad.simulate`'s: show the run's progress over steps on stderr (True), or a
-    callback `(done_steps, total_steps)`."""
+    callback `(done_steps, total_steps)`. `checkpoint`: `jaxad.simulate`'s, a file to save the
+    running chunk to and resume it from."""
     chunk = plan["chunks"][index]
     bucket = plan["buckets"][chunk["bucket"]]
     cells = np.asarray(chunk["cells"], np.int64)
@@ -560,7 +562,7 @@ def run_chunk(sweep, plan, index, progress=False):
     points, rows = np.unique(padded // sweep.seeds, return_inverse=True)
     result = simulate(scene, _take(point_parameters(sweep, points), rows),
                       sweep.scene.seed + padded % sweep.seeds, progress=progress,
-                      fixed_sizes=True)
+                      fixed_sizes=True, checkpoint=checkpoint)
     return _chunk_dataset(result, cells)
 
 
@@ -678,6 +680,12 @@ def _chunk_paths(out, index):
     return base.with_suffix(".nc"), base.with_suffix(".json")
 
 
+def _checkpoint_path(out, index):
+    """Where chunk `index` of the store `out` saves its state while it runs
+    (`jaxad.checkpoint`): an interrupted chunk resumes from it instead of from its start."""
+    return Path(out) / "chunks" / f"chunk-{index:05d}.checkpoint"
+
+
 def _sha256(path):
     digest = hashlib.sha256()
     with open(path, "rb") as handle:
@@ -686,26 +694,13 @@ def _sha256(path):
     return digest.hexdigest()
 
 
-def _replace_atomically(path, write):
-    """Write `path` through `write(temporary path)`, fsync, then rename over `path`."""
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        write(temporary)
-        with open(temporary, "rb+") as handle:
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    finally:  # Ctrl-C or an error mid-write leaves no temporary file behind
-        temporary.unlink(missing_ok=True)
-
-
 def write_netcdf(dataset, path):
     """Write `dataset` to `path` (netCDF3 through scipy) atomically: temporary file + rename."""
-    _replace_atomically(path, lambda p: dataset.to_netcdf(p, engine="scipy"))
+    replace_atomically(path, lambda p: dataset.to_netcdf(p, engine="scipy"))
 
 
 def _write_json(path, value):
-    _replace_atomically(path, lambda p: Path(p).write_text(json.dumps(value, indent=1)))
+    replace_atomically(path, lambda p: Path(p).write_text(json.dumps(value, indent=1)))
 
 
 def chunk_done(out, index):
@@ -779,13 +774,15 @@ def run_stored_chunk(out, index, progress=False):
         return json.loads(record.read_text())
     manifest, sweep = _stored_sweep(out)
     started, compiled = time.perf_counter(), _COMPILE_SECONDS[0]
-    dataset = run_chunk(sweep, manifest["plan"], index, progress)
+    checkpoint = Checkpoint(_checkpoint_path(out, index))
+    dataset = run_chunk(sweep, manifest["plan"], index, progress, checkpoint)
     write_netcdf(dataset, data)
     info = {"bytes": data.stat().st_size, "sha256": _sha256(data),
             "cells": int(dataset.sizes["cell"]), "devices": jax.device_count(),
             "wall_time_s": time.perf_counter() - started,
             "compile_time_s": _COMPILE_SECONDS[0] - compiled}
     _write_json(record, info)
+    checkpoint.discard()
     return info
 
 
@@ -840,21 +837,15 @@ class _Progress:
         steps may include compiling); later ones print the chunk's share of steps done and the
         sweep's time left: this chunk's at its own pace, the rest at the finished chunks'
         seconds per unit of work (this chunk's while none has finished)."""
-        first = last_shown = None  # (clock, steps) of the first report; clock of the last line
+        pacing = Pacing(TERMINAL_INTERVAL_S if self.terminal else WITHIN_CHUNK_LOG_INTERVAL_S)
 
         def report(done_steps, total_steps):
-            nonlocal first, last_shown
             now = self.clock()
-            if first is None:
-                first = (now, done_steps)
+            if pacing.first_report(now, done_steps) or done_steps >= total_steps:
                 return
-            interval = (TERMINAL_INTERVAL_S if self.terminal else WITHIN_CHUNK_LOG_INTERVAL_S)
-            if done_steps >= total_steps or (last_shown is not None
-                                             and now - last_shown < interval):
+            seconds_per_step = pacing.seconds_per_step(now, done_steps)
+            if seconds_per_step is None or not pacing.due(now):
                 return
-            last_shown = now
-            first_time, first_steps = first
-            seconds_per_step = (now - first_time) / max(done_steps - first_steps, 1)
             seconds_per_work = (self.run_seconds / self.work if self.work
                                 else seconds_per_step * total_steps / work)
             left = ((total_steps - done_steps) * seconds_per_step
