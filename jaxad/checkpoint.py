@@ -30,7 +30,8 @@ import numpy as np
 CHECKPOINT_INTERVAL_S = 300.0
 """Least wall time (s) between two checkpoints of a run, and before its first: a run shorter
 than this never writes one. Writing costs a copy of the cells' state to the host (E9's densest
-chunk: tens of MB, well under a second), small against 5 minutes of stepping."""
+chunk: 2 MB, its pre-drawn events left out, well under a second), small against 5
+minutes of stepping."""
 
 
 def replace_atomically(path, write):

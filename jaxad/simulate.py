@@ -418,7 +418,8 @@ def _run(static, parameters, seeds, total_steps, progress, checkpoint=None):
         rows = padded[number * per_device:(number + 1) * per_device]
         part_parameters, part_seeds = jax.device_put(
             (_take(parameters, jnp.asarray(rows)), jnp.asarray(seeds[rows], jnp.uint32)), device)
-        state = (jax.device_put(_host_rows(resumed["state"], rows), device) if resumed
+        state = (jax.device_put(_host_rows(_with_events(static, resumed["state"]), rows),
+                                device) if resumed
                  else _initial_batched(static, part_parameters))
         slices.append([state, part_parameters, part_seeds,
                        _hydrodynamic_velocity(part_parameters)])
@@ -442,8 +443,8 @@ def _run(static, parameters, seeds, total_steps, progress, checkpoint=None):
             sums["records"].append(gathered(chunk_records))
         sums["done"] += steps
         if checkpoint and sums["done"] < total_steps and checkpoint.due():
-            checkpoint.save(identity, dict(static=static, sums=sums,
-                                           state=gathered([part[0] for part in slices])))
+            state = _without_events(gathered([part[0] for part in slices]))
+            checkpoint.save(identity, dict(static=static, sums=sums, state=state))
         progress.update(sums["done"])
     final = gathered([part[0] for part in slices])
     totals = sums["totals"]
@@ -458,6 +459,24 @@ def _run(static, parameters, seeds, total_steps, progress, checkpoint=None):
         sample_steps=sums["sample_steps"], growths=sums["growths"],
         hydrodynamic_velocity=np.asarray(hydrodynamic_velocity, np.float64),
     )
+
+
+def _without_events(state):
+    """A host-side batch `state` for a checkpoint, its pre-drawn formation events left out:
+    `draw_events` redraws them at the start of every chunk from the seed and event count, and
+    they are 95% of the bytes (E9's densest chunk: 35 of 37 MB)."""
+    return dataclasses.replace(state, formation={
+        name: dataclasses.replace(clock, events=clock.events[:, :0])
+        for name, clock in state.formation.items()})
+
+
+def _with_events(static, state):
+    """`_without_events`'s `state` with zeroed event arrays of `static`'s size, which the next
+    chunk overwrites before it reads them."""
+    return dataclasses.replace(state, formation={
+        name: dataclasses.replace(clock, events=np.zeros(
+            (len(clock.event_count), static.events_per_chunk, EVENT_FIELDS), static.dtype))
+        for name, clock in state.formation.items()})
 
 
 def _host_rows(tree, rows):
