@@ -409,6 +409,7 @@ def _run(static, parameters, seeds, total_steps, progress, checkpoint=None):
     resumed = checkpoint and checkpoint.load(identity)
     if resumed:
         static, sums = resumed["static"], resumed["sums"]
+        resumed_state = _with_events(static, resumed["state"])
         checkpoint.say(f"resuming from checkpoint {checkpoint.path} at step {sums['done']} "
                        f"of {total_steps}")
     else:
@@ -418,8 +419,7 @@ def _run(static, parameters, seeds, total_steps, progress, checkpoint=None):
         rows = padded[number * per_device:(number + 1) * per_device]
         part_parameters, part_seeds = jax.device_put(
             (_take(parameters, jnp.asarray(rows)), jnp.asarray(seeds[rows], jnp.uint32)), device)
-        state = (jax.device_put(_host_rows(_with_events(static, resumed["state"]), rows),
-                                device) if resumed
+        state = (jax.device_put(_host_rows(resumed_state, rows), device) if resumed
                  else _initial_batched(static, part_parameters))
         slices.append([state, part_parameters, part_seeds,
                        _hydrodynamic_velocity(part_parameters)])
