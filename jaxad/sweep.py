@@ -683,7 +683,7 @@ def _chunk_paths(out, index):
 def _checkpoint_path(out, index):
     """Where chunk `index` of the store `out` saves its state while it runs
     (`jaxad.checkpoint`): an interrupted chunk resumes from it instead of from its start."""
-    return Path(out) / "chunks" / f"chunk-{index:05d}.checkpoint"
+    return _chunk_paths(out, index)[0].with_suffix(".checkpoint")
 
 
 def _sha256(path):

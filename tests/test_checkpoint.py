@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 import xarray as xr
-from test_sweep import SWEEP, _Stream, environment
+from test_sweep import SWEEP, environment
 
 from jaxad import checkpoint as checkpoint_module
 from jaxad import sweep
@@ -123,7 +123,7 @@ def test_a_foreign_or_damaged_checkpoint_is_set_aside(uninterrupted, tmp_path, c
     _assert_same_result(result, uninterrupted)
 
 
-def test_a_sweep_killed_inside_a_chunk_resumes_it_from_its_checkpoint(tmp_path):
+def test_a_sweep_killed_inside_a_chunk_resumes_it_from_its_checkpoint(tmp_path, capsys):
     """kill -9 once the first chunk's checkpoint (after its first of two blocks) is on disk;
     the rerun resumes that chunk from step 5000 and assembles the uninterrupted dataset."""
     scene_path = tmp_path / "sweep.toml"
@@ -146,12 +146,8 @@ def test_a_sweep_killed_inside_a_chunk_resumes_it_from_its_checkpoint(tmp_path):
     process.wait()
     assert process.returncode == -9, process.stderr.read().decode()
     assert not sweep.chunk_done(out, 0), "kill -9 should land inside the first chunk"
-    stream = _Stream()
-    sys.stderr, saved = stream, sys.stderr
-    try:
-        resumed = sweep.run(sweep.parse_sweep(SWEEP), out, progress=False)
-    finally:
-        sys.stderr = saved
-    assert "resuming" in stream.text and "step 5000 of 10000" in stream.text
+    resumed = sweep.run(sweep.parse_sweep(SWEEP), out, progress=False)
+    message = capsys.readouterr().err
+    assert "resuming" in message and "step 5000 of 10000" in message
     xr.testing.assert_identical(resumed, reference)
     assert not list(out.glob("chunks/*.checkpoint*")), "a finished chunk keeps no checkpoint"
