@@ -1,9 +1,9 @@
 """Simulated cell-seconds per wall second at the default time step (issue 8's target: ≥ 100).
 
-The scenes set no dt_s, so each runs at the measured 2% rule dt = min(3e-5 s, 3e-3 s / G)
+The scenes set no dt_s, so each runs at the measured 2% rule dt = min(5e-5 s, 5e-3 s / G)
 (`jaxad.scene.default_dt_s`): the calibrated selectin-only rolling scene (selectin 10 /µm²,
-implicit, float32, automatic capacity) at G = 100 1/s (dt 3e-5 s) and at G = 1000 1/s
-(dt 3e-6 s), and the high-shear reference scene of docs/accuracy.md (selectin 100 /µm²,
+implicit, float32, automatic capacity) at G = 100 1/s (dt 5e-5 s) and at G = 1000 1/s
+(dt 5e-6 s), and the high-shear reference scene of docs/accuracy.md (selectin 100 /µm²,
 G = 1000 1/s). Each figure is the wall time of a second call of `jaxad.simulate` over `--steps`
 steps of `--cells` cells (the first call, one chunk, compiles; host loop, reducers and transfers
 included), as simulated cell-seconds per wall second and cell-steps per second.

@@ -2,15 +2,15 @@
 
 The sweep: the two-receptor scene on the calibrated defaults, selectin 10 /µm², ICAM-1 0 and
 4 /µm², G = 100, 400 and 1000 1/s. It runs twice in this process:
-- `grouped`: the default, each shear rate at the measured rule's dt, min(3e-5 s, 3e-3 s / G):
-  3e-5, 7.5e-6 and 3e-6 s (`jaxad.sweep`, "Time step");
-- `one_dt`: the largest rate's rule dt (3e-6 s) everywhere, which every shear sweep ran
+- `grouped`: the default, each shear rate at the measured rule's dt, min(5e-5 s, 5e-3 s / G):
+  5e-5, 1.25e-5 and 5e-6 s (`jaxad.sweep`, "Time step");
+- `one_dt`: the largest rate's rule dt (5e-6 s) everywhere, which every shear sweep ran
   before the time-step groups.
 
 Both run chunks of one shear rate's cells (`chunk_cells` = 2 × seeds), so that the batch size,
 which sets the cost per cell-step at small batches, is the same in both. For each: steady wall
 seconds (compile excluded), compile seconds (0 for a program this process already compiled:
-one_dt's is grouped's 3e-6 s one) and cell-steps, per chunk and in all, and the ratios
+one_dt's is grouped's 5e-6 s one) and cell-steps, per chunk and in all, and the ratios
 one_dt / grouped. Per point, V/V_H (seed mean ± standard error) in both and the
 difference in combined standard errors: the rule keeps each dt's bias within 2% of the
 converged value (docs/accuracy.md, "Defaults"), so the two agree to 2% plus seed noise.

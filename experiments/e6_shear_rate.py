@@ -5,8 +5,8 @@ DESIGN.md's defaults.
 Writes `e6_shear_rate.png` (the boundaries of the six families overlaid, 68% bootstrap bands over
 seeds) and `e6_shear_rate.nc`, and prints each boundary with its band.
 `--quick`: a 3 × 4 density grid, 2 seeds × 0.2 s; full: 0 and 1–100 /µm² (15 log points).
-dt in full mode: the measured 2% rule at each shear rate, 3e-5, 7.5e-6 and 3e-6 s (`jaxad.sweep`,
-"Time step"; 0.5 of the steps at 3e-6 s throughout); `--quick` keeps 1e-5 s
+dt in full mode: the measured 2% rule at each shear rate, 5e-5, 1.25e-5 and 5e-6 s (`jaxad.sweep`,
+"Time step"; 0.5 of the steps at 5e-6 s throughout); `--quick` keeps 1e-5 s
 (`studies.QUICK_DT_S`).
 
     python experiments/e6_shear_rate.py [--quick] [--seeds 4] [--duration 10] [--out DIR]

@@ -22,12 +22,12 @@ LOG_GRID_FULL = "{log_from = 1, to = 100, points = 15, with_zero = true}"
 QUICK_DT_S = 1e-5
 """dt (s) of the `--quick` runs (a pipeline check: 2 seeds × 0.2 s) of the boundary studies
 that sweep the shear rate (E6, E9); the others take the default. Their full runs take the
-default, the rule at each shear rate (3e-5, 7.5e-6 and 3e-6 s at 100, 400 and 1000 1/s;
+default, the rule at each shear rate (5e-5, 1.25e-5 and 5e-6 s at 100, 400 and 1000 1/s;
 `jaxad.sweep`, "Time step"). Measured here (2 shared cores), when a shear sweep ran
 the largest rate's 2e-6 s everywhere: E6's quick run took 35 s at 1e-5 s and 64 s at 2e-6 s;
 E9's ran past 15 minutes at either dt under load 5 (both killed), so 5× its steps is not
 affordable in a pipeline check. Quick mode keeps 1e-5 s and prints the `TimeStepWarning` (a
-V/V_H bias of order −3.5% at 1000 1/s, docs/accuracy.md)."""
+V/V_H bias of order −3% at 1000 1/s, docs/accuracy.md)."""
 
 
 def parse(description, study, argv, quick_seeds=2, quick_duration=0.2):
@@ -52,7 +52,7 @@ def parse(description, study, argv, quick_seeds=2, quick_duration=0.2):
 def scene_text(duration, seeds, body, axes, trajectory=False, dt_s=None):
     """A sweep scene: `body` (tables such as [species.selectin]) and `axes` (lines of [sweep]).
 
-    `dt_s` None leaves dt to the scene default: 3e-5 s at G = 100 1/s, and for a sweep over
+    `dt_s` None leaves dt to the scene default: 5e-5 s at G = 100 1/s, and for a sweep over
     shear the rule at each shear rate (`jaxad.sweep`, "Time step")."""
     effects = list(DEFAULT_EFFECTS) + (["trajectory"] if trajectory else [])
     interval = f"trajectory_interval_s = {max(1e-3, duration / 400):g}\n" if trajectory else ""

@@ -180,7 +180,7 @@ def map_rows(rows, genotypes=tuple(GENOTYPE_SPECIES)):
 @dataclasses.dataclass(frozen=True)
 class Settings:
     """Run settings of a fit: simulated time per cell (s), dt (s; None: the scene default at each
-    group's shear rate, `jaxad.scene.default_dt_s`, 3e-6 s at E10's 1000 1/s), seeds, optimiser
+    group's shear rate, `jaxad.scene.default_dt_s`, 5e-6 s at E10's 1000 1/s), seeds, optimiser
     steps and restarts, Adam's learning rate (per unit log θ), the smoothing temperature, the
     estimator (`ESTIMATORS`), the exact-model estimators' perturbation (log units: SPSA's ± c
     and the central differences' ± h), the random seed of the starts, and the learning rate at

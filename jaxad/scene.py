@@ -9,7 +9,7 @@ values become dynamic arrays through `Scene.parameters`.
 
 Keys, units and defaults (defaults are DESIGN.md's table; `jaxad scene-keys` prints this table):
 see `SCHEMA` below. `scene.dt_s` has no fixed default: a scene without it gets
-`default_dt_s(G)` = min(3e-5 s, 3e-3 / G), the measured 2% rule (docs/accuracy.md); an explicit
+`default_dt_s(G)` = min(5e-5 s, 5e-3 / G), the measured 2% rule (docs/accuracy.md); an explicit
 dt_s above the rule is run as given, with a `TimeStepWarning`. The contract:
 
     [scene]   duration_s, dt_s, integrator ("implicit" | "explicit"), seed, precision
@@ -100,38 +100,39 @@ DT_LIMIT_S = {"explicit": 1e-6, "implicit": 1e-4}
 """
 
 
-DEFAULT_DT_S = 3e-5
+DEFAULT_DT_S = 5e-5
 """Default time step (s) at wall shear rates up to 100 1/s: the cheapest dt measured with every
 statistic's bias under 2% with its 95% CI on the three G = 100 1/s reference scenes (rolling,
-the firm/rolling boundary, firm; 128 seeds × 1 s, paired against dt 1e-6 s). 1e-5, 2e-5 and
-3e-5 s pass, the largest |bias| + CI at 3e-5 s being 1.3% (rolling's paused fraction, +0.10 ±
-1.21%); 5e-5 s does not (rolling's paused fraction, +0.76 ± 1.49%). It is the rule dt·G = 3e-3
-(`DEFAULT_DT_SHEAR_PRODUCT`) at 100 1/s, so one law covers 100–1000 1/s. Below 100 1/s the dt
-stays at this measured value. At 3e-5 s a millisecond is not a whole number of steps: the
-default 1-ms trajectory is sampled every 33 steps (0.99 ms; the times are exact), and a run
-is cut into equal chunks (`jaxad.simulate.even_chunk_steps`). docs/accuracy.md, "Defaults";
-reproduce with `python benchmarks/accuracy_low_shear.py` (the default was 1e-5 s until
-2026-12-15 and 2e-5 s until 2026-12-19)."""
+the firm/rolling boundary, firm; paired against dt 1e-6 s). With 128 seeds × 1 s, 1e-5–3e-5 s
+pass everywhere and 5e-5 s passes on *boundary* and *firm* but left rolling's paused fraction
+unresolved (+0.76 ± 1.49%); with 128 seeds × 4 s it passes too (+0.78 ± 1.02%, |bias| + CI
+1.79%; V/V_H −0.66 ± 0.07%, mean bonds +0.32 ± 0.07%, lifetime +0.34 ± 0.08%). It is the rule
+dt·G = 5e-3 (`DEFAULT_DT_SHEAR_PRODUCT`) at 100 1/s, so one law covers 100–1000 1/s. Below
+100 1/s the dt stays at this measured value (no larger dt was measured). A millisecond is 20
+steps, so the default 1-ms trajectory is sampled exactly and a 10-s run is 200 000 steps.
+docs/accuracy.md, "Defaults"; reproduce with `python benchmarks/accuracy_low_shear.py --seeds
+128 --duration 4 --scenes rolling --time-steps 3e-5 5e-5` (the default was 1e-5 s until
+2026-12-15, 2e-5 s until 2026-12-19 and 3e-5 s until 2026-12-20)."""
 
-DEFAULT_DT_SHEAR_PRODUCT = 3e-3
+DEFAULT_DT_SHEAR_PRODUCT = 5e-3
 """Default dt × G (dimensionless) above 100 1/s: the bias is first order in the per-step motion
 V_H·dt ∝ G·dt. At G = 1000 1/s (selectin 100 /µm², 64 seeds × 1 s against dt 1e-6 s) the V/V_H
-bias was −0.38 ± 0.37% at dt 2e-6 s, −0.65 ± 0.35% at 3e-6 s = 3e-3 / G (bonds +0.27 ± 0.18%,
-lifetime +0.48 ± 0.28%), −1.24 ± 0.42% at 5e-6 s and −3.2 ± 0.6% at 1e-5 s. docs/accuracy.md
-("High shear with 64 seeds"); reproduce with `python benchmarks/accuracy_high_shear.py
---seeds 64`."""
+bias was −0.38 ± 0.37% at dt 2e-6 s, −0.65 ± 0.35% at 3e-6 s, −1.24 ± 0.42% at 5e-6 s =
+5e-3 / G (every statistic's |bias| + CI at most 1.66%) and −3.2 ± 0.6% at 1e-5 s. At 400 1/s
+1.5e-5 s passed, above the rule's 1.25e-5 s. docs/accuracy.md ("High shear with 64 seeds");
+reproduce with `python benchmarks/accuracy_high_shear.py --seeds 64`."""
 
-BIAS_PER_SHEAR_PRODUCT = 0.01
+BIAS_PER_SHEAR_PRODUCT = 0.015
 """Rough size of the V/V_H bias (fraction) per unit of dt·G / `DEFAULT_DT_SHEAR_PRODUCT`, for
-`dt_above_rule`'s warning: at G = 1000 1/s, dt 1e-5 s is 3.3 units and read −3.2% (−1.2% at
-1.7, −0.65% at 1). At G = 100 1/s it overstates (−1.2 ± 0.4% measured at 1e-4 s, 3.3 units),
-so it is a guide to the order of the bias, not a correction."""
+`dt_above_rule`'s warning: at G = 1000 1/s, dt 1e-5 s is 2 units and read −3.2% (−1.24% at
+1 unit). At G = 100 1/s it overstates (−0.66 ± 0.07% measured at 5e-5 s, 1 unit; −1.2 ± 0.4%
+at 1e-4 s, 2 units), so it is a guide to the order of the bias, not a correction."""
 
 
 def default_dt_s(shear_rate_per_s):
     """The default time step (s) at wall shear rate G (1/s): min(`DEFAULT_DT_S`,
     `DEFAULT_DT_SHEAR_PRODUCT` / G), the measured rule keeping every statistic's bias under 2%
-    with its CI (3e-5 s up to G = 100 1/s, 1.5e-5 s at 200, 3e-6 s at 1000 1/s). docs/accuracy.md,
+    with its CI (5e-5 s up to G = 100 1/s, 2.5e-5 s at 200, 5e-6 s at 1000 1/s). docs/accuracy.md,
     "Defaults"."""
     return min(DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT / shear_rate_per_s)
 
@@ -181,7 +182,7 @@ SCHEMA = {
     "scene": {
         "duration_s": Key(10.0, high=1e5, unit="s", doc="simulated time per run", **_POSITIVE),
         "dt_s": Key(None, unit="s", doc="time step (limit depends on integrator); absent: "
-                    "min(3e-5 s, 3e-3 / flow.shear_rate_per_s), the measured 2% rule",
+                    "min(5e-5 s, 5e-3 / flow.shear_rate_per_s), the measured 2% rule",
                     **_POSITIVE),
         "integrator": Key("implicit", choices=("implicit", "explicit"), doc="time integrator"),
         "seed": Key(0, low=0, high=2**31 - 1, doc="random seed (see jaxad.simulate)"),

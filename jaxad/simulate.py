@@ -315,9 +315,9 @@ def even_chunk_steps(total_steps, chunk_steps, stride_steps=0):
     `stride_steps` (0: no trajectory). The result is the longest multiple of the stride, from
     there down to `EVEN_CHUNK_SHORTEST` of it, that divides the run into equal chunks, or else
     the longest allowed, with a shorter last chunk. Each chunk length is a compiled program
-    (seconds on a CPU), so an uneven last chunk would compile a second one: 10 s at dt 3e-5 s is
-    333 333 steps, run as 77 chunks of 4329 instead of 66 of 5000 and one of 3333. Results do
-    not depend on the chunk length (module docstring)."""
+    (seconds on a CPU), so an uneven last chunk would compile a second one: 10 s at dt 3e-5 s
+    (the default until 2026-12-20) is 333 333 steps, run as 77 chunks of 4329 instead of 66 of
+    5000 and one of 3333. Results do not depend on the chunk length (module docstring)."""
     stride = max(1, stride_steps)
     longest = min(chunk_steps, total_steps)
     longest = max(stride, longest // stride * stride)

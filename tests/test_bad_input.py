@@ -154,7 +154,7 @@ def test_scene_changed_in_python(never_runs, change, fragments):
 
 
 @pytest.mark.parametrize("change, fragments", [
-    (dict(duration_s=-1.0), ["scene.duration_s = -1", "[3e-05, 100000] s"]),
+    (dict(duration_s=-1.0), ["scene.duration_s = -1", "[5e-05, 100000] s"]),
     (dict(duration_s=float("inf")), ["scene.duration_s = inf", "is not finite"]),
     (dict(seed=-3), ["scene.seed = -3", "[0, 2147483647]"]),
     (dict(seed=1.5), ["scene.seed must be an integer"]),

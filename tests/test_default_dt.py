@@ -1,4 +1,4 @@
-"""The default time step is the measured 2% rule, dt = min(3e-5 s, 3e-3 / G) (docs/accuracy.md,
+"""The default time step is the measured 2% rule, dt = min(5e-5 s, 5e-3 / G) (docs/accuracy.md,
 "Defaults"): scenes, sweeps over shear (each shear rate at its own rule dt), and the fit's
 scenes. Parse-only, except short sweeps that check the dataset records the dt each point ran and
 that a time-step group gives what its points give run alone."""
@@ -35,7 +35,7 @@ def parse_quietly(text):
 
 
 @pytest.mark.parametrize("shear_rate, expected", [
-    (10.0, 3e-5), (100.0, 3e-5), (200.0, 1.5e-5), (400.0, 7.5e-6), (1000.0, 3e-6), (1e4, 3e-7)])
+    (10.0, 5e-5), (100.0, 5e-5), (200.0, 2.5e-5), (400.0, 1.25e-5), (1000.0, 5e-6), (1e4, 5e-7)])
 def test_default_dt_is_the_measured_rule(shear_rate, expected):
     scene, caught = parse_quietly(scene_at(shear_rate))
     assert scene.static.dt_s == pytest.approx(expected, rel=1e-12)
@@ -47,21 +47,21 @@ def test_default_dt_is_the_measured_rule(shear_rate, expected):
 
 
 def test_rule_constants_and_schema_table():
-    assert (DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT) == (3e-5, 3e-3)
+    assert (DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT) == (5e-5, 5e-3)
     row = next(line for line in schema_table().splitlines() if line.startswith("| scene.dt_s"))
-    assert "min(3e-05, 0.003 / flow.shear_rate_per_s)" in row and "None" not in row
+    assert "min(5e-05, 0.005 / flow.shear_rate_per_s)" in row and "None" not in row
 
 
-@pytest.mark.parametrize("dt, shear_rate", [(3e-6, 1000.0), (1e-6, 1000.0), (3e-5, 100.0),
-                                            (2e-5, 100.0), (1e-7, 100.0), (7.5e-6, 400.0)])
+@pytest.mark.parametrize("dt, shear_rate", [(5e-6, 1000.0), (1e-6, 1000.0), (5e-5, 100.0),
+                                            (2e-5, 100.0), (1e-7, 100.0), (1.25e-5, 400.0)])
 def test_explicit_dt_at_or_below_the_rule_is_kept_silently(dt, shear_rate):
     scene, caught = parse_quietly(scene_at(shear_rate, dt))
     assert scene.static.dt_s == dt and not caught
 
 
 @pytest.mark.parametrize("dt, shear_rate, rule, bias", [
-    (1e-5, 1000.0, "3e-06 s", "−3.3%"), (5e-6, 1000.0, "3e-06 s", "−1.7%"),
-    (4e-5, 100.0, "3e-05 s", "−1.3%"), (1e-4, 100.0, "3e-05 s", "−3.3%")])
+    (1e-5, 1000.0, "5e-06 s", "−3%"), (8e-6, 1000.0, "5e-06 s", "−2.4%"),
+    (6e-5, 100.0, "5e-05 s", "−1.8%"), (1e-4, 100.0, "5e-05 s", "−3%")])
 def test_explicit_dt_above_the_rule_runs_with_a_warning(dt, shear_rate, rule, bias):
     scene, caught = parse_quietly(scene_at(shear_rate, dt))
     assert scene.static.dt_s == dt  # kept as given: the integrator's limit is the hard bound
@@ -92,13 +92,13 @@ def sweep_quietly(text):
 def test_sweep_over_shear_runs_each_shear_rate_at_its_own_rule_dt():
     parsed, caught = sweep_quietly(SHEAR_SWEEP.format(dt=""))
     assert parsed.time_step_by_shear_rate and not caught
-    rules = [3e-5, 7.5e-6, 3e-6]  # min(3e-5, 3e-3 / G) at G = 100, 400, 1000 1/s
+    rules = [5e-5, 1.25e-5, 5e-6]  # min(5e-5, 5e-3 / G) at G = 100, 400, 1000 1/s
     np.testing.assert_allclose(parsed.point_time_steps(), rules, rtol=1e-12)
     for point, rule in enumerate(rules):  # each point's document parses to the dt it runs
         assert parse_scene(parsed.point_document(point)).static.dt_s == pytest.approx(
             rule, rel=1e-12)
     # the base scene is the most demanding group's: sizes and memory are bounded by it
-    assert parsed.scene.static.dt_s == pytest.approx(3e-6, rel=1e-12)
+    assert parsed.scene.static.dt_s == pytest.approx(5e-6, rel=1e-12)
     plan = sweep.make_plan(parsed)
     assert sorted(bucket["dt_s"] for bucket in plan["buckets"]) == pytest.approx(sorted(rules))
 
@@ -108,16 +108,17 @@ def test_sweep_over_shear_recording_trajectories_runs_one_dt():
     recording = SHEAR_SWEEP.format(dt="").replace("effects = []", 'effects = ["trajectory"]')
     parsed, _ = sweep_quietly(recording)
     assert not parsed.time_step_by_shear_rate
-    np.testing.assert_allclose(parsed.point_time_steps(), 3e-6, rtol=1e-12)
+    np.testing.assert_allclose(parsed.point_time_steps(), 5e-6, rtol=1e-12)
     for point in range(parsed.points):
         assert parse_scene(parsed.point_document(point)).static.dt_s == parsed.scene.static.dt_s
     low, _ = sweep_quietly(recording.replace("400, 1000", "150, 200"))
-    assert low.scene.static.dt_s == 1.5e-5 and np.all(low.point_time_steps() == 1.5e-5)
+    assert low.scene.static.dt_s == pytest.approx(2.5e-5, rel=1e-12)
+    assert np.all(low.point_time_steps() == low.scene.static.dt_s)
 
 
 def test_sweep_keeps_an_explicit_dt_and_warns_once_at_the_largest_shear():
-    kept, caught = sweep_quietly(SHEAR_SWEEP.format(dt="dt_s = 3e-6\n"))
-    assert kept.scene.static.dt_s == 3e-6 and not caught
+    kept, caught = sweep_quietly(SHEAR_SWEEP.format(dt="dt_s = 5e-6\n"))
+    assert kept.scene.static.dt_s == 5e-6 and not caught
     above, caught = sweep_quietly(SHEAR_SWEEP.format(dt="dt_s = 1e-5\n"))
     assert above.scene.static.dt_s == 1e-5
     assert len(caught) == 1 and "G = 1000 1/s" in str(caught[0].message)
@@ -126,12 +127,12 @@ def test_sweep_keeps_an_explicit_dt_and_warns_once_at_the_largest_shear():
 def test_sweep_without_shear_axis_keeps_the_scene_default():
     parsed, _ = sweep_quietly("[flow]\nshear_rate_per_s = 1000\n[species.selectin]\n[sweep]\n"
                               "species.selectin.wall_density_per_um2 = [1, 10]\n")
-    assert parsed.scene.static.dt_s == pytest.approx(3e-6, rel=1e-12)
+    assert parsed.scene.static.dt_s == pytest.approx(5e-6, rel=1e-12)
     assert "dt_s" not in parsed.document.get("scene", {})
 
 
-@pytest.mark.parametrize("dt_line, dts, warned", [("", [3e-5, 7.5e-6, 3e-6], 0),
-                                                   ("dt_s = 4e-6\n", [4e-6] * 3, 1)])
+@pytest.mark.parametrize("dt_line, dts, warned", [("", [5e-5, 1.25e-5, 5e-6], 0),
+                                                   ("dt_s = 8e-6\n", [8e-6] * 3, 1)])
 def test_sweep_dataset_records_the_dt_it_ran(dt_line, dts, warned, tmp_path):
     """`time_step_s` is the dt each point ran, and the `dt_s` attribute is there only when one
     dt ran everywhere; parsing and running warn once at most."""
@@ -147,7 +148,7 @@ def test_sweep_dataset_records_the_dt_it_ran(dt_line, dts, warned, tmp_path):
 
 
 def test_time_step_groups_match_points_run_alone(tmp_path):
-    """A sweep over G = 100 and 1000 1/s with bonds (33 and 333 steps) gives, at each shear
+    """A sweep over G = 100 and 1000 1/s with bonds (20 and 200 steps) gives, at each shear
     rate, the events of that point run alone at its own default dt; one program per group."""
     body = ('[scene]\nduration_s = 1e-3\neffects = ["gravity", "repulsion"]\n'
             "[species.selectin]\nwall_density_per_um2 = 1000.0\n")
@@ -155,7 +156,7 @@ def test_time_step_groups_match_points_run_alone(tmp_path):
         data = sweep.run(sweep.parse_sweep(body + "[sweep]\nseeds = 2\n"
                                            "flow.shear_rate_per_s = [100, 1000]\n"),
                          tmp_path / "store", progress=False)
-    assert sorted(static.dt_s for static in traces) == pytest.approx([3e-6, 3e-5])
+    assert sorted(static.dt_s for static in traces) == pytest.approx([5e-6, 5e-5])
     for shear in (100.0, 1000.0):
         alone = simulate(parse_scene(body.replace("[species", f"[flow]\nshear_rate_per_s = "
                                                              f"{shear}\n[species", 1)),
@@ -171,7 +172,7 @@ def test_time_step_groups_match_points_run_alone(tmp_path):
 
 def test_fit_scenes_take_the_default_dt():
     scene = fit.genotype_scene("CD18-/-")  # E10's 1000 1/s
-    assert scene.static.dt_s == pytest.approx(3e-6, rel=1e-12)
-    assert fit.genotype_scene("CD18-/-", shear_rate_per_s=100.0).static.dt_s == 3e-5
+    assert scene.static.dt_s == pytest.approx(5e-6, rel=1e-12)
+    assert fit.genotype_scene("CD18-/-", shear_rate_per_s=100.0).static.dt_s == 5e-5
     with pytest.warns(TimeStepWarning, match="above the measured 2% rule"):
         assert fit.genotype_scene("CD18-/-", settings=fit.QUICK).static.dt_s == 1e-5

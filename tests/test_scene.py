@@ -28,7 +28,7 @@ from jaxad.scene import (
 ISSUE_EXAMPLE = """
 [scene]
 duration_s = 10.0
-dt_s = 3e-5
+dt_s = 5e-5
 integrator = "implicit"        # or "explicit"
 seed = 0
 precision = "float32"          # or "float64"
@@ -81,7 +81,7 @@ def test_issue_example_parses_into_frozen_scene():
     assert isinstance(scene.static, StaticConfig)
     assert scene.duration_s == 10.0 and scene.seed == 0
     static = scene.static
-    assert static.dt_s == 3e-5
+    assert static.dt_s == 5e-5
     assert static.integrator == "implicit"
     assert static.precision == "float32" and static.dtype == jnp.float32
     assert static.effects == frozenset({"gravity", "repulsion", "slip_on_rate"})
@@ -90,7 +90,7 @@ def test_issue_example_parses_into_frozen_scene():
     assert static.trajectory_stride_steps == 0
     assert static.species == (("selectin", "wall"), ("integrin", "wall"))
     assert static.species_names == ("selectin", "integrin")
-    assert scene.total_steps == 333_333  # 10 s at 3e-5 s, rounded to whole steps
+    assert scene.total_steps == 200_000  # 10 s at 5e-5 s
     values = scene.value_dict()
     assert values["shear_rate_per_s"] == 100.0
     assert values["radius_um"] == 5.0
@@ -129,7 +129,7 @@ def test_shipped_scenes_load():
     assert rolling.static.species == (("selectin", "wall"),)
     assert set(rolling.parameters().species) == {"selectin"}
     assert rolling.static.has("trajectory")
-    assert rolling.static.trajectory_stride_steps == 33  # 0.99 ms, the nearest to 1 ms at 3e-5 s
+    assert rolling.static.trajectory_stride_steps == 20  # 1 ms at 5e-5 s
     assert rolling.duration_s == 1.0
 
 
@@ -192,12 +192,12 @@ def test_default_run_settings():
     scene = parse_scene(BOTH_SPECIES)
     static = scene.static
     assert scene.duration_s == 10.0 and scene.seed == 0
-    assert static.dt_s == 3e-5 and static.integrator == "implicit"
+    assert static.dt_s == 5e-5 and static.integrator == "implicit"
     assert static.precision == "float32"
     # the calibrated model's effects (docs/model.md): slip is part of the model
     assert static.effects == frozenset({"gravity", "repulsion", "slip_on_rate"})
     assert static.capacity == 64 and static.chunk_steps == 5000
-    assert static.pause_window_steps == round(0.033 / 3e-5)
+    assert static.pause_window_steps == round(0.033 / 5e-5)
     assert static.pause_threshold_um_per_s == 1.0
     assert static.trajectory_stride_steps == 0
     assert static.species == (("selectin", "wall"), ("integrin", "wall"))
@@ -372,12 +372,12 @@ def test_scene_error_is_a_value_error():
         # dt beyond the integrator's limit, duration shorter than dt
         ('[scene]\nintegrator = "explicit"\ndt_s = 2e-6\n',
          ["scene.dt_s", "explicit", "(0, 1e-06] s"]),
-        ('[scene]\nintegrator = "explicit"\n', ["scene.dt_s", "3e-05", "(0, 1e-06] s"]),
+        ('[scene]\nintegrator = "explicit"\n', ["scene.dt_s", "5e-05", "(0, 1e-06] s"]),
         ("[scene]\ndt_s = 2e-4\n", ["scene.dt_s", "implicit", "(0, 0.0001] s"]),
         ('[scene]\nintegrator = "implicit"\ndt_s = 1.5e-4\n', ["scene.dt_s", "(0, 0.0001] s"]),
         ("[scene]\ndt_s = 0\n", ["scene.dt_s", "(0, inf] s"]),
         ("[scene]\ndt_s = -1e-5\n", ["scene.dt_s", "(0, inf] s"]),
-        ("[scene]\nduration_s = 5e-6\n", ["scene.duration_s", "scene.dt_s", "[3e-05, 1e5] s"]),
+        ("[scene]\nduration_s = 5e-6\n", ["scene.duration_s", "scene.dt_s", "[5e-05, 1e5] s"]),
         ("[scene]\nduration_s = 1e-5\ndt_s = 2e-5\n",
          ["scene.duration_s", "scene.dt_s", "[2e-05, 1e5] s"]),
         # structure

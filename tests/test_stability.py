@@ -21,10 +21,19 @@ COMPLIANCES_UM = (0.1e-4, 4e-4)
 ON_RATES = (1.0, 1e4)
 
 
+MATRIX_DT_S = 3e-5
+"""The matrix's one dt (s) for every corner, 10 and 2000 1/s alike: 12× the rule's dt·G at
+2000 1/s (`jaxad.scene.default_dt_s`: 2.5e-6 s there). At 4e-5 and 5e-5 s the densest, fastest,
+most compliant corner at 2000 1/s needs the implicit step's ln-gap guard in 7 and 9 of 32
+cells, which are then flagged invalid, not silent (docs/stability.md, section 5); at 2.5e-6,
+1e-5–3e-5, 7e-5 and 1e-4 s in none."""
+
+
 def matrix_scene(precision):
     return parse_scene(f"""
 [scene]
 duration_s = 0.003
+dt_s = {MATRIX_DT_S}
 precision = "{precision}"
 capacity = 16
 chunk_steps = 150

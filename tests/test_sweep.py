@@ -24,8 +24,16 @@ import xarray as xr
 from conftest import counting_step_traces
 
 from jaxad import cli, sweep
+from jaxad import scene as scene_module
 from jaxad.analysis import STATES, label_states
-from jaxad.scene import SceneError, TimeStepWarning, parse_scene
+from jaxad.scene import (
+    DEFAULT_DT_S,
+    DEFAULT_DT_SHEAR_PRODUCT,
+    SceneError,
+    TimeStepWarning,
+    default_dt_s,
+    parse_scene,
+)
 from jaxad.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -92,7 +100,7 @@ def test_bad_sweeps_name_the_problem(table, message):
 def test_missing_sweep_table_and_ranges():
     with pytest.raises(SceneError, match="needs a \\[sweep\\] table"):
         sweep.parse_sweep(BASE)
-    # BASE's dt 2e-5 s is above the rule's min(3e-5, 3e-3/G) s from G = 150 1/s: one warning
+    # BASE's dt 2e-5 s is above the rule's min(5e-5, 5e-3/G) s from G = 250 1/s: one warning
     with pytest.warns(TimeStepWarning, match="dt_s") as caught:
         parsed = sweep.parse_sweep(BASE + """[sweep]
 seeds = 4
@@ -239,21 +247,41 @@ def test_changed_scene_refuses_to_resume(uninterrupted, tmp_path):
 
 COMMITTED_STORES = sorted((Path(__file__).resolve().parent.parent / "docs" / "studies")
                           .glob("*_run/store/*/manifest.json"))
-"""The full studies' stores in docs/studies (E2's and E7's): hours of work each, which their
-commands rebuild or resume only if the sweep still hashes the same."""
+"""The full studies' stores in docs/studies (E2's, E7's and E9's): hours of work each, which
+their commands rebuild or resume only if the sweep still hashes the same."""
+
+DT_RULES = {"2026-12-19": (3e-5, 3e-3), "2026-12-20": (5e-5, 5e-3)}
+"""(`DEFAULT_DT_S` s, `DEFAULT_DT_SHEAR_PRODUCT`) of each default dt rule a committed store
+ran, by the date it became the default (docs/accuracy.md, "Defaults"): E2, E7 and E9 ran
+min(3e-5 s, 3e-3 / G). A store records the dt it ran, so a new default refuses it, by design."""
 
 
 @pytest.mark.parametrize("manifest", COMMITTED_STORES, ids=lambda path: path.parent.name)
-def test_committed_study_stores_still_match_their_sweeps(manifest):
+def test_committed_study_stores_still_match_their_sweeps(manifest, monkeypatch):
     """The sweep hash covers the resolved scene, every `StaticConfig` field included: a field
     added to it must not change the hash of scenes that leave it at its default (a
-    per-species capacity, set only by sizing, once made E7's store refuse to resume)."""
+    per-species capacity, set only by sizing, once made E7's store refuse to resume). Under the
+    rule the store ran it hashes the same; under today's, if another, it differs in dt alone."""
     record = json.loads(manifest.read_text())
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", TimeStepWarning)
-        parsed = sweep.parse_sweep(record["scene_text"])
-    assert parsed.digest() == record["sweep_hash"], sweep._differences(record["identity"],
-                                                                       parsed.identity())
+
+    def parsed_under(rule):
+        monkeypatch.setattr(scene_module, "DEFAULT_DT_S", rule[0])
+        monkeypatch.setattr(scene_module, "DEFAULT_DT_SHEAR_PRODUCT", rule[1])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", TimeStepWarning)
+            return sweep.parse_sweep(record["scene_text"])
+
+    assert (DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT) == DT_RULES[max(DT_RULES)]
+    matching = [date for date, rule in DT_RULES.items()
+                if parsed_under(rule).digest() == record["sweep_hash"]]
+    assert matching, {date: sweep._differences(record["identity"], parsed_under(rule).identity())
+                      for date, rule in DT_RULES.items()}
+    if matching != [max(DT_RULES)]:
+        differences = sweep._differences(record["identity"],
+                                         parsed_under(DT_RULES[max(DT_RULES)]).identity())
+        # dt and what follows from it (the pause window in steps), not the grid or the values
+        assert "static.dt_s" in differences, differences
+        assert "document.sweep" not in differences and "values" not in differences, differences
 
 
 SHARDED = """
@@ -389,8 +417,8 @@ def test_within_chunk_progress_excludes_the_first_block_and_paces_a_log():
 
 
 def test_progress_estimate_counts_each_chunks_steps_and_slots():
-    """Chunks of a 1000-1/s time-step group (dt 3e-6 s) take 10× the steps of the 100-1/s
-    group's (3e-5 s), and the estimate of the time left weighs them so: after a cheap chunk, the
+    """Chunks of a 1000-1/s time-step group (dt 5e-6 s) take 10× the steps of the 100-1/s
+    group's (5e-5 s), and the estimate of the time left weighs them so: after a cheap chunk, the
     expensive one left is estimated at 10× its time, not at its share of the cells."""
     text = BASE.replace("dt_s = 2e-5\n", "") + """wall_density_per_um2 = 10.0
 [sweep]
@@ -400,17 +428,18 @@ flow.shear_rate_per_s = [100, 1000]
 """
     shear_sweep = sweep.parse_sweep(text)
     plan = sweep.make_plan(shear_sweep)
-    time_steps = [bucket["dt_s"] for bucket in plan["buckets"]]
-    assert sorted(time_steps) == [3e-6, 3e-5]
+    fine, coarse = sorted(bucket["dt_s"] for bucket in plan["buckets"])
+    assert (fine, coarse) == (default_dt_s(1000.0), default_dt_s(100.0)) == pytest.approx(
+        (5e-6, 5e-5), rel=1e-12)
     work = sweep.chunk_work(shear_sweep, plan, range(len(plan["chunks"])))
     by_dt = {plan["buckets"][chunk["bucket"]]["dt_s"]: w for chunk, w in
              zip(plan["chunks"], work, strict=True)}
     slots = {bucket["dt_s"]: sum(sweep._bucket_scene(shear_sweep, bucket).static.capacities
                                  .values()) for bucket in plan["buckets"]}
-    assert slots[3e-6] == slots[3e-5]  # the same cells: only the steps differ
-    assert by_dt[3e-6] / by_dt[3e-5] == pytest.approx(round(0.2 / 3e-6) / round(0.2 / 3e-5))
+    assert slots[fine] == slots[coarse]  # the same cells: only the steps differ
+    assert by_dt[fine] / by_dt[coarse] == pytest.approx(round(0.2 / fine) / round(0.2 / coarse))
     stream = io.StringIO()
-    bar = sweep._Progress(2, 4, by_dt[3e-5] + by_dt[3e-6], stream, True)
-    bar.chunk_done({"cells": 2, "wall_time_s": 31.0, "compile_time_s": 30.0}, by_dt[3e-5])
+    bar = sweep._Progress(2, 4, by_dt[coarse] + by_dt[fine], stream, True)
+    bar.chunk_done({"cells": 2, "wall_time_s": 31.0, "compile_time_s": 30.0}, by_dt[coarse])
     seconds_left = float(stream.getvalue().rsplit("~", 1)[1].split(" s left")[0])
-    assert seconds_left == pytest.approx(by_dt[3e-6] / by_dt[3e-5], abs=0.5)
+    assert seconds_left == pytest.approx(by_dt[fine] / by_dt[coarse], abs=0.5)
