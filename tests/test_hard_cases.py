@@ -264,10 +264,10 @@ kf0_per_s = 10000.0
 def test_each_species_is_sized_and_grown_on_its_own():
     """E7's densest cell (selectin 10, ICAM-1 30 /µm², γ_int 4 Å, k_f0,int 1000 1/s), at E7's
     dt 3e-5 s, starts with 30 selectin and 58 integrin slots (twice its contact disk's
-    molecules plus the formations per step); the integrin grows, the selectin keeps its 30. Its events depend
-    on the seed only, so with both species at the integrin's slots it forms and breaks the
-    same bonds (counts equal exactly; velocities to float rounding of sums over slots of other
-    lengths, 1e-5 relative)."""
+    molecules plus the formations per step); the integrin grows, the selectin keeps its 30.
+    Its events depend on the seed only, so with both species at the integrin's slots it forms
+    and breaks the same bonds (counts equal exactly; velocities to float rounding of sums over
+    slots of other lengths, 1e-5 relative)."""
     scene = parse_scene("""
 [scene]
 duration_s = 0.03
