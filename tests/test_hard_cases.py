@@ -344,8 +344,9 @@ def test_100_s_float32_distance_agrees_with_float64():
 @pytest.mark.parametrize("factor", [300.0, 1000.0])
 def test_fast_on_rates_with_slip_never_limit_the_gap(factor):
     """The audit that found FLAG_GAP_GUARD: selectin at 10 /µm² with k_f0 raised 300–1000×
-    and the slip-enhanced on rate, dt 1e-5 s implicit, 8 cells for 0.1 s. Before the normal
-    coordinate was stepped in ln ε the guard fired in 3–4 of 8 cells; now in none. The audit's
+    and the slip-enhanced on rate, implicit, 8 cells for 0.1 s, at the default dt (the audit
+    ran 1e-5 s; passes at 5e-5 s, 2026-12-20). Before the normal coordinate was stepped in ln ε
+    the guard fired in 3–4 of 8 cells at 1e-5 s; now in none. The audit's
     model conventions are the "literal" preset's, with the first-order slip factor."""
     scene = parse_scene(f"""
 [model]
