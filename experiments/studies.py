@@ -8,13 +8,14 @@ study resumes its sweep).
 """
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from jaxad import plot, sweep
 from jaxad.analysis import boundary, label_states, seed_band, velocity_distribution
-from jaxad.scene import DEFAULT_EFFECTS
+from jaxad.scene import DEFAULT_EFFECTS, SceneError
 
 LOG_GRID_FULL = "{log_from = 1, to = 100, points = 15, with_zero = true}"
 """E2's density axes in full mode: 0 and 1–100 /µm² on a 15-point log grid (16 values)."""
@@ -63,8 +64,14 @@ def scene_text(duration, seeds, body, axes, trajectory=False, dt_s=None):
 
 
 def run(text, out, study):
-    """Run the sweep `text` into `out/store/<study>`, label states, write `out/<study>.nc`."""
-    data = label_states(sweep.run(sweep.parse_sweep(text), out / "store" / study))
+    """Run the sweep `text` into `out/store/<study>`, label states, write `out/<study>.nc`.
+    A bad scene or a store that holds another sweep (`SceneError`, `sweep.StoreMismatch`) exits
+    with status 2 and the reason on stderr, as `jaxad sweep` does."""
+    try:
+        data = label_states(sweep.run(sweep.parse_sweep(text), out / "store" / study))
+    except SceneError as error:
+        print(f"{study}: error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
     sweep.write_netcdf(data, out / f"{study}.nc")
     print(f"wrote {out / (study + '.nc')}")
     return data

@@ -116,6 +116,23 @@ def test_boundary_studies_quick(name, families, tmp_path, capsys):
         assert counts[:, 5].sum() == np.sum(data["overflow"].values != 0)
 
 
+def test_a_study_refuses_another_sweeps_store_with_exit_code_2(tmp_path, capsys):
+    """A study rerun into a store of another sweep (here a changed duration; in practice a new
+    default dt) stops with status 2, the store's name and the key that changed, and the store is
+    left as it was."""
+    studies = load("studies")
+    text = ("[scene]\nduration_s = 0.001\neffects = []\n[species.selectin]\n"
+            "[sweep]\nseeds = 1\nspecies.selectin.wall_density_per_um2 = [0, 1]\n")
+    studies.run(text, tmp_path, "tiny")
+    chunks = sorted((tmp_path / "store" / "tiny" / "chunks").iterdir())
+    with pytest.raises(SystemExit) as stopped:
+        studies.run(text.replace("0.001", "0.002"), tmp_path, "tiny")
+    assert stopped.value.code == 2
+    message = capsys.readouterr().err
+    assert "tiny: error:" in message and "duration_s was 0.001, now 0.002" in message
+    assert sorted((tmp_path / "store" / "tiny" / "chunks").iterdir()) == chunks
+
+
 def test_calibration_loss_keeps_published_states_first():
     """The fit's loss: zero at the published means; leaving a published state costs more than
     the same log error inside it; the parabola finds the minimum of a quadratic exactly."""
