@@ -272,14 +272,14 @@ def test_committed_study_stores_still_match_their_sweeps(manifest, monkeypatch):
             warnings.simplefilter("ignore", TimeStepWarning)
             return sweep.parse_sweep(record["scene_text"])
 
-    assert (DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT) == DT_RULES[max(DT_RULES)]
-    matching = [date for date, rule in DT_RULES.items()
-                if parsed_under(rule).digest() == record["sweep_hash"]]
-    assert matching, {date: sweep._differences(record["identity"], parsed_under(rule).identity())
-                      for date, rule in DT_RULES.items()}
-    if matching != [max(DT_RULES)]:
-        differences = sweep._differences(record["identity"],
-                                         parsed_under(DT_RULES[max(DT_RULES)]).identity())
+    today = max(DT_RULES)
+    assert (DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT) == DT_RULES[today]
+    parsed = {date: parsed_under(rule) for date, rule in DT_RULES.items()}
+    matching = [date for date, each in parsed.items() if each.digest() == record["sweep_hash"]]
+    assert matching, {date: sweep._differences(record["identity"], each.identity())
+                      for date, each in parsed.items()}
+    if matching != [today]:
+        differences = sweep._differences(record["identity"], parsed[today].identity())
         # dt and what follows from it (the pause window in steps), not the grid or the values
         assert "static.dt_s" in differences, differences
         assert "document.sweep" not in differences and "values" not in differences, differences
