@@ -6,6 +6,7 @@ no-adhesion boundaries of the three k_f0,int overlaid, with 68% bootstrap bands 
 `e2_state_diagram.nc` (the labelled sweep), and prints each boundary with its band.
 
     python experiments/e2_state_diagram.py [--quick] [--seeds 4] [--duration 10] [--out DIR]
+        [--from-store]
 
 Full mode: densities 0 and 1–100 /µm² (15 log points), 4 seeds × 10 s. `--quick`: 4 × 4
 densities, 2 seeds × 0.2 s.
@@ -17,7 +18,15 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import matplotlib.pyplot as plt  # noqa: E402
-from studies import LOG_GRID_FULL, boundary_families, parse, run, save, scene_text  # noqa: E402
+from studies import (  # noqa: E402
+    LOG_GRID_FULL,
+    boundary_families,
+    parse,
+    run,
+    runs_described,
+    save,
+    scene_text,
+)
 
 from jaxad import plot  # noqa: E402
 from jaxad.analysis import FIRM_ADHESION_RATIO, NO_ADHESION_RATIO  # noqa: E402
@@ -36,14 +45,14 @@ def main(argv=None):
                       "species.integrin.kf0_per_s = [10, 100, 1000]\n"
                       f"species.selectin.wall_density_per_um2 = {selectin}\n"
                       f"species.integrin.wall_density_per_um2 = {icam}\n")
-    data = run(text, out, STUDY)
+    data = run(text, out, STUDY, arguments.from_store)
     figure, axes = plt.subplots(1, 3, figsize=(21, 5.4))
     plot.state_map(data.sel({ON_RATE: 1000.0}), SELECTIN, ICAM, ax=axes[0],
                    title="Adhesive states, integrin on rate 1000 1/s")
     boundary_families(data, [ON_RATE], SELECTIN, ICAM,
                       (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO), axes[1:])
-    save(figure, out, STUDY, f"Two-receptor state diagram ({arguments.duration:g} s per run, "
-                             f"{arguments.seeds} seeds per point, shear rate 100 1/s)")
+    save(figure, out, STUDY,
+         f"Two-receptor state diagram ({runs_described(data)}, shear rate 100 1/s)")
     return data
 
 

@@ -6,6 +6,7 @@ Writes `e3_icam_density.png` (trajectories, window-velocity distributions, pause
 standard error over seeds) at each density. `--quick`: 2 seeds × 0.2 s.
 
     python experiments/e3_icam_density.py [--quick] [--seeds 4] [--duration 10] [--out DIR]
+        [--from-store]
 """
 
 import sys

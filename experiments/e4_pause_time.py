@@ -8,6 +8,7 @@ Writes `e4_pause_time.png` (two panels of curves with 68% bootstrap bands over s
 percentage (mean ± standard error). `--quick`: 2 seeds × 0.2 s.
 
     python experiments/e4_pause_time.py [--quick] [--seeds 4] [--duration 10] [--out DIR]
+        [--from-store]
 """
 
 import sys
@@ -16,7 +17,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import matplotlib.pyplot as plt  # noqa: E402
-from studies import parse, run, save, scene_text  # noqa: E402
+from studies import parse, run, runs_described, save, scene_text  # noqa: E402
 
 from jaxad import plot  # noqa: E402
 from jaxad.analysis import seed_band  # noqa: E402
@@ -39,11 +40,11 @@ def main(argv=None):
     species = "[species.selectin]\nwall_density_per_um2 = 10.0\n[species.integrin]\n"
     icam = run(scene_text(arguments.duration, arguments.seeds, species,
                           "species.integrin.wall_density_per_um2 = [0, 1, 2, 3, 4, 5]"),
-               out, f"{STUDY}_icam")
+               out, f"{STUDY}_icam", arguments.from_store)
     selectin = run(scene_text(arguments.duration, arguments.seeds, species,
                               "species.integrin.wall_density_per_um2 = [1, 3]\n"
                               "species.selectin.wall_density_per_um2 = [1, 3, 10, 30, 60]"),
-                   out, f"{STUDY}_selectin")
+                   out, f"{STUDY}_selectin", arguments.from_store)
     figure, (left, right) = plt.subplots(1, 2, figsize=(13, 4.6))
     plot.pause_curves([("selectin 10 /µm²", icam[ICAM].values, _print(icam, ICAM, "selectin 10"))],
                       plot.axis_label(icam[ICAM]), ax=left,
@@ -56,8 +57,7 @@ def main(argv=None):
     plot.pause_curves(curves, plot.axis_label(selectin[SELECTIN]), ax=right,
                       title="Time paused vs selectin density")
     right.set_xscale("log")
-    save(figure, out, STUDY, f"How long cells pause ({arguments.duration:g} s per run, "
-                             f"{arguments.seeds} seeds per point)")
+    save(figure, out, STUDY, f"How long cells pause ({runs_described(icam)})")
     return icam, selectin
 
 

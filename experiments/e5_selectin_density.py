@@ -6,6 +6,7 @@ with 68% bootstrap bands) and `e5_selectin_density.nc`, and prints V/V_H and the
 fraction (mean ± standard error over seeds) at each density. `--quick`: 2 seeds × 0.2 s.
 
     python experiments/e5_selectin_density.py [--quick] [--seeds 4] [--duration 10] [--out DIR]
+        [--from-store]
 """
 
 import sys

@@ -7,6 +7,7 @@ fraction with 68% bootstrap bands) and `e8_cell_integrin_density.nc`, and prints
 paused fraction (mean ± standard error over seeds) at each density. `--quick`: 2 seeds × 0.2 s.
 
     python experiments/e8_cell_integrin_density.py [--quick] [--seeds 4] [--duration 10]
+        [--out DIR] [--from-store]
 """
 
 import sys

@@ -4,7 +4,9 @@ families; trajectories with velocity distributions and pause fractions).
 
 Each study script builds a scene text with a `[sweep]` table and calls these; its output folder
 (default `jaxad-output/<study>`) gets `<study>.png`, `<study>.nc` and `store/` (rerunning a
-study resumes its sweep).
+study resumes its sweep). `--from-store` runs nothing and rebuilds the figure and the printed
+tables from a complete store as it was run, including one that an earlier default dt rule ran,
+which a rerun refuses to resume (docs/studies.md, "Time step rules").
 """
 
 import argparse
@@ -42,6 +44,10 @@ def parse(description, study, argv, quick_seeds=2, quick_duration=0.2):
                         help="simulated s per run (full mode)")
     parser.add_argument("--out", default=str(Path("jaxad-output") / study),
                         help="output folder (default jaxad-output/STUDY)")
+    parser.add_argument("--from-store", action="store_true",
+                        help="run nothing: build the figure and tables from the complete store "
+                             "in OUT/store as it was run, even one an earlier default dt rule "
+                             "ran (which a rerun would refuse to resume)")
     arguments = parser.parse_args(argv)
     if arguments.quick:
         arguments.seeds, arguments.duration = quick_seeds, quick_duration
@@ -63,18 +69,39 @@ def scene_text(duration, seeds, body, axes, trajectory=False, dt_s=None):
             f"{body}\n[sweep]\nseeds = {seeds}\n{axes}\n")
 
 
-def run(text, out, study):
+def run(text, out, study, from_store=False):
     """Run the sweep `text` into `out/store/<study>`, label states, write `out/<study>.nc`.
-    A bad scene or a store that holds another sweep (`SceneError`, `sweep.StoreMismatch`) exits
-    with status 2 and the reason on stderr, as `jaxad sweep` does."""
+    `from_store`: run nothing and assemble the complete store as it was run
+    (`jaxad.sweep.assemble`), whatever `text` and today's default dt rule say.
+    A bad scene, a store that holds another sweep or an incomplete one (`SceneError`,
+    `sweep.StoreMismatch`) exits with status 2 and the reason on stderr, as `jaxad sweep`
+    does."""
+    store = out / "store" / study
     try:
-        data = label_states(sweep.run(sweep.parse_sweep(text), out / "store" / study))
+        if from_store:
+            data = label_states(sweep.assemble(store))
+            print(f"{study}: built from the store {store} as it was run (time step "
+                  f"{_time_steps(data)}), without running it")
+        else:
+            data = label_states(sweep.run(sweep.parse_sweep(text), store))
     except SceneError as error:
         print(f"{study}: error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
     sweep.write_netcdf(data, out / f"{study}.nc")
     print(f"wrote {out / (study + '.nc')}")
     return data
+
+
+def _time_steps(data):
+    """'3e-05 s', or '5e-05–5e-06 s' where the points ran different time steps."""
+    values = np.unique(data["time_step_s"].values)
+    return (f"{values[0]:g} s" if len(values) == 1
+            else f"{values.max():g}–{values.min():g} s")
+
+
+def runs_described(data):
+    """'10 s per run, 4 seeds per point': what the store's cells ran, for a figure's title."""
+    return f"{data.attrs['duration_s']:g} s per run, {data.sizes['seed']} seeds per point"
 
 
 def describe(data, names):
@@ -178,10 +205,9 @@ def trajectory_main(argv, doc, study, body, axis, values, fixed, title):
     arguments, out = parse(doc.splitlines()[0], study, argv)
     text = scene_text(arguments.duration, arguments.seeds, body, f"{axis} = {values}",
                       trajectory=True)
-    data = run(text, out, study)
+    data = run(text, out, study, arguments.from_store)
     dimension = axis.removeprefix("species.").replace(".", "_")
-    trajectory_study(data, dimension, fixed, out, study,
-                     f"{title} ({arguments.duration:g} s per run, {arguments.seeds} seeds)")
+    trajectory_study(data, dimension, fixed, out, study, f"{title} ({runs_described(data)})")
     return data
 
 
@@ -197,11 +223,11 @@ def boundary_main(argv, doc, study, body, families, x, y, title):
     axes = "".join(f"{axis[0]} = {axis[pick]}\n" for axis in (*families, x, y))
     sweeps_shear = any(axis[0] == "flow.shear_rate_per_s" for axis in (*families, x, y))
     dt_s = QUICK_DT_S if arguments.quick and sweeps_shear else None
-    data = run(scene_text(arguments.duration, arguments.seeds, body, axes, dt_s=dt_s), out, study)
+    data = run(scene_text(arguments.duration, arguments.seeds, body, axes, dt_s=dt_s), out, study,
+               arguments.from_store)
     name = lambda key: key.removeprefix("species.").replace(".", "_")  # noqa: E731
     figure, panels = plt.subplots(1, 2, figsize=(14, 5.4))
     boundary_families(data, [name(f[0]) for f in families], name(x[0]), name(y[0]),
                       (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO), panels)
-    save(figure, out, study, f"{title} ({arguments.duration:g} s per run, "
-                             f"{arguments.seeds} seeds per point)")
+    save(figure, out, study, f"{title} ({runs_described(data)})")
     return data

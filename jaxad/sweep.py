@@ -902,12 +902,33 @@ def _run_on_dask(scheduler, out, work, bar):
             client.close()
 
 
+def _stored_time_steps(manifest, sweep):
+    """The time step (s) every grid point ran (C order over the axes), as the store's plan and
+    identity recorded it, not as today's default rule would choose it: a store keeps the dt of
+    the rule it ran (docs/studies.md, "Time step rules")."""
+    ran = manifest["identity"]["resolved"]["static"]["dt_s"]
+    buckets = manifest["plan"]["buckets"]
+    time_steps = np.full(sweep.points, np.nan)
+    for chunk in manifest["plan"]["chunks"]:
+        # plans written before time-step groups have no "dt_s": they ran the sweep's one dt
+        points = np.asarray(chunk["cells"], np.int64) // sweep.seeds
+        time_steps[points] = buckets[chunk["bucket"]].get("dt_s", ran)
+    return time_steps
+
+
 def assemble(out):
     """The store's results as one `xarray.Dataset`: dimensions = the sweep's axes, `seed`
     (and `velocity_ratio_bin`, `time_s` where recorded); coordinates with units; the scene
-    text, sweep hash and jaxad version in attrs. Every chunk must be complete."""
+    text, sweep hash and the jaxad version that ran it in attrs. Every chunk must be complete.
+
+    It reads the store as it was run and does not check it against today's code, so it also
+    assembles a store that `run` would refuse to resume (one an earlier default dt rule ran:
+    `time_step_s` and `dt_s` are the dt it ran). Raises `SceneError` if `out` holds no store or
+    a chunk is missing."""
     import xarray as xr
 
+    if not (Path(out) / "manifest.json").is_file():
+        raise SceneError(f"{out} holds no sweep store (no manifest.json); run the sweep first")
     manifest, sweep = _stored_sweep(out)
     parts = []
     for index in range(len(manifest["plan"]["chunks"])):
@@ -934,12 +955,13 @@ def assemble(out):
                                         scene_key=axis.path,
                                         spacing="log" if axis.log else "linear")
     dataset["seed"].attrs.update(long_name="random seed (jaxad.simulate)", units="1")
-    time_steps = sweep.point_time_steps()
+    time_steps = _stored_time_steps(manifest, sweep)
     dataset["time_step_s"] = (names[:-1], time_steps.reshape(sweep.shape),
                               {"units": "s", "long_name": "time step the point ran"})
     dataset.attrs.update(
         title="jaxad sweep", scene_text=sweep.text, sweep_hash=manifest["sweep_hash"],
-        jaxad_version=__version__, duration_s=sweep.scene.duration_s,
+        jaxad_version=manifest["identity"].get("jaxad_version", __version__),
+        duration_s=sweep.scene.duration_s,
         axes=" ".join(names[:-1]), scene_keys=" ".join(axis.path for axis in sweep.axes))
     if np.all(time_steps == time_steps[0]):
         dataset.attrs["dt_s"] = float(time_steps[0])

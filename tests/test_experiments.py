@@ -123,7 +123,7 @@ def test_a_study_refuses_another_sweeps_store_with_exit_code_2(tmp_path, capsys)
     studies = load("studies")
     text = ("[scene]\nduration_s = 0.001\neffects = []\n[species.selectin]\n"
             "[sweep]\nseeds = 1\nspecies.selectin.wall_density_per_um2 = [0, 1]\n")
-    studies.run(text, tmp_path, "tiny")
+    first = studies.run(text, tmp_path, "tiny")
     chunks = sorted((tmp_path / "store" / "tiny" / "chunks").iterdir())
     with pytest.raises(SystemExit) as stopped:
         studies.run(text.replace("0.001", "0.002"), tmp_path, "tiny")
@@ -131,6 +131,15 @@ def test_a_study_refuses_another_sweeps_store_with_exit_code_2(tmp_path, capsys)
     message = capsys.readouterr().err
     assert "tiny: error:" in message and "duration_s was 0.001, now 0.002" in message
     assert sorted((tmp_path / "store" / "tiny" / "chunks").iterdir()) == chunks
+    # --from-store runs nothing and reads the store as it was run, whatever the text says
+    rebuilt = studies.run(text.replace("0.001", "0.002"), tmp_path, "tiny", from_store=True)
+    assert rebuilt.attrs["duration_s"] == 0.001
+    assert "built from the store" in capsys.readouterr().out
+    xr.testing.assert_identical(rebuilt, first)
+    assert sorted((tmp_path / "store" / "tiny" / "chunks").iterdir()) == chunks
+    with pytest.raises(SystemExit) as stopped:
+        studies.run(text, tmp_path / "empty", "tiny", from_store=True)
+    assert stopped.value.code == 2 and "holds no sweep store" in capsys.readouterr().err
 
 
 def test_calibration_loss_keeps_published_states_first():

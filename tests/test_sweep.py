@@ -266,15 +266,19 @@ def test_committed_study_stores_still_match_their_sweeps(manifest, monkeypatch):
     record = json.loads(manifest.read_text())
 
     def parsed_under(rule):
+        """The store's sweep parsed under `rule`, and the dt each of its points runs there."""
         monkeypatch.setattr(scene_module, "DEFAULT_DT_S", rule[0])
         monkeypatch.setattr(scene_module, "DEFAULT_DT_SHEAR_PRODUCT", rule[1])
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", TimeStepWarning)
-            return sweep.parse_sweep(record["scene_text"])
+            parsed = sweep.parse_sweep(record["scene_text"])
+        return parsed, parsed.point_time_steps()
 
     today = max(DT_RULES)
     assert (DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT) == DT_RULES[today]
-    parsed = {date: parsed_under(rule) for date, rule in DT_RULES.items()}
+    parsed, time_steps = {}, {}
+    for date, rule in DT_RULES.items():
+        parsed[date], time_steps[date] = parsed_under(rule)
     matching = [date for date, each in parsed.items() if each.digest() == record["sweep_hash"]]
     assert matching, {date: sweep._differences(record["identity"], each.identity())
                       for date, each in parsed.items()}
@@ -283,6 +287,29 @@ def test_committed_study_stores_still_match_their_sweeps(manifest, monkeypatch):
         # dt and what follows from it (the pause window in steps), not the grid or the values
         assert "static.dt_s" in differences, differences
         assert "document.sweep" not in differences and "values" not in differences, differences
+    store = manifest.parent
+    chunks = len(record["plan"]["chunks"])
+    if all(sweep._chunk_paths(store, i)[1].exists() for i in range(chunks)):  # complete
+        # today's code assembles it with the dt each point ran under its own rule
+        assembled = sweep.assemble(store)["time_step_s"].values.ravel()
+        np.testing.assert_array_equal(assembled, time_steps[matching[0]])
+
+
+def test_a_store_of_an_earlier_dt_rule_is_refused_but_still_assembles(tmp_path, monkeypatch):
+    """A sweep run under another default dt rule is refused by `run` (its dt changed), and
+    `assemble` still reads it as it was run: the same results, with the dt it ran, not today's."""
+    text = ("[scene]\nduration_s = 0.0006\neffects = []\n[species.selectin]\n"
+            "[sweep]\nseeds = 2\nspecies.selectin.wall_density_per_um2 = [0, 10]\n")
+    monkeypatch.setattr(scene_module, "DEFAULT_DT_S", 3e-5)
+    earlier = sweep.run(sweep.parse_sweep(text), tmp_path / "store", progress=False)
+    monkeypatch.undo()
+    assert earlier["time_step_s"].values.tolist() == [3e-5, 3e-5]
+    with pytest.raises(sweep.StoreMismatch, match="dt_s was 3e-05, now 5e-05"):
+        sweep.run(sweep.parse_sweep(text), tmp_path / "store", progress=False)
+    xr.testing.assert_identical(sweep.assemble(tmp_path / "store"), earlier)
+    assert earlier.attrs["dt_s"] == 3e-5
+    with pytest.raises(SceneError, match="holds no sweep store"):
+        sweep.assemble(tmp_path / "elsewhere")
 
 
 SHARDED = """
