@@ -11,6 +11,8 @@ What it prints, and why:
   a few lines long; the last line (100%) is always printed once anything was.
 """
 
+import collections
+import statistics
 import sys
 import threading
 import time
@@ -21,6 +23,8 @@ TERMINAL_INTERVAL_S = 0.5
 """Least time (s) between two updates of the progress line on a terminal."""
 LOG_INTERVAL_S = 15.0
 """Least time (s) between two progress lines when stderr is a file or a pipe."""
+RECENT_INTERVALS = 32
+"""Intervals between reports (blocks of steps) whose median gives a run's pace."""
 
 
 def _is_terminal(stream):
@@ -34,21 +38,32 @@ class Pacing:
     """The pace of a run, measured from its first report, and when the next line is due.
 
     The first report may include XLA's compilation (seconds to a minute), so the pace counts
-    only the steps and seconds after it. A line is due at most every `interval_s` (s). Shared
-    by `Progress` (over a whole run) and `jaxad.sweep`'s line within a chunk.
+    only the steps and seconds after it. The pace is the median of the seconds per step of the
+    last `RECENT_INTERVALS` intervals between reports, so that one interval stretched by a
+    pause (a suspended process, `kill -STOP`, a laptop's sleep) does not inflate the estimate
+    for the rest of the run, and a change of machine load shows within that many reports.
+    A line is due at most every `interval_s` (s). Shared by `Progress` (over a whole run) and
+    `jaxad.sweep`'s line within a chunk.
     """
 
     def __init__(self, interval_s):
         self.interval_s = interval_s
         self.first = None  # (clock s, steps done) at the first report
+        self.previous = None  # (clock s, steps done) at the last report that made steps
+        self.recent = collections.deque(maxlen=RECENT_INTERVALS)  # s per step, per interval
         self.last_shown = None  # clock (s) of the last line written
 
-    def first_report(self, now, done_steps):
-        """True (and the pace's origin set) if this is the first report."""
-        if self.first is not None:
-            return False
-        self.first = (now, done_steps)
-        return True
+    def report(self, now, done_steps):
+        """Record a report at clock `now` (s) with `done_steps` done; True if it is the first,
+        which only sets the pace's origin."""
+        if self.first is None:
+            self.first = self.previous = (now, done_steps)
+            return True
+        previous_time, previous_steps = self.previous
+        if done_steps > previous_steps and now > previous_time:
+            self.recent.append((now - previous_time) / (done_steps - previous_steps))
+            self.previous = (now, done_steps)
+        return False
 
     def due(self, now):
         """True if `interval_s` has passed since the last line; counts the line as written."""
@@ -57,12 +72,10 @@ class Pacing:
         self.last_shown = now
         return True
 
-    def seconds_per_step(self, now, done_steps):
-        """Wall seconds per step since the first report; None until steps were made after it."""
-        first_time, first_steps = self.first
-        if done_steps <= first_steps or now <= first_time:
-            return None
-        return (now - first_time) / (done_steps - first_steps)
+    def seconds_per_step(self):
+        """Wall seconds per step (the median over recent intervals); None until steps were made
+        after the first report."""
+        return statistics.median(self.recent) if self.recent else None
 
 
 class Progress:
@@ -109,7 +122,7 @@ class Progress:
 
     def update(self, done_steps):
         now = self.clock()
-        if self.pacing.first_report(now, done_steps):
+        if self.pacing.report(now, done_steps):
             self._cancel_timer()
         elapsed = now - self.started
         finished = done_steps >= self.total
@@ -124,11 +137,11 @@ class Progress:
         if finished:
             text += ", done"
         else:
-            text += ", " + self._time_left(now, done_steps)
+            text += ", " + self._time_left(done_steps)
         self._write(text)
 
-    def _time_left(self, now, done_steps):
-        seconds_per_step = self.pacing.seconds_per_step(now, done_steps)
+    def _time_left(self, done_steps):
+        seconds_per_step = self.pacing.seconds_per_step()
         if seconds_per_step is None:
             return "estimating time left (the first chunk included compilation)"
         return f"~{(self.total - done_steps) * seconds_per_step:.0f} s left"

@@ -841,9 +841,9 @@ class _Progress:
 
         def report(done_steps, total_steps):
             now = self.clock()
-            if pacing.first_report(now, done_steps) or done_steps >= total_steps:
+            if pacing.report(now, done_steps) or done_steps >= total_steps:
                 return
-            seconds_per_step = pacing.seconds_per_step(now, done_steps)
+            seconds_per_step = pacing.seconds_per_step()
             if seconds_per_step is None or not pacing.due(now):
                 return
             seconds_per_work = (self.run_seconds / self.work if self.work

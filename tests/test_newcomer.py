@@ -58,6 +58,15 @@ def test_time_left_excludes_compilation():
     assert lines[-1].endswith("~5 s left"), lines
 
 
+def test_a_pause_does_not_inflate_the_time_left():
+    """1 s per chunk after compiling, with the process suspended for 600 s after chunk 4 (a
+    `kill -STOP` to let CI run): after chunk 8 of 10 the estimate is 2 s, where the average
+    since the first chunk would say (607 / 7)·2 ≈ 173 s."""
+    times = [60.0, 61.0, 62.0, 63.0, 664.0, 665.0, 666.0, 667.0]
+    lines = [line.strip() for line in run_progress(Terminal(), times).split("\r") if line]
+    assert lines[-1].endswith("~2 s left"), lines
+
+
 def test_plain_lines_at_a_sane_rate_in_a_log():
     """To a file: one line per LOG_INTERVAL_S at most, each ending in a newline, no '\\r', and
     the final 100% line."""
