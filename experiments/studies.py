@@ -33,14 +33,18 @@ affordable in a pipeline check. Quick mode keeps 1e-5 s and prints the `TimeStep
 V/V_H bias of order −3% at 1000 1/s, docs/accuracy.md)."""
 
 
-def parse(description, study, argv, quick_seeds=2, quick_duration=0.2):
-    """Parse --quick, --seeds, --duration, --out from `argv`; quick mode sets seeds and duration.
-    Returns (arguments, out folder), creating the folder."""
+def parse(description, study, argv, quick_seeds=2, quick_duration=0.2, duration=10.0,
+          add_options=None):
+    """Parse --quick, --seeds, --duration (default `duration` s), --out, --from-store from
+    `argv`, and a study's own options (`add_options(parser)`); quick mode sets seeds and
+    duration. Returns (arguments, out folder), creating the folder."""
     parser = argparse.ArgumentParser(description=description)
+    if add_options is not None:
+        add_options(parser)
     parser.add_argument("--quick", action="store_true",
                         help=f"CI settings: {quick_seeds} seeds × {quick_duration} s, coarse grid")
     parser.add_argument("--seeds", type=int, default=4, help="seeds per point (full mode)")
-    parser.add_argument("--duration", type=float, default=10.0,
+    parser.add_argument("--duration", type=float, default=duration,
                         help="simulated s per run (full mode)")
     parser.add_argument("--out", default=str(Path("jaxad-output") / study),
                         help="output folder (default jaxad-output/STUDY)")

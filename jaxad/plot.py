@@ -12,6 +12,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.lines  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
@@ -151,6 +152,34 @@ def state_map(dataset, x, y, ax=None, levels=(FIRM_ADHESION_RATIO, NO_ADHESION_R
     handles.append(Patch(color="black", alpha=0.15, label="68% bootstrap band over seeds"))
     ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13),
               ncol=2, frameon=False)
+    ax.set_title(title)
+    return ax
+
+
+def velocity_map(dataset, x, y, velocities_um_per_s, ax=None, title="Rolling velocity"):
+    """The cell's mean velocity (µm/s; the geometric mean over seeds, log colour scale) on the
+    grid of axes `x`, `y`, with the level sets at `velocities_um_per_s` (a {label: µm/s} dict)
+    and their 68% bootstrap bands along `y` (`jaxad.analysis.boundary` at V/V_H = velocity /
+    V_H, V_H the dataset's mean hydrodynamic velocity).
+
+    `dataset`: `jaxad.analysis.label_states` output with dimensions `x`, `y`, `seed`.
+    """
+    ax = ax or plt.subplots(figsize=(6.4, 6.2))[1]
+    x_positions, y_positions = _position_axes(ax, dataset, x, y)
+    free = float(dataset["hydrodynamic_velocity_um_per_s"].mean())
+    velocity = free * 10.0 ** dataset["log_velocity_ratio_mean"].transpose(y, x).values
+    mesh = ax.pcolormesh(_edges(x_positions), _edges(y_positions), velocity, cmap="viridis",
+                         norm=matplotlib.colors.LogNorm(), shading="flat")
+    bar = ax.figure.colorbar(mesh, ax=ax)
+    bar.set_label("mean velocity (µm/s)")
+    bar.ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    for number, (label, velocity) in enumerate(velocities_um_per_s.items()):
+        found = boundary(dataset, velocity / free, x, y)
+        middle, lower, upper = _boundary_positions(found, _is_log(dataset[y]))
+        ax.plot(x_positions, middle, "o-", color=f"C{number + 1}", lw=1.6, ms=3,
+                label=f"{label}: {velocity:g} µm/s")
+        ax.fill_between(x_positions, lower, upper, color=f"C{number + 1}", alpha=0.3, lw=0)
+    ax.legend(fontsize=7, title="68% bootstrap bands", title_fontsize=7, loc="lower left")
     ax.set_title(title)
     return ax
 

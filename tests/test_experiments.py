@@ -116,6 +116,22 @@ def test_boundary_studies_quick(name, families, tmp_path, capsys):
         assert counts[:, 5].sum() == np.sum(data["overflow"].values != 0)
 
 
+def test_e10_integrin_ridge_quick(tmp_path, capsys):
+    """The ridge map: a faster integrin on rate holds more integrin bonds and slows the cell at
+    every reactive compliance (the same seeds at every point); one level set line per
+    wild-type row."""
+    load("e10_integrin_ridge").main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "e10_integrin_ridge.png").stat().st_size > 20_000
+    data = _check_sweep_output(tmp_path / "e10_integrin_ridge.nc",
+                               {"integrin_kf0_per_s": 3, "integrin_gamma_angstrom": 3,
+                                "seed": 2}).mean("seed")
+    slow, fast = (data.isel(integrin_kf0_per_s=i) for i in (0, -1))
+    assert np.all(fast["mean_bonds_integrin"] > slow["mean_bonds_integrin"])
+    assert np.all(fast["mean_velocity_um_per_s"] < slow["mean_velocity_um_per_s"])
+    printed = capsys.readouterr().out
+    assert printed.count("integrin on rate (1/s) at γ = ") == 2
+
+
 def test_a_study_refuses_another_sweeps_store_with_exit_code_2(tmp_path, capsys):
     """A study rerun into a store of another sweep (here a changed duration; in practice a new
     default dt) stops with status 2, the store's name and the key that changed, and the store is
