@@ -87,7 +87,7 @@ def _log_ticks(axis_setter, values, positions):
     positive range; and "0" at the zero value's edge position."""
     positive = positions[values > 0]
     if len(values) <= LABEL_EVERY_VALUE_UP_TO:
-        ticks, labels = list(positive), [f"{v:g}" for v in values[values > 0]]
+        ticks, labels = list(positive), [f"{v:.3g}" for v in values[values > 0]]
     else:
         decades = np.arange(np.ceil(positive.min() - 1e-9), np.floor(positive.max() + 1e-9) + 1)
         ticks, labels = list(decades), [f"{10**d:g}" for d in decades]
@@ -172,7 +172,8 @@ def velocity_map(dataset, x, y, velocities_um_per_s, ax=None, title="Rolling vel
                          norm=matplotlib.colors.LogNorm(), shading="flat")
     bar = ax.figure.colorbar(mesh, ax=ax)
     bar.set_label("mean velocity (µm/s)")
-    bar.ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    for set_formatter in (bar.ax.yaxis.set_major_formatter, bar.ax.yaxis.set_minor_formatter):
+        set_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
     for number, (label, velocity) in enumerate(velocities_um_per_s.items()):
         found = boundary(dataset, velocity / free, x, y)
         middle, lower, upper = _boundary_positions(found, _is_log(dataset[y]))
