@@ -174,11 +174,11 @@ def velocity_map(dataset, x, y, velocities_um_per_s, ax=None, title="Rolling vel
     bar.set_label("mean velocity (µm/s)")
     for set_formatter in (bar.ax.yaxis.set_major_formatter, bar.ax.yaxis.set_minor_formatter):
         set_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
-    for number, (label, velocity) in enumerate(velocities_um_per_s.items()):
-        found = boundary(dataset, velocity / free, x, y)
+    for number, (label, level) in enumerate(velocities_um_per_s.items()):
+        found = boundary(dataset, level / free, x, y)
         middle, lower, upper = _boundary_positions(found, _is_log(dataset[y]))
         ax.plot(x_positions, middle, "o-", color=f"C{number + 1}", lw=1.6, ms=3,
-                label=f"{label}: {velocity:g} µm/s")
+                label=f"{label}: {level:g} µm/s")
         ax.fill_between(x_positions, lower, upper, color=f"C{number + 1}", alpha=0.3, lw=0)
     ax.legend(fontsize=7, title="68% bootstrap bands", title_fontsize=7, loc="lower left")
     ax.set_title(title)
