@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from studies import parse, run, runs_described, save, scene_text  # noqa: E402
+from studies import crossing_text, parse, run, runs_described, save, scene_text  # noqa: E402
 
 from jaxad import fit, plot  # noqa: E402
 from jaxad.analysis import boundary  # noqa: E402
@@ -75,7 +75,7 @@ def main(argv=None):
     free = float(data["hydrodynamic_velocity_um_per_s"].mean())
     for label, velocity in levels.items():
         found = boundary(data, velocity / free, COMPLIANCE, ON_RATE)
-        text = "; ".join(f"{float(g):g} Å: {_crossing(found, i)}"
+        text = "; ".join(f"{float(g):.3g} Å: {crossing_text(found, i)}"
                          for i, g in enumerate(found[COMPLIANCE].values))
         print(f"{label} ({velocity:g} µm/s): integrin on rate (1/s) at γ = {text}")
     figure, ax = plt.subplots(figsize=(7.6, 6.2))
@@ -88,13 +88,6 @@ def main(argv=None):
     save(figure, out, STUDY, f"E10: selectin {density:g} /µm², ICAM-1 4 /µm², shear rate "
                              f"{fit.E10_SHEAR_RATE_PER_S:g} 1/s ({runs_described(data)})")
     return data
-
-
-def _crossing(found, index):
-    value = float(found["value"][index])
-    if not np.isfinite(value):
-        return "no crossing"
-    return f"{value:.3g} [{float(found['lower'][index]):.3g}, {float(found['upper'][index]):.3g}]"
 
 
 if __name__ == "__main__":

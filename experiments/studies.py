@@ -130,7 +130,7 @@ def boundary_families(data, families, x, y, levels, axes):
         for label, member in groups:
             found = boundary(member, level, x, y)
             text = "; ".join(
-                f"{float(v):g}: {_band(found, i)}" for i, v in enumerate(found[x].values))
+                f"{float(v):g}: {crossing_text(found, i)}" for i, v in enumerate(found[x].values))
             print(f"V/V_H = {level:g} boundary, {label}: {plot.axis_label(data[y])} at "
                   f"{plot.axis_label(data[x]).split(' (')[0]} = {text}")
 
@@ -146,7 +146,9 @@ def save(figure, out, study, title):
     print(f"wrote {out / (study + '.png')}")
 
 
-def _band(found, index):
+def crossing_text(found, index):
+    """'value [lower, upper]' of boundary `found` (`jaxad.analysis.boundary`) at x index
+    `index`, or 'no crossing'."""
     value = float(found["value"][index])
     if not np.isfinite(value):
         return "no crossing"
