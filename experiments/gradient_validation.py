@@ -1,6 +1,7 @@
 """Pathwise gradients of smoothed kinetics against finite differences of the exact model.
 
-    python experiments/gradient_validation.py [--quick] [--out DIR] [--figure PATH]
+    python experiments/gradient_validation.py [--quick] [--seeds 32] [--duration 0.5]
+        [--step 0.1] [--out DIR] [--figure PATH]
 
 Quantity: d(V/V_H)/d ln k_f0 of selectin-only rolling (10 sLeˣ/µm², G = 100 1/s). Reference:
 central finite differences of the *exact* stochastic model with common random numbers (each
@@ -29,7 +30,7 @@ from jaxad.scene import parse_scene  # noqa: E402
 
 TEMPERATURES = (0.003, 0.01, 0.03, 0.1, 0.3)
 STEP = 0.1
-"""Finite-difference step in ln k_f0 (±10 %)."""
+"""Default finite-difference step in ln k_f0 (±10 %)."""
 
 
 def _scene(duration_s):
@@ -40,10 +41,16 @@ def _scene(duration_s):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="0.05 s runs, 8 seeds")
+    parser.add_argument("--seeds", type=int, default=32, help="seeds (full mode)")
+    parser.add_argument("--duration", type=float, default=0.5,
+                        help="simulated s per run (full mode)")
+    parser.add_argument("--step", type=float, default=STEP,
+                        help="finite-difference step in ln k_f0 (default ±0.1)")
     parser.add_argument("--out", default="jaxad-output/gradient_validation")
     parser.add_argument("--figure", default="docs/gradient_validation.png")
     arguments = parser.parse_args()
-    duration, count = (0.05, 8) if arguments.quick else (0.5, 32)
+    duration, count = (0.05, 8) if arguments.quick else (arguments.duration, arguments.seeds)
+    step = arguments.step
     scene = _scene(duration)
     seeds = list(range(count))
     base = scene.parameters()
@@ -58,8 +65,8 @@ def main():
         return run.velocity_ratio
 
     exact = jax.jit(lambda v: ratios(exact_plan, v, 0.0))
-    plus, minus = np.asarray(exact(log_kf0 + STEP)), np.asarray(exact(log_kf0 - STEP))
-    finite = (plus - minus) / (2 * STEP)
+    plus, minus = np.asarray(exact(log_kf0 + step)), np.asarray(exact(log_kf0 - step))
+    finite = (plus - minus) / (2 * step)
     pathwise = jax.jit(jax.jacfwd(lambda v, t: ratios(smooth_plan, v, t)))
     rows = []
     for temperature in TEMPERATURES:
@@ -75,7 +82,8 @@ def main():
         print(json.dumps(rows[-1]), flush=True)
     report = {
         "quantity": "d(V/V_H)/d ln kf0, selectin 10/um^2, G = 100 1/s",
-        "duration_s": duration, "seeds": count, "finite_difference_step_ln": STEP,
+        "duration_s": duration, "seeds": count, "finite_difference_step_ln": step,
+        "dt_s": scene.static.dt_s,
         "finite_difference_mean": float(finite.mean()),
         "finite_difference_std": float(finite.std(ddof=1)),
         "finite_difference_standard_error": float(finite.std(ddof=1) / np.sqrt(count)),
