@@ -703,9 +703,11 @@ def _write_json(path, value):
     replace_atomically(path, lambda p: Path(p).write_text(json.dumps(value, indent=1)))
 
 
-def chunk_done(out, index):
+def chunk_done(out, index, delete_incomplete=True):
     """Whether chunk `index` is complete in the store: its record exists and the netCDF file's
-    size and SHA-256 match it. A chunk that is not complete is deleted (rerun, never merged)."""
+    size and SHA-256 match it. A chunk that is not complete is deleted (rerun, never merged),
+    unless `delete_incomplete` is false: a reader (`assemble`) leaves alone a chunk that a
+    running sweep may be writing."""
     data, record = _chunk_paths(out, index)
     try:
         expected = json.loads(record.read_text())
@@ -713,7 +715,7 @@ def chunk_done(out, index):
                     and _sha256(data) == expected["sha256"])
     except (OSError, ValueError, KeyError, TypeError):
         complete = False
-    if not complete:
+    if not complete and delete_incomplete:
         for path in (record, data):
             path.unlink(missing_ok=True)
     return complete
@@ -932,7 +934,7 @@ def assemble(out):
     manifest, sweep = _stored_sweep(out)
     parts = []
     for index in range(len(manifest["plan"]["chunks"])):
-        if not chunk_done(out, index):
+        if not chunk_done(out, index, delete_incomplete=False):
             raise SceneError(f"{out}: chunk {index} is missing or damaged; rerun the sweep")
         with xr.open_dataset(_chunk_paths(out, index)[0], engine="scipy") as part:
             parts.append(part.load())

@@ -219,9 +219,12 @@ def test_damaged_chunks_are_rerun_never_merged(uninterrupted, tmp_path):
     content[-3] ^= 0xFF
     altered.write_bytes(bytes(content))
     sweep._chunk_paths(out, 3)[1].unlink()  # killed between the data and its record
-    assert [sweep.chunk_done(out, i) for i in range(4)] == [True, False, False, False]
     with pytest.raises(SceneError, match="chunk 1 is missing or damaged"):
         sweep.assemble(out)
+    # a reader deletes nothing: a running sweep may be between writing a chunk and its record
+    assert all(sweep._chunk_paths(out, i)[0].exists() for i in range(4))
+    assert [sweep.chunk_done(out, i) for i in range(4)] == [True, False, False, False]
+    assert not any(sweep._chunk_paths(out, i)[0].exists() for i in (1, 2, 3))
     stream = _Stream()
     xr.testing.assert_identical(sweep.run(sweep.parse_sweep(SWEEP), out, stream=stream),
                                 reference)
@@ -289,7 +292,7 @@ def test_committed_study_stores_still_match_their_sweeps(manifest, monkeypatch):
         assert "document.sweep" not in differences and "values" not in differences, differences
     store = manifest.parent
     chunks = len(record["plan"]["chunks"])
-    if all(sweep._chunk_paths(store, i)[1].exists() for i in range(chunks)):  # complete
+    if all(sweep.chunk_done(store, i, delete_incomplete=False) for i in range(chunks)):
         # today's code assembles it with the dt each point ran under its own rule
         assembled = sweep.assemble(store)["time_step_s"].values.ravel()
         np.testing.assert_array_equal(assembled, time_steps[matching[0]])
