@@ -62,6 +62,7 @@ import itertools
 import json
 import math
 import os
+import statistics
 import sys
 import time
 import warnings
@@ -796,9 +797,10 @@ on a terminal the line is rewritten at most every `jaxad.progress.TERMINAL_INTER
 class _Progress:
     """Progress over chunks on `stream`: one updating line on a terminal, plain lines
     otherwise. The ETA is the seconds per unit of work (`chunk_work`) measured without compile
-    time, times the work left. While a chunk runs, `within_chunk` reports its share of steps
-    done (an E9 chunk runs for about an hour here). `clock`: `time.perf_counter` (replaceable
-    for tests)."""
+    time, the median over the finished chunks (so that one chunk stretched by a suspended
+    process does not inflate it; `jaxad.progress.Pacing` does the same within a chunk), times
+    the work left. While a chunk runs, `within_chunk` reports its share of steps done (an E9
+    chunk runs for about an hour here). `clock`: `time.perf_counter` (replaceable for tests)."""
 
     def __init__(self, total_chunks, total_cells, total_work, stream, enabled,
                  clock=time.perf_counter):
@@ -808,7 +810,8 @@ class _Progress:
         self.terminal = enabled and hasattr(stream, "isatty") and stream.isatty()
         self.start = clock()
         self.chunks = self.cells = self.work = 0
-        self.run_seconds = self.compile_seconds = 0.0
+        self.compile_seconds = 0.0
+        self.seconds_per_work = []  # one per finished chunk, compile time excluded
 
     def _write(self, line, last=False):
         if self.terminal:
@@ -823,11 +826,12 @@ class _Progress:
         self.cells += info["cells"]
         self.work += work
         self.compile_seconds += info["compile_time_s"]
-        self.run_seconds += max(info["wall_time_s"] - info["compile_time_s"], 0.0)
+        self.seconds_per_work.append(
+            max(info["wall_time_s"] - info["compile_time_s"], 0.0) / max(work, 1))
         if not self.enabled:
             return
         elapsed = self.clock() - self.start
-        left = (self.total_work - self.work) * self.run_seconds / max(self.work, 1)
+        left = (self.total_work - self.work) * statistics.median(self.seconds_per_work)
         self._write(f"[jaxad sweep] chunk {self.chunks}/{self.total_chunks} "
                     f"({self.cells}/{self.total_cells} cells), {elapsed:.0f} s elapsed "
                     f"({self.compile_seconds:.0f} s compiling), ~{left:.0f} s left",
@@ -848,8 +852,8 @@ class _Progress:
             seconds_per_step = pacing.seconds_per_step()
             if seconds_per_step is None or not pacing.due(now):
                 return
-            seconds_per_work = (self.run_seconds / self.work if self.work
-                                else seconds_per_step * total_steps / work)
+            seconds_per_work = (statistics.median(self.seconds_per_work)
+                                if self.seconds_per_work else seconds_per_step * total_steps / work)
             left = ((total_steps - done_steps) * seconds_per_step
                     + (self.total_work - self.work - work) * seconds_per_work)
             self._write(f"[jaxad sweep] chunk {self.chunks + 1}/{self.total_chunks}: "

@@ -447,6 +447,16 @@ def test_within_chunk_progress_excludes_the_first_block_and_paces_a_log():
         "[jaxad sweep] chunk 2/3: 20% of its steps, 110 s elapsed, ~70 s left")
 
 
+def test_a_paused_chunk_does_not_inflate_the_sweeps_time_left():
+    """Chunks of 10 s per unit of work, the second stretched to 610 s by a suspended process:
+    after three of five the estimate is the median pace's 20 s, not the mean's 420 s."""
+    stream = io.StringIO()
+    bar = sweep._Progress(5, 5, 5.0, stream, True, clock=lambda: 0.0)
+    for wall in (12.0, 612.0, 12.0):  # 2 s of compiling in each
+        bar.chunk_done({"cells": 1, "wall_time_s": wall, "compile_time_s": 2.0}, 1.0)
+    assert stream.getvalue().splitlines()[-1].endswith("~20 s left"), stream.getvalue()
+
+
 def test_progress_estimate_counts_each_chunks_steps_and_slots():
     """Chunks of a 1000-1/s time-step group (dt 5e-6 s) take 10× the steps of the 100-1/s
     group's (5e-5 s), and the estimate of the time left weighs them so: after a cheap chunk, the
