@@ -38,7 +38,7 @@ def _scene(duration_s):
                        "[species.selectin]\nwall_density_per_um2 = 10.0\n")
 
 
-def main():
+def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="0.05 s runs, 8 seeds")
     parser.add_argument("--seeds", type=int, default=32, help="seeds (full mode)")
@@ -48,7 +48,7 @@ def main():
                         help="finite-difference step in ln k_f0 (default ±0.1)")
     parser.add_argument("--out", default="jaxad-output/gradient_validation")
     parser.add_argument("--figure", default="docs/gradient_validation.png")
-    arguments = parser.parse_args()
+    arguments = parser.parse_args(argv)
     duration, count = (0.05, 8) if arguments.quick else (arguments.duration, arguments.seeds)
     step = arguments.step
     scene = _scene(duration)
@@ -94,6 +94,7 @@ def main():
     (out / "gradient_validation.json").write_text(json.dumps(report, indent=1))
     _figure(report, arguments.figure)
     print(json.dumps(report, indent=1))
+    return report
 
 
 def _figure(report, path):

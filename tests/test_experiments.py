@@ -132,6 +132,21 @@ def test_e10_integrin_ridge_quick(tmp_path, capsys):
     assert printed.count("integrin on rate (1/s) at γ = ") == 2
 
 
+def test_gradient_validation_quick_agrees_in_sign(tmp_path):
+    """A faster selectin on rate slows rolling: the exact model's CRN finite differences are
+    negative by more than two standard errors, and the pathwise gradient has their sign at
+    every smoothing temperature (8 seeds × 0.05 s; docs/gradients.md has the full runs)."""
+    figure = tmp_path / "validation.png"
+    report = load("gradient_validation").main(["--quick", "--out", str(tmp_path),
+                                               "--figure", str(figure)])
+    assert figure.stat().st_size > 20_000
+    assert json.loads((tmp_path / "gradient_validation.json").read_text()) == report
+    assert report["finite_difference_mean"] + 2 * report["finite_difference_standard_error"] < 0
+    rows = report["temperatures"]
+    assert [row["temperature"] for row in rows] == [0.003, 0.01, 0.03, 0.1, 0.3]
+    assert all(row["pathwise_mean"] < 0 and row["bias_standard_error"] > 0 for row in rows)
+
+
 def test_a_study_refuses_another_sweeps_store_with_exit_code_2(tmp_path, capsys):
     """A study rerun into a store of another sweep (here a changed duration; in practice a new
     default dt) stops with status 2, the store's name and the key that changed, and the store is
