@@ -27,6 +27,8 @@ geometric-mean velocity (`jaxad.analysis.boundary`); the fit's loss uses the ari
 import sys
 from pathlib import Path
 
+import tomllib
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import matplotlib.pyplot as plt  # noqa: E402
@@ -83,10 +85,13 @@ def main(argv=None):
                       title="Wild-type rolling velocity against the integrin's kinetics")
     ax.plot(np.log10(FIT_AT_1_S[0]), np.log10(FIT_AT_1_S[1]), "w*", ms=12,
             label="E10's fit at 1 s")
-    ax.axhline(np.log10(1000.0), color="white", lw=0.8, ls=":")
+    ax.axhline(np.log10(1000.0), color="darkgrey", lw=1.2, ls=":",
+               label="top of E10's on-rate range")
     ax.legend(fontsize=7, loc="lower left")
-    save(figure, out, STUDY, f"E10: selectin {density:g} /µm², ICAM-1 4 /µm², shear rate "
-                             f"{fit.E10_SHEAR_RATE_PER_S:g} 1/s ({runs_described(data)})")
+    ran = tomllib.loads(data.attrs["scene_text"])["species"]["selectin"]  # as the store ran
+    save(figure, out, STUDY, f"E10: selectin {ran['wall_density_per_um2']:g} /µm², ICAM-1 "
+                             f"4 /µm², shear rate {fit.E10_SHEAR_RATE_PER_S:g} 1/s "
+                             f"({runs_described(data)})")
     return data
 
 
