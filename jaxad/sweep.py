@@ -733,7 +733,8 @@ def open_store(sweep, out):
             raise StoreMismatch(
                 f"{out} holds a different sweep, so it cannot be resumed: "
                 + _differences(manifest.get("identity", {}), sweep.identity())
-                + f". Use another --out folder, or delete {out} to start over.")
+                + f". Use another --out folder, or delete {out} to start over; to read its "
+                "results as they were run, use jaxad.sweep.assemble (a study: --from-store).")
         return manifest
     (out / "chunks").mkdir(parents=True, exist_ok=True)
     manifest = {"format": STORE_FORMAT, "sweep_hash": sweep.digest(), "scene_text": sweep.text,

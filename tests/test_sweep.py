@@ -307,7 +307,7 @@ def test_a_store_of_an_earlier_dt_rule_is_refused_but_still_assembles(tmp_path, 
     earlier = sweep.run(sweep.parse_sweep(text), tmp_path / "store", progress=False)
     monkeypatch.undo()
     assert earlier["time_step_s"].values.tolist() == [3e-5, 3e-5]
-    with pytest.raises(sweep.StoreMismatch, match="dt_s was 3e-05, now 5e-05"):
+    with pytest.raises(sweep.StoreMismatch, match="dt_s was 3e-05, now 5e-05.*assemble"):
         sweep.run(sweep.parse_sweep(text), tmp_path / "store", progress=False)
     xr.testing.assert_identical(sweep.assemble(tmp_path / "store"), earlier)
     assert earlier.attrs["dt_s"] == 3e-5
