@@ -48,7 +48,6 @@ class Pacing:
 
     def __init__(self, interval_s):
         self.interval_s = interval_s
-        self.first = None  # (clock s, steps done) at the first report
         self.previous = None  # (clock s, steps done) at the last report that made steps
         self.recent = collections.deque(maxlen=RECENT_INTERVALS)  # s per step, per interval
         self.last_shown = None  # clock (s) of the last line written
@@ -56,8 +55,8 @@ class Pacing:
     def report(self, now, done_steps):
         """Record a report at clock `now` (s) with `done_steps` done; True if it is the first,
         which only sets the pace's origin."""
-        if self.first is None:
-            self.first = self.previous = (now, done_steps)
+        if self.previous is None:
+            self.previous = (now, done_steps)
             return True
         previous_time, previous_steps = self.previous
         if done_steps > previous_steps and now > previous_time:
@@ -111,7 +110,7 @@ class Progress:
             self.shown = True
 
     def _compiling(self):
-        if self.pacing.first is None:
+        if self.pacing.previous is None:  # no chunk has returned yet
             self._write(f"[jaxad] compiling and running the first chunk, "
                         f"{self.cells} cell(s)…")
 
