@@ -182,3 +182,44 @@ def test_overflow_growth_quick_changes_the_cost_not_the_result():
     for name in ("grown_from_64", "grown_from_16"):
         assert lines[name]["peak_bonds_identical"]
         assert lines[name]["velocity_ratio_max_relative_difference"] < 1e-5
+
+
+@pytest.mark.parametrize("layout", ["stack", "concatenate"])
+def test_packed_slots_round_trip_is_exact(layout):
+    """Packing a species' slots into one float and one int array and back returns every field
+    bit for bit, the optional ones (formation progress, tether length) included: the
+    benchmark's two variants must run the same step."""
+    import equinox as eqx
+    import jax.numpy as jnp
+    import packed_slots
+
+    class Cell(eqx.Module):
+        bonds: dict
+
+    generator = np.random.default_rng(3)
+    slots = 5
+
+    def uniform():
+        return jnp.asarray(generator.standard_normal(slots), jnp.float32)
+
+    bonds = packed_slots.BondArrays(
+        active=jnp.asarray(generator.random(slots) < 0.5), age_steps=jnp.arange(slots) * 7,
+        **{name: uniform() for name in packed_slots.FLOAT_FIELDS
+           + packed_slots.OPTIONAL_FIELDS})
+    pack, unpack = packed_slots.packer(layout)
+    packed, fields = pack(Cell({"selectin": bonds}))
+    assert len(packed.bonds["selectin"]) == 2  # one float array, one int array
+    restored = unpack(packed, fields).bonds["selectin"]
+    for name in ("active", "age_steps") + packed_slots.FLOAT_FIELDS + packed_slots.OPTIONAL_FIELDS:
+        expected, got = getattr(bonds, name), getattr(restored, name)
+        assert got.dtype == expected.dtype and np.array_equal(got, expected), name
+
+
+@pytest.mark.slow
+def test_packed_slots_quick_runs_the_same_step():
+    """The packed carry moves data only, so 200 steps of 8 rolling cells end bit-identical."""
+    import packed_slots
+
+    report = packed_slots.main(["--batch", "8", "--steps", "200", "--repeats", "1"])
+    assert report["identical"]
+    assert all(t > 0 for t in report["best"].values())
