@@ -23,7 +23,9 @@ Packing moves data only, so the final states must be bit-identical: `identical`.
 import argparse
 import dataclasses
 import json
+import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -34,15 +36,13 @@ from jaxad import step as step_module
 from jaxad.scene import parse_scene
 from jaxad.state import BondArrays
 
-SCENE = """
-[scene]
-duration_s = {duration}
-dt_s = 3e-5
-capacity = {capacity}
-chunk_steps = {steps}
-[species.selectin]
-wall_density_per_um2 = {density}
-"""
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from step_profile import SCENE  # noqa: E402
+
+DT_S = 3e-5
+"""The time step (s) of the measurements in docs/performance.md (the default rule's before
+2026-12-20)."""
 
 FLOAT_FIELDS = ("wall_anchor_x", "wall_anchor_y", "extension_x", "extension_y", "hazard",
                 "hazard_compensation", "threshold")
@@ -112,8 +112,9 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=6)
     parser.add_argument("--layout", choices=("stack", "concatenate"), default="concatenate")
     arguments = parser.parse_args(argv)
-    scene = parse_scene(SCENE.format(duration=arguments.steps * 3e-5, steps=arguments.steps,
-                                     capacity=arguments.capacity, density=arguments.density))
+    scene = parse_scene(SCENE.format(duration=arguments.steps * DT_S, dt=DT_S,
+                                     steps=arguments.steps, capacity=arguments.capacity,
+                                     density=arguments.density))
     batch, steps = arguments.batch, arguments.steps
     parameters = simulate_module._as_batch(scene, scene.parameters(), batch)
     static = simulate_module.sized_static(scene, parameters)

@@ -38,7 +38,7 @@ from jaxad.scene import parse_scene
 SCENE = """
 [scene]
 duration_s = {duration}
-dt_s = 1e-5
+dt_s = {dt}
 capacity = {capacity}
 chunk_steps = {steps}
 [species.selectin]
@@ -129,7 +129,7 @@ def main(argv=None):
     parser.add_argument("--integrin-on-rate", type=float, default=100.0,
                         help="k_f0 of the integrin (1/s), with --icam")
     arguments = parser.parse_args(argv)
-    text = SCENE.format(duration=arguments.steps * 1e-5, steps=arguments.steps,
+    text = SCENE.format(duration=arguments.steps * 1e-5, dt=1e-5, steps=arguments.steps,
                         capacity=arguments.capacity, density=arguments.density)
     if arguments.icam > 0:
         text += INTEGRIN.format(density=arguments.icam, on_rate=arguments.integrin_on_rate)
