@@ -25,8 +25,10 @@ MATRIX_DT_S = 3e-5
 """The matrix's one dt (s) for every corner, 10 and 2000 1/s alike: 12× the rule's dt·G at
 2000 1/s (`jaxad.scene.default_dt_s`: 2.5e-6 s there). At 4e-5 and 5e-5 s the densest, fastest,
 most compliant corner at 2000 1/s needs the implicit step's ln-gap guard in 7 and 9 of 32
-cells, which are then flagged invalid, not silent (docs/stability.md, section 5); at 2.5e-6,
-1e-5–3e-5, 7e-5 and 1e-4 s in none."""
+cells (6e-5 s: 1), which are then flagged invalid, not silent; at 2.5e-6, 1e-5–3e-5, 7e-5 and
+1e-4 s in none. The largest step of the cell's first collapse onto its bonds peaks at
+|Δ ln ε| ≈ 5.2 near 5e-5 s, just above the limit of 5 (docs/stability.md, section 5;
+`benchmarks/gap_guard_corner.py`)."""
 
 
 def matrix_scene(precision):
