@@ -223,3 +223,19 @@ def test_packed_slots_quick_runs_the_same_step():
     report = packed_slots.main(["--batch", "8", "--steps", "200", "--repeats", "1"])
     assert report["identical"]
     assert all(t > 0 for t in report["best"].values())
+
+
+@pytest.mark.slow
+def test_gap_guard_corner_limit_leaves_the_flagged_cells_results():
+    """In the stability matrix's extreme corner at dt 5e-5 s, some cells ask for a step of
+    |Δ ln ε| > 5 as they collapse onto thousands of new bonds, and are flagged. Without the
+    limit, no cell goes invalid, and the flagged cells travel the same distance: the balance
+    floor and the next step finish the collapse. 1e-5 relative is 100× float32 rounding of a
+    distance of about 0.5 µm over 60 steps (measured: 4e-7; docs/stability.md, section 5)."""
+    import gap_guard_corner
+
+    line = gap_guard_corner.main(["--seeds", "32", "--time-steps", "5e-5"])["by_dt"][0]
+    assert line["flagged_cells"] >= 1
+    assert line["largest_log_gap_change_asked"] > 5.0
+    assert line["unlimited_invalid_cells"] == 0
+    assert line["flagged_cells_distance_max_relative_change"] < 1e-5
