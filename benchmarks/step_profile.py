@@ -55,6 +55,10 @@ kf0_per_s = {on_rate}
 k_f0,int as in E2's middle family)."""
 
 
+DT_S = 1e-5
+"""The profile's time step (s); with the on rate it sets the formations per step."""
+
+
 PHASES = ("mechanics", "move", "break_bonds", "formation_rate", "formation_events",
           "form_bonds", "species_reducers", "motion_reducers", "state_is_finite")
 """The step's phases (`jaxad.step`'s functions under `jax.named_scope`), innermost first."""
@@ -129,7 +133,7 @@ def main(argv=None):
     parser.add_argument("--integrin-on-rate", type=float, default=100.0,
                         help="k_f0 of the integrin (1/s), with --icam")
     arguments = parser.parse_args(argv)
-    text = SCENE.format(duration=arguments.steps * 1e-5, dt=1e-5, steps=arguments.steps,
+    text = SCENE.format(duration=arguments.steps * DT_S, dt=DT_S, steps=arguments.steps,
                         capacity=arguments.capacity, density=arguments.density)
     if arguments.icam > 0:
         text += INTEGRIN.format(density=arguments.icam, on_rate=arguments.integrin_on_rate)
