@@ -6,7 +6,9 @@ Each study script builds a scene text with a `[sweep]` table and calls these; it
 (default `jaxad-output/<study>`) gets `<study>.png`, `<study>.nc` and `store/` (rerunning a
 study resumes its sweep). `--from-store` runs nothing and rebuilds the figure and the printed
 tables from a complete store as it was run, including one that an earlier default dt rule ran,
-which a rerun refuses to resume (docs/studies.md, "Time step rules").
+which a rerun refuses to resume (docs/studies.md, "Time step rules"). The boundary studies'
+`--partial` does the same from the chunks finished so far, for a look at a long sweep while it
+runs.
 """
 
 import argparse
@@ -73,19 +75,23 @@ def scene_text(duration, seeds, body, axes, trajectory=False, dt_s=None):
             f"{body}\n[sweep]\nseeds = {seeds}\n{axes}\n")
 
 
-def run(text, out, study, from_store=False):
+def run(text, out, study, from_store=False, partial=False):
     """Run the sweep `text` into `out/store/<study>`, label states, write `out/<study>.nc`.
     `from_store`: run nothing and assemble the complete store as it was run
-    (`jaxad.sweep.assemble`), whatever `text` and today's default dt rule say.
+    (`jaxad.sweep.assemble`), whatever `text` and today's default dt rule say. `partial`
+    (implies `from_store`): assemble the chunks finished so far, even while the sweep runs;
+    the other cells are NaN (`finished` 0).
     A bad scene, a store that holds another sweep or an incomplete one (`SceneError`,
     `sweep.StoreMismatch`) exits with status 2 and the reason on stderr, as `jaxad sweep`
     does."""
     store = out / "store" / study
     try:
-        if from_store:
-            data = label_states(sweep.assemble(store))
+        if from_store or partial:
+            data = label_states(sweep.assemble(store, partial=partial))
+            so_far = (f", {data.attrs['cells_finished']} of {data.attrs['cells_total']} cells "
+                      "finished so far" if partial else "")
             print(f"{study}: built from the store {store} as it was run (time step "
-                  f"{_time_steps(data)}), without running it")
+                  f"{_time_steps(data)}){so_far}, without running it")
         else:
             data = label_states(sweep.run(sweep.parse_sweep(text), store))
     except SceneError as error:
@@ -104,8 +110,12 @@ def _time_steps(data):
 
 
 def runs_described(data):
-    """'10 s per run, 4 seeds per point': what the store's cells ran, for a figure's title."""
-    return f"{data.attrs['duration_s']:g} s per run, {data.sizes['seed']} seeds per point"
+    """'10 s per run, 4 seeds per point': what the store's cells ran, for a figure's title;
+    of a partial store (`run`'s `partial`), also how many cells have finished."""
+    text = f"{data.attrs['duration_s']:g} s per run, {data.sizes['seed']} seeds per point"
+    if "cells_finished" in data.attrs:
+        text += f"; {data.attrs['cells_finished']} of {data.attrs['cells_total']} cells so far"
+    return text
 
 
 def describe(data, names):
@@ -116,15 +126,25 @@ def describe(data, names):
 
 def boundary_families(data, families, x, y, levels, axes):
     """Overlaid boundaries, one of `axes` per level, one curve per family (every combination of
-    the dimensions `families`); prints each boundary with its band."""
+    the dimensions `families`); prints each boundary with its band. Of a partial store
+    (`run`'s `partial`), a family with cells not yet run is listed and left out."""
     stacked = data.stack(family=families)
     groups = []
     for number in range(stacked.sizes["family"]):
         member = stacked.isel(family=number)
         label = ", ".join(plot.value_label(data[f], float(member[f])) for f in families)
+        if "finished" in member and not member["finished"].all():
+            print(f"{label}: {int(member['finished'].sum())} of {member['finished'].size} "
+                  "cells finished so far; left out until its chunks finish")
+            continue
         groups.append((label, member.drop_vars(["family", *families])))
     for label, member in groups:
         print(f"{label}: {_point_states(member)}")
+    if not groups:
+        print("no family has finished yet: nothing to draw")
+        for ax in axes:
+            ax.text(0.5, 0.5, "no family has finished yet", ha="center", transform=ax.transAxes)
+        return
     for ax, level in zip(axes, levels, strict=True):
         plot.overlay_boundaries(groups, x, y, level, ax=ax)
         for label, member in groups:
@@ -187,14 +207,16 @@ def _point_states(member):
     overflowed': the points of `member` by `point_state` (the state of the geometric-mean V/V_H
     over seeds, whose level sets are the boundaries), and its cells with any `jaxad.step` flag
     or an unresolved capacity overflow."""
-    from jaxad.analysis import STATES
+    from jaxad.analysis import INVALID_CODE, STATES
 
     codes = member["point_state"].values.ravel()
     counts = ", ".join(f"{np.sum(codes == k)} {s.replace('_', ' ')}"
                        for k, s in enumerate(STATES))
     flags, overflow = member["flags"].values, member["overflow"].values
+    invalid = np.sum(codes == INVALID_CODE)
     return (f"{counts} points; of {flags.size} cells {np.sum(flags != 0)} flagged, "
-            f"{np.sum(overflow != 0)} overflowed")
+            f"{np.sum(overflow != 0)} overflowed"
+            + (f"; {invalid} points with no valid seed" if invalid else ""))
 
 
 def _state_summary(point):
@@ -217,6 +239,13 @@ def trajectory_main(argv, doc, study, body, axis, values, fixed, title):
     return data
 
 
+def _partial_option(parser):
+    parser.add_argument("--partial", action="store_true",
+                        help="run nothing: build the figure and tables from the chunks of "
+                             "OUT/store finished so far, even while the sweep runs; families "
+                             "not yet complete are listed and left out")
+
+
 def boundary_main(argv, doc, study, body, families, x, y, title):
     """A whole boundary study (E6, E7, E9): `families` and (`x`, `y`) are (scene key, quick
     values, full values) triples; plots the V/V_H = 0.02 and 0.5 boundaries of every family."""
@@ -224,13 +253,13 @@ def boundary_main(argv, doc, study, body, families, x, y, title):
 
     from jaxad.analysis import FIRM_ADHESION_RATIO, NO_ADHESION_RATIO
 
-    arguments, out = parse(doc.splitlines()[0], study, argv)
+    arguments, out = parse(doc.splitlines()[0], study, argv, add_options=_partial_option)
     pick = 1 if arguments.quick else 2
     axes = "".join(f"{axis[0]} = {axis[pick]}\n" for axis in (*families, x, y))
     sweeps_shear = any(axis[0] == "flow.shear_rate_per_s" for axis in (*families, x, y))
     dt_s = QUICK_DT_S if arguments.quick and sweeps_shear else None
     data = run(scene_text(arguments.duration, arguments.seeds, body, axes, dt_s=dt_s), out, study,
-               arguments.from_store)
+               arguments.from_store, arguments.partial)
     name = lambda key: key.removeprefix("species.").replace(".", "_")  # noqa: E731
     figure, panels = plt.subplots(1, 2, figsize=(14, 5.4))
     boundary_families(data, [name(f[0]) for f in families], name(x[0]), name(y[0]),

@@ -9,12 +9,17 @@ hydrodynamic velocity V_H):
   bonds to an unresolved overflow (`SimulationResult.valid`); it belongs to no state.
 """
 
+import warnings
+
 import numpy as np
 
 NO_ADHESION_RATIO = 0.5
 FIRM_ADHESION_RATIO = 0.02
 STATES = ("no_adhesion", "rolling", "firm_adhesion")
 INVALID = "invalid"
+INVALID_CODE = -1
+"""`state_codes` of an invalid cell (non-finite V/V_H), and `point_state` of a point whose
+seeds are all invalid: it belongs to no state, so it is never counted as one."""
 
 
 def classify(velocity_ratio):
@@ -44,6 +49,11 @@ def valid_mean(values):
     count = np.sum(~np.isnan(values), axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(count > 0, np.nansum(values, axis=0) / count, np.nan)
+
+
+def _seed_mean(values):
+    """`valid_mean` along the last axis (seeds): invalid (NaN) cells left out."""
+    return valid_mean(np.moveaxis(values, -1, 0))
 
 
 def _number(value):
@@ -91,16 +101,17 @@ BAND_PERCENTILES = (15.87, 84.13)
 
 
 def state_codes(velocity_ratio):
-    """States as int8 codes: the index in `STATES` (0 no adhesion, 1 rolling, 2 firm)."""
+    """States as int8 codes: the index in `STATES` (0 no adhesion, 1 rolling, 2 firm), and
+    `INVALID_CODE` (-1) where V/V_H is NaN or infinite."""
     ratio = np.asarray(velocity_ratio, np.float64)
-    return np.where(ratio > NO_ADHESION_RATIO, 0,
-                    np.where(ratio > FIRM_ADHESION_RATIO, 1, 2)).astype(np.int8)
+    codes = np.where(ratio > NO_ADHESION_RATIO, 0, np.where(ratio > FIRM_ADHESION_RATIO, 1, 2))
+    return np.where(np.isfinite(ratio), codes, INVALID_CODE).astype(np.int8)
 
 
 def _state_attrs(long_name):
     return {"long_name": long_name, "units": "1",
-            "flag_values": np.arange(len(STATES), dtype=np.int8),
-            "flag_meanings": " ".join(STATES)}
+            "flag_values": np.arange(INVALID_CODE, len(STATES), dtype=np.int8),
+            "flag_meanings": " ".join((INVALID, *STATES))}
 
 
 def log_velocity_ratio(dataset):
@@ -111,13 +122,18 @@ def log_velocity_ratio(dataset):
 def label_states(dataset):
     """A sweep dataset (`jaxad.sweep.assemble`) with states and seed statistics added.
 
-    - `state` per cell (int8 codes, `flag_meanings` names them);
-    - `state_fraction` (…, `state_code`): fraction of seeds in each state at each point;
+    - `state` per cell (int8 codes, `flag_meanings` names them; `INVALID_CODE` for an invalid
+      cell);
+    - `state_fraction` (…, `state_code`): fraction of seeds in each of `STATES` at each point
+      (they sum to 1 less the fraction of invalid seeds);
     - `log_velocity_ratio_mean` and `_standard_error`: seed mean of log10(V/V_H) and its
       standard error; `point_state`: the state of the geometric-mean V/V_H, 10^mean, the field
       whose level sets are the boundaries (`boundary`);
     - `velocity_ratio_mean`, `velocity_ratio_standard_error`, `paused_fraction_mean`,
       `paused_fraction_standard_error`: over seeds.
+
+    Every seed statistic is over the valid seeds only (invalid cells are NaN); a point with no
+    valid seed has NaN statistics and `point_state` `INVALID_CODE`.
     """
     import xarray as xr
 
@@ -163,9 +179,11 @@ def axis_positions(values, log):
 
 def _crossings(field, positions, level):
     """First crossing of `level` along the last axis of `field` (…, n), linear in `positions`;
-    NaN where the field does not cross."""
+    NaN where the field does not cross. A NaN point (no valid seed) is a gap: no crossing is
+    placed next to it, since on which side it lies is unknown."""
     above = field > level
-    change = above[..., :-1] != above[..., 1:]
+    finite = np.isfinite(field)
+    change = (above[..., :-1] != above[..., 1:]) & finite[..., :-1] & finite[..., 1:]
     first = np.argmax(change, axis=-1)
     found = change.any(axis=-1)
     low = np.take_along_axis(field, first[..., None], -1)[..., 0]
@@ -182,6 +200,7 @@ def boundary(dataset, level, x, y, resamples=400, seed=0):
     `dataset` has exactly the dimensions `x`, `y`, `seed` (select the others first). The field
     is interpolated linearly in axis positions (`axis_positions`: log10 on log axes, a 0 at the
     left edge). Seeds are resampled jointly at all points (they are common random numbers).
+    Means over seeds leave invalid (NaN) cells out, as `label_states` does.
     Returns an `xarray.Dataset` over `x` with `position` (the crossing's axis position),
     `value` (in the axis's units; 10^position on a log axis, so a crossing between 0 and the
     first positive value lands below that value), `lower`/`upper` (the band, as values, at
@@ -193,10 +212,10 @@ def boundary(dataset, level, x, y, resamples=400, seed=0):
     log_axis = dataset[y].attrs.get("spacing") == "log"
     positions = axis_positions(dataset[y].values, log_axis)
     target = np.log10(level)
-    estimate = _crossings(logs.mean(-1), positions, target)
+    estimate = _crossings(_seed_mean(logs), positions, target)
     generator = np.random.default_rng(seed)
     picks = generator.integers(0, logs.shape[-1], size=(resamples, logs.shape[-1]))
-    resampled = _crossings(logs[..., picks].mean(-1).transpose(2, 0, 1), positions, target)
+    resampled = _crossings(_seed_mean(logs[..., picks]).transpose(2, 0, 1), positions, target)
     crossed = np.isfinite(resampled).mean(axis=0)
     with np.errstate(all="ignore"):
         band = np.nanpercentile(np.where(crossed >= 0.5, resampled, 0.0), BAND_PERCENTILES,
@@ -216,18 +235,21 @@ def boundary(dataset, level, x, y, resamples=400, seed=0):
 
 def seed_band(values, resamples=1000, seed=0):
     """Mean over `seed` of a DataArray with its bootstrap band: an `xarray.Dataset` with
-    `mean`, `standard_error`, `lower`, `upper` (`BAND_PERCENTILES` of resampled means)."""
+    `mean`, `standard_error`, `lower`, `upper` (`BAND_PERCENTILES` of resampled means), each
+    over the valid (non-NaN) seeds."""
     import xarray as xr
 
     array = np.moveaxis(values.values, values.get_axis_num("seed"), -1).astype(np.float64)
     dims = tuple(d for d in values.dims if d != "seed")
     picks = np.random.default_rng(seed).integers(0, array.shape[-1],
                                                  size=(resamples, array.shape[-1]))
-    means = array[..., picks].mean(-1)
-    lower, upper = np.percentile(means, BAND_PERCENTILES, axis=-1)
+    means = _seed_mean(array[..., picks])
+    with warnings.catch_warnings():  # a point with no valid seed: NaN band, no warning
+        warnings.simplefilter("ignore", RuntimeWarning)
+        lower, upper = np.nanpercentile(means, BAND_PERCENTILES, axis=-1)
     error = standard_error(np.moveaxis(array, -1, 0))
     attrs = dict(values.attrs)
-    return xr.Dataset({"mean": (dims, array.mean(-1), attrs),
+    return xr.Dataset({"mean": (dims, _seed_mean(array), attrs),
                        "standard_error": (dims, error, attrs),
                        "lower": (dims, lower, attrs), "upper": (dims, upper, attrs)},
                       coords={d: values[d] for d in dims if d in values.coords})

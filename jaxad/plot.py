@@ -16,9 +16,18 @@ import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from .analysis import FIRM_ADHESION_RATIO, NO_ADHESION_RATIO, STATES, axis_positions, boundary
+from .analysis import (
+    FIRM_ADHESION_RATIO,
+    INVALID_CODE,
+    NO_ADHESION_RATIO,
+    STATES,
+    axis_positions,
+    boundary,
+)
 
 STATE_COLOURS = ("#d9d9d9", "#7fb3d5", "#c0392b")
+INVALID_COLOUR = "#f6e7a1"
+"""Pale yellow: points with no valid seed (every cell flagged invalid, or not yet run)."""
 STATE_LABELS = {"no_adhesion": "no adhesion", "rolling": "rolling",
                 "firm_adhesion": "firm adhesion"}
 BOUNDARY_NAMES = {FIRM_ADHESION_RATIO: "firm adhesion / rolling",
@@ -133,15 +142,19 @@ def state_map(dataset, x, y, ax=None, levels=(FIRM_ADHESION_RATIO, NO_ADHESION_R
     ax = ax or plt.subplots(figsize=(6.4, 6.2))[1]
     x_positions, y_positions = _position_axes(ax, dataset, x, y)
     states = dataset["point_state"].transpose(y, x).values
-    colours = matplotlib.colors.ListedColormap(STATE_COLOURS)
-    ax.pcolormesh(_edges(x_positions), _edges(y_positions), states, cmap=colours,
-                  vmin=-0.5, vmax=len(STATES) - 0.5, shading="flat")
+    invalid = states == INVALID_CODE
+    colours = matplotlib.colors.ListedColormap(STATE_COLOURS).with_extremes(bad=INVALID_COLOUR)
+    ax.pcolormesh(_edges(x_positions), _edges(y_positions), np.ma.masked_where(invalid, states),
+                  cmap=colours, vmin=-0.5, vmax=len(STATES) - 0.5, shading="flat")
     handles = [Patch(color=c, label=STATE_LABELS[s]) for c, s in zip(STATE_COLOURS, STATES,
                                                                        strict=True)]
+    if invalid.any():
+        handles.append(Patch(color=INVALID_COLOUR, label="no valid run (flagged or not run)"))
     field = dataset["log_velocity_ratio_mean"].transpose(y, x).values
     for number, level in enumerate(levels):
         style = dict(colors="black", linewidths=1.6, linestyles=("-", "--")[number % 2])
-        if field.min() < np.log10(level) < field.max() and min(field.shape) > 1:
+        if (np.nanmin(field) < np.log10(level) < np.nanmax(field)
+                and min(field.shape) > 1):
             ax.contour(x_positions, y_positions, field, levels=[np.log10(level)], **style)
         _, lower, upper = _boundary_positions(boundary(dataset, level, x, y),
                                               _is_log(dataset[y]))

@@ -923,15 +923,22 @@ def _stored_time_steps(manifest, sweep):
     return time_steps
 
 
-def assemble(out):
+def assemble(out, partial=False):
     """The store's results as one `xarray.Dataset`: dimensions = the sweep's axes, `seed`
     (and `velocity_ratio_bin`, `time_s` where recorded); coordinates with units; the scene
-    text, sweep hash and the jaxad version that ran it in attrs. Every chunk must be complete.
+    text, sweep hash and the jaxad version that ran it in attrs. Every chunk must be complete,
+    unless `partial`.
 
     It reads the store as it was run and does not check it against today's code, so it also
     assembles a store that `run` would refuse to resume (one an earlier default dt rule ran:
-    `time_step_s` and `dt_s` are the dt it ran). Raises `SceneError` if `out` holds no store or
-    a chunk is missing."""
+    `time_step_s` and `dt_s` are the dt it ran). It never writes to the store, so it may read
+    one that a sweep is still running.
+
+    `partial`: read the chunks finished so far, for a look at a long sweep before it ends.
+    The cells of the others are NaN in every per-cell variable (integer ones become float64),
+    `finished` (int8 0/1 per cell) says which cells ran, and the attrs `cells_finished` and
+    `cells_total` count them. Raises `SceneError` if `out` holds no store, if a chunk is
+    missing (not `partial`) or if none has finished (`partial`)."""
     import xarray as xr
 
     if not (Path(out) / "manifest.json").is_file():
@@ -939,11 +946,20 @@ def assemble(out):
     manifest, sweep = _stored_sweep(out)
     parts = []
     for index in range(len(manifest["plan"]["chunks"])):
-        if not chunk_done(out, index, delete_incomplete=False):
-            raise SceneError(f"{out}: chunk {index} is missing or damaged; rerun the sweep")
-        with xr.open_dataset(_chunk_paths(out, index)[0], engine="scipy") as part:
-            parts.append(part.load())
+        if chunk_done(out, index, delete_incomplete=False):
+            with xr.open_dataset(_chunk_paths(out, index)[0], engine="scipy") as part:
+                parts.append(part.load())
+        elif not partial:
+            raise SceneError(f"{out}: chunk {index} is missing or damaged; rerun the sweep "
+                             "(or read the finished chunks with partial=True)")
+    if not parts:
+        raise SceneError(f"{out}: no chunk has finished yet")
     cells = xr.concat(parts, dim="cell").sortby("cell")
+    if partial:
+        finished = len(cells["cell"])
+        cells = cells.assign(finished=("cell", np.ones(finished, np.int8)))
+        cells = cells.reindex(cell=np.arange(sweep.cells), fill_value={"finished": 0})
+        cells["finished"].attrs.update(units="1", long_name="the cell's chunk has finished")
     if not np.array_equal(cells["cell"].values, np.arange(sweep.cells)):
         raise SceneError(f"{out}: the chunks do not cover every cell once; delete the store")
     names = [axis.name for axis in sweep.axes] + ["seed"]
@@ -972,5 +988,7 @@ def assemble(out):
         axes=" ".join(names[:-1]), scene_keys=" ".join(axis.path for axis in sweep.axes))
     if np.all(time_steps == time_steps[0]):
         dataset.attrs["dt_s"] = float(time_steps[0])
+    if partial:
+        dataset.attrs.update(cells_finished=finished, cells_total=sweep.cells)
     return dataset
 

@@ -77,7 +77,8 @@ def test_states_and_seed_statistics():
     expected = analysis.state_codes(np.minimum(1, 1 / np.maximum(data[Y].values, 1e-9)))
     np.testing.assert_array_equal(codes, expected)
     assert list(expected) == [0, 0, 1, 1, 1, 1, 2, 2]
-    assert data["state"].attrs["flag_meanings"] == "no_adhesion rolling firm_adhesion"
+    assert data["state"].attrs["flag_meanings"] == "invalid no_adhesion rolling firm_adhesion"
+    assert list(data["state"].attrs["flag_values"]) == [analysis.INVALID_CODE, 0, 1, 2]
     np.testing.assert_allclose(data["state_fraction"].sum("state_code"), 1.0)
     band = analysis.seed_band(data["paused_fraction"])
     assert np.all((band["lower"] <= band["mean"] + 1e-12) & (band["mean"] <= band["upper"]
@@ -85,6 +86,61 @@ def test_states_and_seed_statistics():
     density = analysis.velocity_distribution(data)
     width = data["velocity_ratio_bin"].attrs["bin_width"]
     np.testing.assert_allclose((density * width).sum("velocity_ratio_bin"), 1.0)
+
+
+def with_invalid_cells(data, cells):
+    """`data` relabelled with V/V_H and the pause fraction NaN (an invalid cell, as
+    `jaxad.sweep.assemble` gives a flagged one) at the (x, y, seed) index triples `cells`."""
+    raw = data[["velocity_ratio", "paused_fraction", "velocity_histogram"]].copy(deep=True)
+    for name in ("velocity_ratio", "paused_fraction"):
+        for cell in cells:
+            raw[name].values[cell] = np.nan
+    return analysis.label_states(raw)
+
+
+def test_invalid_cells_belong_to_no_state_and_are_left_out_of_seed_statistics():
+    """An invalid cell (NaN V/V_H) is coded `INVALID_CODE`, not firm adhesion (NaN compares
+    false with both thresholds), and every seed statistic is that of the valid seeds."""
+    power_law = lambda x, y: np.minimum(1.0, 1.0 / np.maximum(y, 1e-9)) + 0 * x  # noqa: E731
+    data = synthetic(power_law, noise=0.3)
+    # at y index 1 (y = 1, V/V_H ≈ 1: no adhesion) seed 0 is invalid; at y index 2 all are
+    flawed = with_invalid_cells(data, [(0, 1, 0)] + [(0, 2, seed) for seed in range(4)])
+    assert flawed["state"].values[0, 1, 0] == analysis.INVALID_CODE
+    assert np.all(flawed["state"].values[0, 2] == analysis.INVALID_CODE)
+    assert flawed["point_state"].values[0, 2] == analysis.INVALID_CODE
+    fractions = flawed["state_fraction"].sum("state_code").values
+    np.testing.assert_allclose(fractions[0, 1:3], [0.75, 0.0])  # of all seeds: 1 less invalid
+    valid = analysis.label_states(data[["velocity_ratio", "paused_fraction",
+                                        "velocity_histogram"]].isel(seed=slice(1, None)))
+    for name in ("log_velocity_ratio_mean", "velocity_ratio_mean", "paused_fraction_mean",
+                 "velocity_ratio_standard_error"):
+        np.testing.assert_allclose(flawed[name].values[0, 1], valid[name].values[0, 1],
+                                   rtol=1e-12, err_msg=name)
+        assert np.isnan(flawed[name].values[0, 2]), name
+    assert flawed["point_state"].values[0, 1] == valid["point_state"].values[0, 1]
+    band = analysis.seed_band(flawed["paused_fraction"])
+    np.testing.assert_allclose(band["mean"].values[0, 1],
+                               valid["paused_fraction"].values[0, 1].mean(), rtol=1e-12)
+    assert np.isfinite(band["lower"].values[0, 1]) and np.isnan(band["mean"].values[0, 2])
+
+
+def test_a_point_with_no_valid_seed_is_a_gap_not_a_crossing():
+    """V/V_H = 1/y crosses 0.5 between y = 1 and 3. With every seed at y = 3 invalid that
+    crossing cannot be placed (the field's side at y = 3 is unknown), so at that x there is
+    none, and the other x values are unchanged. The crossing of 0.02, between y = 20 and 60, is
+    still found: before, the NaN point counted as below every level, so the first "crossing"
+    was the one next to it, and NaN, at every level. The map draws the gap."""
+    power_law = lambda x, y: np.minimum(1.0, 1.0 / np.maximum(y, 1e-9)) + 0 * x  # noqa: E731
+    data = synthetic(power_law)
+    flawed = with_invalid_cells(data, [(0, 2, seed) for seed in range(4)])
+    found = analysis.boundary(flawed, analysis.NO_ADHESION_RATIO, X, Y)
+    assert np.isnan(found["value"].values[0])
+    np.testing.assert_allclose(found["value"].values[1:], 2.0, rtol=1e-9)
+    # a crossing that needs no invalid point is still found: 0.02 lies between y = 20 and 60
+    np.testing.assert_allclose(analysis.boundary(flawed, 0.02, X, Y)["value"], 50.0, rtol=1e-9)
+    ax = plot.state_map(flawed, X, Y)
+    assert "no valid run (flagged or not run)" in [t.get_text()
+                                                    for t in ax.get_legend().get_texts()]
 
 
 @pytest.mark.parametrize("draw", ["map", "overlay"])

@@ -173,6 +173,41 @@ def test_a_study_refuses_another_sweeps_store_with_exit_code_2(tmp_path, capsys)
     assert stopped.value.code == 2 and "holds no sweep store" in capsys.readouterr().err
 
 
+def test_a_partial_store_draws_the_finished_families_only(tmp_path, capsys):
+    """`--partial` (a look at a boundary study while it runs): with one chunk's record gone,
+    as while it runs, the families it holds cells of are listed and left out, the others are
+    drawn and printed as from the complete store."""
+    import matplotlib.pyplot as plt
+
+    studies = load("studies")
+    text = ("[scene]\nduration_s = 0.001\neffects = []\n[species.selectin]\n"
+            "[species.integrin]\n[sweep]\nseeds = 1\nchunk_cells = 4\ncapacity_buckets = 1\n"
+            "flow.shear_rate_per_s = [100, 400]\n"
+            "species.selectin.wall_density_per_um2 = [0, 10]\n"
+            "species.integrin.wall_density_per_um2 = [0, 10]\n")
+    complete = studies.run(text, tmp_path, "tiny")
+    chunks = sorted((tmp_path / "store" / "tiny" / "chunks").glob("chunk-*.json"))
+    assert len(chunks) == 2
+    chunks[-1].unlink()
+    capsys.readouterr()
+    seen = studies.run(text, tmp_path, "tiny", partial=True)
+    assert "4 of 8 cells finished so far, without running it" in capsys.readouterr().out
+    x, y = "selectin_wall_density_per_um2", "integrin_wall_density_per_um2"
+    printed = []
+    for data in (complete, seen):
+        studies.boundary_families(data, ["flow_shear_rate_per_s"], x, y, (0.02, 0.5),
+                                  plt.subplots(1, 2)[1])
+        printed.append(capsys.readouterr().out.splitlines())
+    plt.close("all")
+    unfinished = seen["finished"].min(["seed", x, y]).values == 0
+    assert unfinished.sum() == 1  # each shear rate runs its own dt, so its own chunk
+    left = f"shear rate {seen['flow_shear_rate_per_s'].values[unfinished][0]:g} 1/s"
+    left_out = [line for line in printed[1] if line.endswith("until its chunks finish")]
+    assert len(left_out) == 1 and left_out[0].startswith(left + ":")
+    assert [line for line in printed[1] if line not in left_out] == [
+        line for line in printed[0] if left not in line]
+
+
 def test_calibration_loss_keeps_published_states_first():
     """The fit's loss: zero at the published means; leaving a published state costs more than
     the same log error inside it; the parabola finds the minimum of a quadratic exactly."""

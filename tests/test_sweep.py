@@ -25,7 +25,7 @@ from conftest import counting_step_traces
 
 from jaxad import cli, sweep
 from jaxad import scene as scene_module
-from jaxad.analysis import STATES, label_states
+from jaxad.analysis import INVALID, STATES, label_states
 from jaxad.scene import (
     DEFAULT_DT_S,
     DEFAULT_DT_SHEAR_PRODUCT,
@@ -208,6 +208,40 @@ class _Stream:
         pass
 
 
+def test_partial_assembly_reads_the_finished_chunks_only(uninterrupted, tmp_path):
+    """A look at a sweep before it ends: the finished chunks' cells equal the complete run's,
+    the others are NaN with `finished` 0; without `partial` the gap is an error that names
+    the way to read it; with no chunk finished there is nothing to read."""
+    reference_store, reference, _ = uninterrupted
+    out = tmp_path / "store"
+    shutil.copytree(reference_store, out)
+    missing = json.loads((out / "manifest.json").read_text())["plan"]["chunks"][1]["cells"]
+    sweep._chunk_paths(out, 1)[1].unlink()  # a chunk not yet recorded (still running)
+    with pytest.raises(SceneError, match="chunk 1 is missing.*partial=True"):
+        sweep.assemble(out)
+    seen = sweep.assemble(out, partial=True)
+    cells = reference["velocity_ratio"].size
+    assert (seen.attrs["cells_finished"], seen.attrs["cells_total"]) == (cells - len(missing),
+                                                                         cells)
+    unfinished = np.zeros(cells, bool)
+    unfinished[missing] = True
+    finished = seen["finished"].values.ravel()
+    np.testing.assert_array_equal(finished, ~unfinished)
+    per_cell = [name for name, variable in reference.data_vars.items() if "seed" in variable.dims]
+    assert len(per_cell) > 10
+    for name in per_cell:
+        values = seen[name].values.reshape(cells, -1)
+        np.testing.assert_array_equal(values[~unfinished],
+                                      reference[name].values.reshape(cells, -1)[~unfinished],
+                                      err_msg=name)
+        assert np.all(np.isnan(values[unfinished])), name
+    xr.testing.assert_identical(seen["time_step_s"], reference["time_step_s"])
+    for index in range(4):
+        sweep._chunk_paths(out, index)[1].unlink(missing_ok=True)
+    with pytest.raises(SceneError, match="no chunk has finished yet"):
+        sweep.assemble(out, partial=True)
+
+
 def test_damaged_chunks_are_rerun_never_merged(uninterrupted, tmp_path):
     reference_store, reference, _ = uninterrupted
     out = tmp_path / "store"
@@ -354,7 +388,7 @@ def test_cli_sweep_and_diagram(uninterrupted, tmp_path, capsys):
     shutil.copytree(reference_store, out)  # the CLI resumes into a finished store
     assert cli.main(["sweep", str(path), "--out", str(out), "--quiet"]) == 0
     written = xr.open_dataset(out / "sweep.nc", engine="scipy")
-    assert written["state"].attrs["flag_meanings"] == " ".join(STATES)
+    assert written["state"].attrs["flag_meanings"] == " ".join((INVALID, *STATES))
     xr.testing.assert_identical(written.load(), label_states(reference))
     assert "points                 4" in capsys.readouterr().out
     diagram = tmp_path / "diagram"
