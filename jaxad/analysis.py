@@ -154,10 +154,11 @@ def label_states(dataset):
         "paused_fraction": (data["paused_fraction"], "fraction of time paused"),
     }
     for name, (values, long_name) in statistics.items():
-        data[f"{name}_mean"] = values.mean("seed").assign_attrs(
+        by_seed = np.moveaxis(values.values, values.get_axis_num("seed"), 0)
+        data[f"{name}_mean"] = xr.DataArray(valid_mean(by_seed), dims=point_dims).assign_attrs(
             units="1", long_name=f"{long_name}, mean over seeds")
-        error = standard_error(np.moveaxis(values.values, values.get_axis_num("seed"), 0))
-        data[f"{name}_standard_error"] = xr.DataArray(error, dims=point_dims).assign_attrs(
+        data[f"{name}_standard_error"] = xr.DataArray(
+            standard_error(by_seed), dims=point_dims).assign_attrs(
             units="1", long_name=f"{long_name}, standard error of the mean over seeds")
     data["point_state"] = (point_dims, state_codes(10 ** data["log_velocity_ratio_mean"].values),
                            _state_attrs("state of the geometric-mean V / V_H over seeds"))

@@ -956,8 +956,8 @@ def assemble(out, partial=False):
         raise SceneError(f"{out}: no chunk has finished yet")
     cells = xr.concat(parts, dim="cell").sortby("cell")
     if partial:
-        finished = len(cells["cell"])
-        cells = cells.assign(finished=("cell", np.ones(finished, np.int8)))
+        cells_finished = len(cells["cell"])
+        cells = cells.assign(finished=("cell", np.ones(cells_finished, np.int8)))
         cells = cells.reindex(cell=np.arange(sweep.cells), fill_value={"finished": 0})
         cells["finished"].attrs.update(units="1", long_name="the cell's chunk has finished")
     if not np.array_equal(cells["cell"].values, np.arange(sweep.cells)):
@@ -989,6 +989,6 @@ def assemble(out, partial=False):
     if np.all(time_steps == time_steps[0]):
         dataset.attrs["dt_s"] = float(time_steps[0])
     if partial:
-        dataset.attrs.update(cells_finished=finished, cells_total=sweep.cells)
+        dataset.attrs.update(cells_finished=cells_finished, cells_total=sweep.cells)
     return dataset
 
