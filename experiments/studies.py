@@ -207,13 +207,12 @@ def _point_states(member):
     overflowed': the points of `member` by `point_state` (the state of the geometric-mean V/V_H
     over seeds, whose level sets are the boundaries), and its cells with any `jaxad.step` flag
     or an unresolved capacity overflow."""
-    from jaxad.analysis import INVALID_CODE, STATES
+    from jaxad.analysis import INVALID, state_counts
 
-    codes = member["point_state"].values.ravel()
-    counts = ", ".join(f"{np.sum(codes == k)} {s.replace('_', ' ')}"
-                       for k, s in enumerate(STATES))
+    counts = state_counts(member["point_state"].values)
+    invalid = counts.pop(INVALID)
+    counts = ", ".join(f"{count} {state.replace('_', ' ')}" for state, count in counts.items())
     flags, overflow = member["flags"].values, member["overflow"].values
-    invalid = np.sum(codes == INVALID_CODE)
     return (f"{counts} points; of {flags.size} cells {np.sum(flags != 0)} flagged, "
             f"{np.sum(overflow != 0)} overflowed"
             + (f"; {invalid} points with no valid seed" if invalid else ""))

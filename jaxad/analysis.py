@@ -108,6 +108,14 @@ def state_codes(velocity_ratio):
     return np.where(np.isfinite(ratio), codes, INVALID_CODE).astype(np.int8)
 
 
+def state_counts(codes):
+    """{state name: count} of the `state_codes` in `codes` (any shape): each of `STATES` in order,
+    then `INVALID`, every name present even at count 0."""
+    codes = np.asarray(codes).ravel()
+    counts = {name: int(np.sum(codes == code)) for code, name in enumerate(STATES)}
+    return counts | {INVALID: int(np.sum(codes == INVALID_CODE))}
+
+
 def _state_attrs(long_name):
     return {"long_name": long_name, "units": "1",
             "flag_values": np.arange(INVALID_CODE, len(STATES), dtype=np.int8),

@@ -138,7 +138,7 @@ def _fit(arguments):
 
 def _sweep_outcome(dataset, out, name):
     """Label states, write `out/name.nc` atomically, print a summary; returns (data, code)."""
-    from .analysis import INVALID, INVALID_CODE, STATES, label_states
+    from .analysis import label_states, state_counts
     from .step import FLAG_NONFINITE
     from .sweep import write_netcdf
 
@@ -146,8 +146,7 @@ def _sweep_outcome(dataset, out, name):
     path = Path(out) / f"{name}.nc"
     write_netcdf(data, path)
     states = data["point_state"].values.ravel()
-    counts = ", ".join(f"{(states == k).sum()} {state}"
-                       for k, state in (*enumerate(STATES), (INVALID_CODE, INVALID)))
+    counts = ", ".join(f"{count} {state}" for state, count in state_counts(states).items())
     overflow = int(data["overflow"].values.sum())
     nonfinite = int(((data["flags"].values & FLAG_NONFINITE) != 0).sum())
     print(f"points                 {states.size} ({counts})")

@@ -110,6 +110,11 @@ def test_invalid_cells_belong_to_no_state_and_are_left_out_of_seed_statistics():
     assert flawed["point_state"].values[0, 2] == analysis.INVALID_CODE
     fractions = flawed["state_fraction"].sum("state_code").values
     np.testing.assert_allclose(fractions[0, 1:3], [0.75, 0.0])  # of all seeds: 1 less invalid
+    # the counts: the five flawed cells move from their old states to invalid, nothing else
+    before, after = (analysis.state_counts(d["state"].values) for d in (data, flawed))
+    lost = analysis.state_counts([data["state"].values[0, 1, 0], *data["state"].values[0, 2]])
+    assert after == {name: before[name] - lost[name] for name in analysis.STATES} | {
+        analysis.INVALID: 5}
     valid = analysis.label_states(data[["velocity_ratio", "paused_fraction",
                                         "velocity_histogram"]].isel(seed=slice(1, None)))
     for name in ("log_velocity_ratio_mean", "velocity_ratio_mean", "paused_fraction_mean",

@@ -206,6 +206,16 @@ def test_a_partial_store_draws_the_finished_families_only(tmp_path, capsys):
     assert len(left_out) == 1 and left_out[0].startswith(left + ":")
     assert [line for line in printed[1] if line not in left_out] == [
         line for line in printed[0] if left not in line]
+    # with the other family's cells unfinished too, nothing is drawn, and each axis says why
+    none_finished = seen.assign(finished=seen["finished"] * 0)
+    figure, axes = plt.subplots(1, 2)
+    studies.boundary_families(none_finished, ["flow_shear_rate_per_s"], x, y, (0.02, 0.5), axes)
+    lines = capsys.readouterr().out.splitlines()
+    plt.close(figure)
+    assert sum(line.endswith("until its chunks finish") for line in lines) == 2
+    assert lines[-1] == "no family has finished yet: nothing to draw"
+    assert [[t.get_text() for t in ax.texts] for ax in axes] == [["no family has finished yet"]] * 2
+    assert not any(ax.lines or ax.collections for ax in axes)
 
 
 def test_calibration_loss_keeps_published_states_first():

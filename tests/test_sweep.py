@@ -25,7 +25,7 @@ from conftest import counting_step_traces
 
 from jaxad import cli, sweep
 from jaxad import scene as scene_module
-from jaxad.analysis import INVALID, STATES, label_states
+from jaxad.analysis import INVALID, STATES, label_states, state_counts
 from jaxad.scene import (
     DEFAULT_DT_S,
     DEFAULT_DT_SHEAR_PRODUCT,
@@ -390,7 +390,10 @@ def test_cli_sweep_and_diagram(uninterrupted, tmp_path, capsys):
     written = xr.open_dataset(out / "sweep.nc", engine="scipy")
     assert written["state"].attrs["flag_meanings"] == " ".join((INVALID, *STATES))
     xr.testing.assert_identical(written.load(), label_states(reference))
-    assert "points                 4" in capsys.readouterr().out
+    counts = state_counts(written["point_state"].values)
+    assert sum(counts.values()) == 4
+    assert (f"points                 4 ({', '.join(f'{n} {s}' for s, n in counts.items())})"
+            in capsys.readouterr().out)
     diagram = tmp_path / "diagram"
     assert cli.main(["diagram", "--scene", str(path), "--out", str(diagram), "--quiet"]) == 0
     assert (diagram / "state_diagram.png").stat().st_size > 10_000
