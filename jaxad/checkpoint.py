@@ -86,6 +86,9 @@ class Checkpoint:
         self.interval_s = CHECKPOINT_INTERVAL_S if interval_s is None else interval_s
         self.stream = sys.stderr if stream is None else stream
         self.last_saved = clock()
+        self.resumed_share = 0.0
+        """Share of the run's steps already done when it resumed from this file (`load`
+        returned a payload); 0 where it started from the beginning."""
 
     def load(self, identity):
         """The saved payload if the file exists and was written for `identity` (a

@@ -412,6 +412,7 @@ def _run(static, parameters, seeds, total_steps, progress, checkpoint=None):
         resumed_state = _with_events(static, resumed["state"])
         checkpoint.say(f"resuming from checkpoint {checkpoint.path} at step {sums['done']} "
                        f"of {total_steps}")
+        checkpoint.resumed_share = sums["done"] / total_steps
     else:
         sums = _empty_sums(static, cells)
     slices = []

@@ -784,7 +784,8 @@ def run_stored_chunk(out, index, progress=False):
     info = {"bytes": data.stat().st_size, "sha256": _sha256(data),
             "cells": int(dataset.sizes["cell"]), "devices": jax.device_count(),
             "wall_time_s": time.perf_counter() - started,
-            "compile_time_s": _COMPILE_SECONDS[0] - compiled}
+            "compile_time_s": _COMPILE_SECONDS[0] - compiled,
+            "resumed_share": checkpoint.resumed_share}
     _write_json(record, info)
     checkpoint.discard()
     return info
@@ -827,8 +828,9 @@ class _Progress:
         self.cells += info["cells"]
         self.work += work
         self.compile_seconds += info["compile_time_s"]
+        run_here = work * (1.0 - info.get("resumed_share", 0.0))  # a resumed chunk's rest
         self.seconds_per_work.append(
-            max(info["wall_time_s"] - info["compile_time_s"], 0.0) / max(work, 1))
+            max(info["wall_time_s"] - info["compile_time_s"], 0.0) / max(run_here, 1e-12))
         if not self.enabled:
             return
         elapsed = self.clock() - self.start

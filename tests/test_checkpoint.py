@@ -8,6 +8,7 @@ cells' random numbers depend on seed and event count only, `jaxad.simulate` docs
 the host-side sums are restored as saved.
 """
 
+import json
 import subprocess
 import sys
 import time
@@ -151,3 +152,6 @@ def test_a_sweep_killed_inside_a_chunk_resumes_it_from_its_checkpoint(tmp_path, 
     assert "resuming" in message and "step 5000 of 10000" in message
     xr.testing.assert_identical(resumed, reference)
     assert not list(out.glob("chunks/*.checkpoint*")), "a finished chunk keeps no checkpoint"
+    records = [json.loads(sweep._chunk_paths(out, index)[1].read_text())
+               for index in range(len(list(out.glob("chunks/*.json"))))]
+    assert [record["resumed_share"] for record in records] == [0.5] + [0.0] * (len(records) - 1)

@@ -494,6 +494,16 @@ def test_a_paused_chunk_does_not_inflate_the_sweeps_time_left():
     assert stream.getvalue().splitlines()[-1].endswith("~20 s left"), stream.getvalue()
 
 
+def test_a_chunk_resumed_from_its_checkpoint_is_paced_on_the_steps_it_ran():
+    """A chunk resumed at 60% of its steps ran 40% of its work in its 42 s (2 s compiling):
+    100 s per unit, so 200 s for the two units left, where its whole work would say 80 s."""
+    stream = io.StringIO()
+    bar = sweep._Progress(2, 2, 3.0, stream, True, clock=lambda: 0.0)
+    bar.chunk_done({"cells": 1, "wall_time_s": 42.0, "compile_time_s": 2.0,
+                    "resumed_share": 0.6}, 1.0)
+    assert stream.getvalue().splitlines()[-1].endswith("~200 s left"), stream.getvalue()
+
+
 def test_progress_estimate_counts_each_chunks_steps_and_slots():
     """Chunks of a 1000-1/s time-step group (dt 5e-6 s) take 10× the steps of the 100-1/s
     group's (5e-5 s), and the estimate of the time left weighs them so: after a cheap chunk, the
