@@ -10,7 +10,7 @@ dt in full mode: the measured 2% rule at each shear rate, 5e-5, 1.25e-5 and 5e-6
 (`studies.QUICK_DT_S`).
 
     python experiments/e6_shear_rate.py [--quick] [--seeds 4] [--duration 10] [--out DIR]
-        [--from-store]
+        [--from-store | --partial]
 """
 
 import sys

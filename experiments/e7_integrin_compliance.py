@@ -7,7 +7,7 @@ bands over seeds) and `e7_integrin_compliance.nc`, and prints each boundary with
 `--quick`: a 3 × 4 density grid, 2 seeds × 0.2 s; full: 0 and 1–100 /µm² (15 log points).
 
     python experiments/e7_integrin_compliance.py [--quick] [--seeds 4] [--duration 10]
-        [--out DIR] [--from-store]
+        [--out DIR] [--from-store | --partial]
 """
 
 import sys

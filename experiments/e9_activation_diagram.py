@@ -12,7 +12,7 @@ used the rule of 2026-12-19, 3e-5 and 3e-6 s); `--quick` keeps 1e-5 s
 (`studies.QUICK_DT_S`).
 
     python experiments/e9_activation_diagram.py [--quick] [--seeds 4] [--duration 10]
-        [--out DIR] [--from-store]
+        [--out DIR] [--from-store | --partial]
 """
 
 import sys
