@@ -198,6 +198,11 @@ def velocity_map(dataset, x, y, velocities_um_per_s, ax=None, title="Rolling vel
     return ax
 
 
+LEGEND_INSIDE_MAX = 4
+"""The most curves whose legend `overlay_boundaries` puts inside the axes; with more (E6's six
+families) it goes below them, where it cannot hide a curve."""
+
+
 def overlay_boundaries(families, x, y, level, ax=None, title=None):
     """Boundaries V/V_H = `level` of several sweeps, one curve and band per (label, dataset)."""
     ax = ax or plt.subplots(figsize=(6.4, 5.0))[1]
@@ -210,7 +215,9 @@ def overlay_boundaries(families, x, y, level, ax=None, title=None):
         ax.fill_between(x_positions, lower, upper, color=f"C{number}", alpha=0.2, lw=0)
     ax.set_title(title or BOUNDARY_TITLES.get(level, f"Where the velocity is {100 * level:g}% "
                                                    "of free flow"))
-    ax.legend(fontsize=8, title="68% bootstrap bands", title_fontsize=7)
+    below = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.14), "ncol": 2}
+    ax.legend(fontsize=8, title="68% bootstrap bands", title_fontsize=7,
+              **(below if len(families) > LEGEND_INSIDE_MAX else {}))
     return ax
 
 

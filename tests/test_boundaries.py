@@ -159,3 +159,21 @@ def test_figures_are_drawn(draw, tmp_path):
     assert "0" in [t.get_text() for t in ax.get_yticklabels()]
     plot.save(ax, tmp_path / "figure.png")
     assert (tmp_path / "figure.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("families", [2, plot.LEGEND_INSIDE_MAX + 2])
+def test_a_long_boundary_legend_goes_below_the_axes(families):
+    """Up to `LEGEND_INSIDE_MAX` curves the legend sits inside the axes; E6's six families
+    would hide curves there (its first full figure did), so with more it is drawn below."""
+    import matplotlib.pyplot as plt
+
+    data = synthetic(lambda x, y: np.minimum(1.0, 3.0 / (1 + y * np.sqrt(x))))
+    ax = plot.overlay_boundaries([(f"family {k}", data) for k in range(families)], X, Y, 0.02)
+    ax.figure.canvas.draw()
+    legend = ax.get_legend().get_window_extent()
+    frame = ax.get_window_extent()
+    plt.close(ax.figure)
+    if families <= plot.LEGEND_INSIDE_MAX:
+        assert frame.y0 <= legend.y0 and legend.y1 <= frame.y1
+    else:
+        assert legend.y1 < frame.y0
