@@ -260,7 +260,7 @@ def boundary_main(argv, doc, study, body, families, x, y, title):
     data = run(scene_text(arguments.duration, arguments.seeds, body, axes, dt_s=dt_s), out, study,
                arguments.from_store, arguments.partial)
     name = lambda key: key.removeprefix("species.").replace(".", "_")  # noqa: E731
-    figure, panels = plt.subplots(1, 2, figsize=(14, 5.4))
+    figure, panels = plt.subplots(1, 2, figsize=(14, 6.4))  # room for a legend below
     boundary_families(data, [name(f[0]) for f in families], name(x[0]), name(y[0]),
                       (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO), panels)
     save(figure, out, study, f"{title} ({runs_described(data)})")

@@ -201,6 +201,13 @@ def velocity_map(dataset, x, y, velocities_um_per_s, ax=None, title="Rolling vel
 LEGEND_INSIDE_MAX = 4
 """The most curves whose legend `overlay_boundaries` puts inside the axes; with more (E6's six
 families) it goes below them, where it cannot hide a curve."""
+LEGEND_DROP_INCHES = 0.5
+"""How far (in) below the axes' bottom edge a legend below them starts: clear of the tick
+labels and the axis label at their default sizes, whatever the axes' height."""
+LEGEND_TWO_COLUMNS_MAX_CHARACTERS = 45
+"""The longest label that a legend below the axes sets in two columns; with a longer one it
+takes one, so that it stays within the axes' width (E6's, E7's and E9's labels, of 46–60
+characters, take one)."""
 
 
 def overlay_boundaries(families, x, y, level, ax=None, title=None):
@@ -215,7 +222,11 @@ def overlay_boundaries(families, x, y, level, ax=None, title=None):
         ax.fill_between(x_positions, lower, upper, color=f"C{number}", alpha=0.2, lw=0)
     ax.set_title(title or BOUNDARY_TITLES.get(level, f"Where the velocity is {100 * level:g}% "
                                                    "of free flow"))
-    below = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.14), "ncol": 2}
+    wide = max(len(label) for label, _ in families) > LEGEND_TWO_COLUMNS_MAX_CHARACTERS
+    under_axis_labels = ax.transAxes + matplotlib.transforms.ScaledTranslation(
+        0, -LEGEND_DROP_INCHES, ax.figure.dpi_scale_trans)
+    below = {"loc": "upper center", "bbox_to_anchor": (0.5, 0), "ncol": 1 if wide else 2,
+             "bbox_transform": under_axis_labels}
     ax.legend(fontsize=8, title="68% bootstrap bands", title_fontsize=7,
               **(below if len(families) > LEGEND_INSIDE_MAX else {}))
     return ax

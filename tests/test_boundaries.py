@@ -172,8 +172,9 @@ def test_a_long_boundary_legend_goes_below_the_axes(families):
     ax.figure.canvas.draw()
     legend = ax.get_legend().get_window_extent()
     frame = ax.get_window_extent()
+    axis_label = ax.xaxis.label.get_window_extent()
     plt.close(ax.figure)
     if families <= plot.LEGEND_INSIDE_MAX:
         assert frame.y0 <= legend.y0 and legend.y1 <= frame.y1
     else:
-        assert legend.y1 < frame.y0
+        assert legend.y1 < axis_label.y0 < frame.y0  # under the axis label, not over it
