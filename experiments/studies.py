@@ -209,9 +209,9 @@ def _point_states(member):
     or an unresolved capacity overflow."""
     from jaxad.analysis import INVALID, state_counts
 
-    counts = state_counts(member["point_state"].values)
-    invalid = counts.pop(INVALID)
-    counts = ", ".join(f"{count} {state.replace('_', ' ')}" for state, count in counts.items())
+    by_state = state_counts(member["point_state"].values)
+    invalid = by_state.pop(INVALID)
+    counts = ", ".join(f"{count} {state.replace('_', ' ')}" for state, count in by_state.items())
     flags, overflow = member["flags"].values, member["overflow"].values
     return (f"{counts} points; of {flags.size} cells {np.sum(flags != 0)} flagged, "
             f"{np.sum(overflow != 0)} overflowed"

@@ -222,14 +222,21 @@ def overlay_boundaries(families, x, y, level, ax=None, title=None):
         ax.fill_between(x_positions, lower, upper, color=f"C{number}", alpha=0.2, lw=0)
     ax.set_title(title or BOUNDARY_TITLES.get(level, f"Where the velocity is {100 * level:g}% "
                                                    "of free flow"))
-    wide = max(len(label) for label, _ in families) > LEGEND_TWO_COLUMNS_MAX_CHARACTERS
+    labels = [label for label, _ in families]
+    placement = _legend_below(ax, labels) if len(labels) > LEGEND_INSIDE_MAX else {}
+    ax.legend(fontsize=8, title="68% bootstrap bands", title_fontsize=7, **placement)
+    return ax
+
+
+def _legend_below(ax, labels):
+    """`Axes.legend` placement arguments for a legend of `labels` below `ax`,
+    `LEGEND_DROP_INCHES` under its bottom edge: two columns, or one if a label is longer than
+    `LEGEND_TWO_COLUMNS_MAX_CHARACTERS`."""
+    wide = max(len(label) for label in labels) > LEGEND_TWO_COLUMNS_MAX_CHARACTERS
     under_axis_labels = ax.transAxes + matplotlib.transforms.ScaledTranslation(
         0, -LEGEND_DROP_INCHES, ax.figure.dpi_scale_trans)
-    below = {"loc": "upper center", "bbox_to_anchor": (0.5, 0), "ncol": 1 if wide else 2,
-             "bbox_transform": under_axis_labels}
-    ax.legend(fontsize=8, title="68% bootstrap bands", title_fontsize=7,
-              **(below if len(families) > LEGEND_INSIDE_MAX else {}))
-    return ax
+    return {"loc": "upper center", "bbox_to_anchor": (0.5, 0), "ncol": 1 if wide else 2,
+            "bbox_transform": under_axis_labels}
 
 
 def trajectories(series, ax=None, title="Distance travelled by the cell"):
