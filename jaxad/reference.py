@@ -128,6 +128,7 @@ class ReferenceConstants:
     slip_encounter_length_um: float
     slip_diffusivity_um2_per_s: float
     slip_max_enhancement: float
+    slip_rest_fraction: float
     species: tuple
 
     @property
@@ -183,6 +184,7 @@ class ReferenceConstants:
             slip_encounter_length_um=float(values["slip_encounter_length_um"]),
             slip_diffusivity_um2_per_s=float(values["slip_diffusivity_um2_per_s"]),
             slip_max_enhancement=float(values["slip_max_enhancement"]),
+            slip_rest_fraction=float(values["slip_rest_fraction"]),
             species=tuple(species),
         )
 
@@ -396,8 +398,8 @@ def run_reference(scene, seed=None, duration_s=None, dt_s=None, trajectory_strid
 
     started = time.perf_counter()
     for step in range(steps):
-        tensions, slip_factor = _move_explicitly(state, constants, static, dt, lowest_centre,
-                                                 tally)
+        tensions, slip_speed = _move_explicitly(state, constants, static, dt, lowest_centre,
+                                                tally)
         if (step + 1) % REORTHONORMALIZE_EVERY == 0:
             q = state.orientation
             state.orientation = 1.5 * q - 0.5 * q @ q.T @ q
@@ -405,6 +407,14 @@ def run_reference(scene, seed=None, duration_s=None, dt_s=None, trajectory_strid
         for species in constants.species:
             bonds = _break(state.bonds[species.name], species, tensions[species.name],
                            constants, dt, rng, tally)
+            slip_factor = 1.0
+            if "slip_on_rate" in effects:
+                slip_factor = float(kinetics.slip_on_rate_factor(
+                    slip_speed, constants.slip_encounter_length_um,
+                    constants.slip_diffusivity_um2_per_s, form=static.slip_form,
+                    max_enhancement=constants.slip_max_enhancement,
+                    rest_fraction=constants.slip_rest_fraction,
+                    on_rate_per_s=species.unstressed_on_rate_per_s))
             bonds = _form_in_disk(state, bonds, species, new_gap, slip_factor, constants,
                                   static.depletion, dt, rng, tally)
             state.bonds[species.name] = bonds
@@ -451,8 +461,8 @@ class _Tally:
 def _move_explicitly(state, constants, static, dt, lowest_centre, tally):
     """Steps 1–2: forces at the current configuration, then one explicit Euler move of the
     sphere (the gap guard as in `jaxad.step`); `lowest_centre` the centre height (µm) at zero
-    tip gap. Returns the bonds' tensions (pN) per species at the step's start and the slip
-    factor of the on rate (1 without "slip_on_rate")."""
+    tip gap. Returns the bonds' tensions (pN) per species at the step's start and the contact
+    point's speed over the wall in the move (µm/s), which sets the on rate's slip factor."""
     effects = static.effects
     radius = constants.radius_um
     gap = float(state.centre_um[2]) - lowest_centre
@@ -464,16 +474,10 @@ def _move_explicitly(state, constants, static, dt, lowest_centre, tally):
     if gap + displacement[2] < (1.0 - GAP_GUARD_FRACTION) * gap:
         displacement[2] = -GAP_GUARD_FRACTION * gap
         tally.guard_count += 1
-    slip_factor = 1.0
-    if "slip_on_rate" in effects:
-        contact = displacement[:2] + radius * np.array([-displacement[4], displacement[3]])
-        slip_factor = float(kinetics.slip_on_rate_factor(
-            math.hypot(*contact) / dt, constants.slip_encounter_length_um,
-            constants.slip_diffusivity_um2_per_s, form=static.slip_form,
-            max_enhancement=constants.slip_max_enhancement))
+    contact = displacement[:2] + radius * np.array([-displacement[4], displacement[3]])
     state.centre_um = state.centre_um + displacement[:3]
     state.orientation = rotation_from_vector(displacement[3:]) @ state.orientation
-    return tensions, slip_factor
+    return tensions, math.hypot(*contact) / dt
 
 
 def _break(bonds, species, tensions, constants, dt, rng, tally):

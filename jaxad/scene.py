@@ -18,10 +18,10 @@ dt_s above the rule is run as given, with a `TimeStepWarning`. The contract:
     [flow]    shear_rate_per_s, viscosity_poise, temperature_kelvin
     [cell]    radius_um, roughness_nm, density_difference_g_per_cm3
     [wall]    roughness_nm
-    [model]   preset ("calibrated" | "literal"), depletion, on_rate, slip_form
+    [model]   preset ("calibrated" | "literal"), depletion, on_rate, slip_form, capture_limit
     [bonds]   spring_constant_dyn_per_cm, rest_length_nm
     [repulsion] force_scale_pn_um, decay_length_angstrom
-    [slip_on_rate] encounter_length_nm, diffusivity_um2_per_s, max_enhancement
+    [slip_on_rate] encounter_length_nm, diffusivity_um2_per_s, max_enhancement, rest_fraction
     [tether_extraction] crossover_force_pn, effective_viscosity_pn_s_per_um
     [analysis] pause_window_s, pause_threshold_um_per_s
     [species.selectin], [species.integrin] (each optional; with neither, a free sphere):
@@ -62,6 +62,11 @@ within reach). `jaxad.state.SpeciesParameters.on_rate_per_limiting_molecule`."""
 
 SLIP_FORMS = kinetics.SLIP_FORMS
 
+CAPTURE_LIMITS = ("none", "swept_flux")
+"""Bound on the formation rate of a moving cell: none, or the flux of fresh molecules its
+contact disk sweeps (each wall molecule passing under the disk binds at most once;
+`jaxad.physics.formation.swept_capture_rate`, docs/model.md)."""
+
 KINETICS_MODES = ("exact", "smoothed")
 """Bond kinetics: hard thresholds on integrated hazards, or sigmoid-weighted slots whose
 forward statistics approach the exact mode as the smoothing temperature goes to 0 and whose
@@ -69,9 +74,11 @@ gradients flow through event timing (`jaxad.step.SmoothedKinetics`, docs/gradien
 
 PRESETS = {
     "calibrated": dict(depletion="contact_disk", on_rate="per_molecule",
-                       slip_form="saturating", effects=list(DEFAULT_EFFECTS)),
+                       slip_form="saturating", capture_limit="none",
+                       effects=list(DEFAULT_EFFECTS)),
     "literal": dict(depletion="all_bonds", on_rate="per_molecule",
-                    slip_form="one_plus_peclet", effects=["gravity", "repulsion"]),
+                    slip_form="one_plus_peclet", capture_limit="none",
+                    effects=["gravity", "repulsion"]),
 }
 """Model presets (`[model] preset`): the defaults of the convention keys, the effects, and the
 bond stiffness (`CALIBRATED_BOND_STIFFNESS_DYN_PER_CM` for "calibrated"; the on rate's σ for
@@ -225,6 +232,8 @@ SCHEMA = {
         "on_rate": Key(None, choices=ON_RATE_CONVENTIONS, doc="what k_f0 is per"),
         "slip_form": Key(None, choices=SLIP_FORMS,
                          doc="form of the slip factor"),
+        "capture_limit": Key(None, choices=CAPTURE_LIMITS,
+                             doc="bound on a moving cell's formation rate"),
     },
     "bonds": {
         "spring_constant_dyn_per_cm": Key(100.0, high=1e5, unit="dyn/cm",
@@ -244,6 +253,8 @@ SCHEMA = {
                                      **_POSITIVE),
         "max_enhancement": Key(20.0, low=1.0, high=1e6, low_open=True,
                                doc="bound E of the saturating slip factor"),
+        "rest_fraction": Key(1.0, low=0.0, high=1.0,
+                             doc="ε: the slip factor at rest (share of k_f0 a cell at rest keeps)"),
     },
     "tether_extraction": {
         "species": Key(["selectin"], choices=SPECIES,
@@ -324,6 +335,7 @@ class StaticConfig:
     depletion: str = "contact_disk"
     on_rate: str = "per_molecule"
     slip_form: str = "one_plus_peclet"
+    capture_limit: str = "none"
     max_formations_per_step: int = 1
     events_per_chunk: int = 0
     histogram_bins: int = 50
@@ -526,6 +538,7 @@ def _static_config(sections, species):
         depletion=model["depletion"],
         on_rate=model["on_rate"],
         slip_form=model["slip_form"],
+        capture_limit=model["capture_limit"],
         kinetics=run["kinetics"],
         smoothing_temperature=run["smoothing_temperature"],
         tether_species=tuple(
@@ -553,6 +566,7 @@ def _physical_values(sections):
         slip_encounter_length_um=slip["encounter_length_nm"] * NANOMETRE,
         slip_diffusivity_um2_per_s=slip["diffusivity_um2_per_s"],
         slip_max_enhancement=slip["max_enhancement"],
+        slip_rest_fraction=slip["rest_fraction"],
         tether_crossover_force_pn=tether["crossover_force_pn"],
         tether_viscosity_pn_s_per_um=tether["effective_viscosity_pn_s_per_um"],
     ).items())
@@ -602,7 +616,8 @@ def _with_preset(document):
         raise SceneError(f"model.preset = {preset_name!r} is not allowed; it must be one of "
                          + ", ".join(repr(name) for name in PRESETS))
     filled = dict(document)
-    filled["model"] = {**{key: preset[key] for key in ("depletion", "on_rate", "slip_form")},
+    filled["model"] = {**{key: preset[key] for key in ("depletion", "on_rate", "slip_form",
+                                                        "capture_limit")},
                        **model}
     scene_table = document.get("scene", {})
     if isinstance(scene_table, dict) and "effects" not in scene_table:

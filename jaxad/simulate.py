@@ -77,6 +77,8 @@ def empty_reducers(static):
         window_steps=zero_int,
         windows=zero_int,
         paused_windows=zero_int,
+        pauses=zero_int,
+        last_window_paused=jnp.zeros((), bool),
         velocity_histogram=jnp.zeros((static.histogram_bins,), jnp.int32),
         species={
             name: SpeciesReducers(
@@ -147,12 +149,14 @@ def draw_events(static, state, seed):
 
 
 def _open_window_kept(static, reducers):
-    """Zeroed chunk reducers that keep the open pause window (its distance and steps), so that
-    windows span chunk boundaries: otherwise each chunk would drop its last, partial window,
-    and a chunk shorter than a window would close none."""
+    """Zeroed chunk reducers that keep the open pause window (its distance and steps) and
+    whether the last closed window was paused, so that windows and pauses span chunk
+    boundaries: otherwise each chunk would drop its last, partial window, a chunk shorter than
+    a window would close none, and a pause across a boundary would count twice."""
     return dataclasses.replace(empty_reducers(static),
                                window_distance_um=reducers.window_distance_um,
-                               window_steps=reducers.window_steps)
+                               window_steps=reducers.window_steps,
+                               last_window_paused=reducers.last_window_paused)
 
 
 def _record(state):
@@ -212,7 +216,8 @@ class SimulationResult:
     statistics (velocity, paused fraction, mean bonds, lifetimes) are NaN, so that no average
     takes it in silently, and `jaxad.analysis` classifies it as "invalid".
     `trajectory` (if recorded) maps "time_s", "distance_um", "tip_gap_um" and "bonds_NAME" to
-    (batch, samples) arrays.
+    (batch, samples) arrays. `windows` counts the closed pause windows, `pauses` the runs of
+    consecutive paused windows (`mean_pause_s`).
     """
 
     scene: object
@@ -221,6 +226,7 @@ class SimulationResult:
     hydrodynamic_velocity_um_per_s: np.ndarray
     paused_fraction: np.ndarray
     windows: np.ndarray
+    pauses: np.ndarray
     velocity_histogram: np.ndarray
     histogram_edges: np.ndarray
     mean_bonds: dict
@@ -242,6 +248,16 @@ class SimulationResult:
     def velocity_ratio(self):
         """V / V_H, dimensionless."""
         return self.mean_velocity_um_per_s / self.hydrodynamic_velocity_um_per_s
+
+    @property
+    def mean_pause_s(self):
+        """Mean duration (s) of a pause, a run of consecutive paused windows: the paused time
+        over the number of pauses (NaN for a cell that never paused; a pause cut by the run's
+        end counts whole, so long pauses read short in short runs)."""
+        window_s = self.final_static.pause_window_steps * self.final_static.dt_s
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.pauses > 0, self.paused_fraction * self.windows * window_s
+                            / np.maximum(self.pauses, 1), np.nan)
 
     @property
     def batch_size(self):
@@ -277,26 +293,36 @@ def _cell_rate_bounds(static, p):
     formation rate over species (1/s) and the contact disk's molecules per species (S,)."""
     use_slip = static.has("slip_on_rate")
     gap = p.equilibrium_tip_gap_um()
-    slip_factor = jnp.ones(())
+    slip_speed = jnp.zeros(())
     if use_slip:
         velocity, angular_velocity = hydrodynamics.free_motion(
             p.smooth_gap_um(gap), p.radius_um, p.viscosity, p.shear_rate_per_s)
         slip_speed = SLIP_SPEED_MARGIN * jnp.abs(velocity - p.radius_um * angular_velocity)
-        slip_factor = jnp.maximum(1.0, kinetics.slip_on_rate_factor(
-            slip_speed, p.slip_encounter_length_um, p.slip_diffusivity_um2_per_s,
-            form=static.slip_form, max_enhancement=p.slip_max_enhancement))
     rates, molecules = [jnp.zeros(())], []
     for name, side in static.species:
         species = p.species[name]
         density = species.limiting_density_per_um2(side)
         on_rate = species.on_rate_per_limiting_molecule(side, static.on_rate)
-        rates.append(slip_factor * density * formation.formation_rate_integral(
+        slip_factor = rest_factor = jnp.ones(())
+        if use_slip:
+            slip_factor, rest_factor = (kinetics.slip_on_rate_factor(
+                speed, p.slip_encounter_length_um, p.slip_diffusivity_um2_per_s,
+                form=static.slip_form, max_enhancement=p.slip_max_enhancement,
+                rest_fraction=p.slip_rest_fraction, on_rate_per_s=on_rate)
+                for speed in (slip_speed, jnp.zeros(())))
+        fresh = density * formation.formation_rate_integral(
             gap, p.tip_radius_um, on_rate, species.reactive_compliance_um,
             p.spring_constant, p.rest_length_um, p.thermal_energy,
-        ))
+        )
+        rate = jnp.maximum(slip_factor, rest_factor) * fresh
         cutoff = formation.cutoff_separation(p.rest_length_um,
                                              species.reactive_compliance_um,
                                              p.spring_constant, p.thermal_energy)
+        if static.capture_limit == "swept_flux":  # at most the rate at rest plus the flux
+            flux = formation.swept_flux(density, formation.contact_disk_radius_squared(
+                gap, p.tip_radius_um, cutoff), slip_speed)
+            rate = jnp.minimum(rate, rest_factor * fresh + flux)
+        rates.append(jnp.maximum(rate, fresh))
         molecules.append(density * formation.contact_disk_area(0.0, p.tip_radius_um,
                                                                cutoff))
     return jnp.max(jnp.stack(rates)), jnp.stack(molecules) if molecules else jnp.zeros((0,))
@@ -489,7 +515,7 @@ def _empty_sums(static, cells):
     """The host-side state of a run before its first chunk (`_run`): float64 sums of the chunk
     reducers, trajectory records, growths, bitmasks and the steps done."""
     return dict(
-        totals={key: np.zeros(cells) for key in ("windows", "paused")},
+        totals={key: np.zeros(cells) for key in ("windows", "paused", "pauses")},
         histogram=np.zeros((cells, static.histogram_bins)),
         per_species={name: {key: np.zeros(cells) for key in
                             ("bond_steps", "max_bonds", "formations", "breakages", "lifetime",
@@ -503,6 +529,7 @@ def _add_reducers(sums, reducers):
     """Add one chunk's reducers (host arrays over cells) to the run's `sums` (`_empty_sums`)."""
     sums["totals"]["windows"] += reducers.windows
     sums["totals"]["paused"] += reducers.paused_windows
+    sums["totals"]["pauses"] += reducers.pauses
     sums["histogram"] += reducers.velocity_histogram
     for name, species_sums in sums["per_species"].items():
         r = reducers.species[name]
@@ -792,6 +819,7 @@ def _result(scene, outcome, wall_time_s):
         hydrodynamic_velocity_um_per_s=outcome["hydrodynamic_velocity"],
         paused_fraction=invalid_to_nan(outcome["totals"]["paused"] / np.maximum(windows, 1)),
         windows=windows,
+        pauses=outcome["totals"]["pauses"],
         velocity_histogram=outcome["histogram"],
         histogram_edges=np.linspace(0.0, step_module.HISTOGRAM_UPPER_RATIO,
                                     static.histogram_bins + 1),

@@ -78,8 +78,8 @@ class Parameters(eqx.Module):
       force law's stiffness is per species (`SpeciesParameters.bond_spring_constant`);
     - `weight_pn`, the buoyant weight (pN), used when the scene enables gravity;
     - `repulsion_force_scale_pn_um` F0 (pN·µm) and `repulsion_decay_per_um` τ (1/µm);
-    - `slip_encounter_length_um` ℓ, `slip_diffusivity_um2_per_s` D and
-      `slip_max_enhancement` E of the slip-dependent on rate (used when enabled);
+    - `slip_encounter_length_um` ℓ, `slip_diffusivity_um2_per_s` D, `slip_max_enhancement` E
+      and `slip_rest_fraction` ε of the slip-dependent on rate (used when enabled);
     - `tether_crossover_force_pn` f_c (pN) and `tether_viscosity_pn_s_per_um` η (pN·s/µm)
       of membrane-tether extraction (`jaxad.physics.forces.tether_extension`; used when the
       scene enables "tether_extraction");
@@ -100,6 +100,7 @@ class Parameters(eqx.Module):
     slip_encounter_length_um: jax.Array
     slip_diffusivity_um2_per_s: jax.Array
     slip_max_enhancement: jax.Array
+    slip_rest_fraction: jax.Array
     tether_crossover_force_pn: jax.Array
     tether_viscosity_pn_s_per_um: jax.Array
     species: dict
@@ -159,6 +160,7 @@ def make_parameters(values, dtype):
         slip_encounter_length_um=scalar("slip_encounter_length_um"),
         slip_diffusivity_um2_per_s=scalar("slip_diffusivity_um2_per_s"),
         slip_max_enhancement=scalar("slip_max_enhancement"),
+        slip_rest_fraction=scalar("slip_rest_fraction"),
         tether_crossover_force_pn=scalar("tether_crossover_force_pn"),
         tether_viscosity_pn_s_per_um=scalar("tether_viscosity_pn_s_per_um"),
         species=species,
@@ -245,6 +247,9 @@ class Reducers(eqx.Module):
 
     - `window_distance_um`, `window_steps`: the open pause window;
     - `windows`, `paused_windows`: closed windows and those slower than the pause threshold;
+    - `pauses`: paused windows that follow a window that was not paused (or open the run):
+      the number of pauses, each a run of consecutive paused windows; `last_window_paused`
+      whether the last closed window was paused (kept across chunks with the open window);
     - `velocity_histogram` (B,): closed windows binned by window velocity / V_H on [0, 1.25);
       values outside land in the first or last bin;
     - `species`: name → `SpeciesReducers`.
@@ -254,6 +259,8 @@ class Reducers(eqx.Module):
     window_steps: jax.Array
     windows: jax.Array
     paused_windows: jax.Array
+    pauses: jax.Array
+    last_window_paused: jax.Array
     velocity_histogram: jax.Array
     species: dict
 

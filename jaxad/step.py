@@ -260,12 +260,13 @@ def _turn(vectors, rotation):
 
 class Motion(eqx.Module):
     """The sphere's move in one step: `shift` (Δx, Δy) and `rotation` Δθ (3,) in µm and rad,
-    the new tip gap (µm), and the slip factor of the on rate (1 without "slip_on_rate")."""
+    the new tip gap (µm), and the contact point's speed over the wall (µm/s), which sets the
+    on rate's slip factor (`_slip_factors`)."""
 
     shift: jax.Array
     rotation: jax.Array
     new_gap: jax.Array
-    slip_factor: jax.Array
+    slip_speed_um_per_s: jax.Array
 
 
 @_phase
@@ -329,15 +330,23 @@ def _move(static, integrator, state, p, resistance, load, stiffness):
     flags = flags | jnp.where(guarded, FLAG_GAP_GUARD, 0)
     shift, rotation = displacement[:2], displacement[3:]
     distance = kahan_add(state.distance_um, state.distance_compensation, shift[0])
-    slip_factor = jnp.ones((), gap.dtype)
-    if static.has("slip_on_rate"):
-        contact_velocity = shift + p.radius_um * jnp.stack([-rotation[1], rotation[0]])
-        slip_factor = kinetics.slip_on_rate_factor(
-            safe_sqrt(jnp.sum(contact_velocity**2)) / dt,  # finite derivative at rest
-            p.slip_encounter_length_um, p.slip_diffusivity_um2_per_s,
-            form=static.slip_form, max_enhancement=p.slip_max_enhancement,
-        )
-    return Motion(shift, rotation, new_gap, slip_factor), distance, flags
+    contact_velocity = shift + p.radius_um * jnp.stack([-rotation[1], rotation[0]])
+    slip_speed = safe_sqrt(jnp.sum(contact_velocity**2)) / dt  # finite derivative at rest
+    return Motion(shift, rotation, new_gap, slip_speed), distance, flags
+
+
+def _slip_factors(static, motion, on_rate, p):
+    """The on rate's slip factor at this step's contact speed and at rest, for a species whose
+    limiting molecule's unstressed on rate is `on_rate` (1/s); both 1 without
+    "slip_on_rate" (`jaxad.physics.kinetics.slip_on_rate_factor`)."""
+    if not static.has("slip_on_rate"):
+        one = jnp.ones((), motion.new_gap.dtype)
+        return one, one
+    return tuple(kinetics.slip_on_rate_factor(
+        speed, p.slip_encounter_length_um, p.slip_diffusivity_um2_per_s,
+        form=static.slip_form, max_enhancement=p.slip_max_enhancement,
+        rest_fraction=p.slip_rest_fraction, on_rate_per_s=on_rate,
+    ) for speed in (motion.slip_speed_um_per_s, jnp.zeros_like(motion.slip_speed_um_per_s)))
 
 
 class Breakage(eqx.Module):
@@ -402,7 +411,7 @@ def _formation_rate(static, name, values, motion, species, pieces, p):
     side = dict(static.species)[name]
     tip_radius = p.tip_radius_um
     wall_x, wall_y, extension_x, extension_y, *_, active = values
-    on_rate = species.on_rate_per_limiting_molecule(side, static.on_rate) * motion.slip_factor
+    on_rate = species.on_rate_per_limiting_molecule(side, static.on_rate)
     rate_integral = formation.formation_rate_integral(
         motion.new_gap, tip_radius, on_rate, species.reactive_compliance_um,
         p.spring_constant, p.rest_length_um, p.thermal_energy, pieces=pieces,
@@ -416,8 +425,15 @@ def _formation_rate(static, name, values, motion, species, pieces, p):
     else:
         holding = formation.bonds_in_contact_disk(wall_x, wall_y, active, disk_radius_squared)
     area = formation.contact_disk_area(motion.new_gap, tip_radius, cutoff)
-    rate = formation.formation_rate(species.limiting_density_per_um2(side), holding,
-                                    rate_integral, area)
+    density = species.limiting_density_per_um2(side)
+    unenhanced = formation.formation_rate(density, holding, rate_integral, area)
+    slip_factor, rest_slip_factor = _slip_factors(static, motion, on_rate, p)
+    if static.capture_limit == "swept_flux":
+        rate = formation.swept_capture_rate(
+            unenhanced * rest_slip_factor, unenhanced * slip_factor,
+            formation.swept_flux(density, disk_radius_squared, motion.slip_speed_um_per_s))
+    else:
+        rate = unenhanced * slip_factor
     if static.depletion == "both_sides":
         # the excess side's molecules under the disk, held by bonds whose sphere anchors
         # (wall anchor + extension) lie over the disk, are not free either
@@ -612,12 +628,14 @@ def _motion_reducers(static, reducers, shift_x, hydrodynamic_velocity, species_r
     histogram = reducers.velocity_histogram + jnp.where(
         closed & (jnp.arange(bins) == bin_index.astype(jnp.int32)), 1, 0
     ).astype(reducers.velocity_histogram.dtype)
+    paused = closed & (window_velocity < static.pause_threshold_um_per_s)
     return type(reducers)(
         window_distance_um=jnp.where(closed, 0.0, window_distance),
         window_steps=jnp.where(closed, 0, window_count),
         windows=reducers.windows + closed,
-        paused_windows=reducers.paused_windows
-        + (closed & (window_velocity < static.pause_threshold_um_per_s)),
+        paused_windows=reducers.paused_windows + paused,
+        pauses=reducers.pauses + (paused & ~reducers.last_window_paused),
+        last_window_paused=jnp.where(closed, paused, reducers.last_window_paused),
         velocity_histogram=histogram,
         species=species_reducers,
     )

@@ -73,6 +73,7 @@ PARAMETER_RANGES = {
     "slip_diffusivity_um2_per_s": _converted("slip_on_rate", "diffusivity_um2_per_s", 1.0,
                                              "µm²/s"),
     "slip_max_enhancement": _converted("slip_on_rate", "max_enhancement", 1.0, ""),
+    "slip_rest_fraction": _converted("slip_on_rate", "rest_fraction", 1.0, ""),
     "tether_crossover_force_pn": _converted("tether_extraction", "crossover_force_pn", 1.0,
                                             "pN"),
     "tether_viscosity_pn_s_per_um": _converted("tether_extraction",

@@ -215,6 +215,33 @@ def formation_rate(density_per_um2, bound_count, rate_integral, disk_area_um2):
     return xp.maximum(density_per_um2 * rate_integral - bound_count * mean_rate_per_molecule, 0.0)
 
 
+def swept_flux(density_per_um2, disk_radius_squared, slip_speed_um_per_s):
+    """Wall molecules per second that enter the contact disk of a moving cell, ρ · 2 r_c · v
+    (1/s): the disk's width across its motion times its speed over the wall, at the density ρ
+    (1/µm²) of fresh molecules ahead of it."""
+    return density_per_um2 * 2.0 * safe_sqrt(disk_radius_squared) * slip_speed_um_per_s
+
+
+def swept_capture_rate(rest_rate, uncapped_rate, flux):
+    """Formation rate (1/s) of a moving cell when each molecule swept into its disk binds at
+    most once: the rate at rest R₀ plus the slip-enhanced excess R − R₀ as captures of the
+    swept flux F, R₀ + F · (1 − exp(−(R − R₀)/F)).
+
+    A molecule that crosses the disk at speed v meets the on rate for a time ∝ 1/v, so its
+    chance of binding is 1 − exp(−exposure), with exposure (R − R₀)/F averaged over the chords
+    (the uniform-exposure approximation, an upper bound by Jensen's inequality). Slow
+    reactions (R − R₀ ≪ F) are unchanged; fast ones bind every swept molecule and the rate is
+    the flux, whatever k_f0 (docs/model.md, "Capture of swept molecules"). At rest (F = 0) the
+    excess is 0 too, and the rate is R₀.
+    """
+    xp = namespace(rest_rate, flux)
+    excess = xp.maximum(uncapped_rate - rest_rate, 0.0)
+    moving = flux > 0.0
+    safe_flux = xp.where(moving, flux, 1.0)
+    captured = xp.where(moving, -safe_flux * xp.expm1(-excess / safe_flux), 0.0)
+    return rest_rate + captured
+
+
 def sample_separation(
     piece_uniform, position_uniform, tip_gap_um, reactive_compliance_um, spring_constant,
     rest_length_um, thermal_energy, pieces=None,

@@ -41,36 +41,51 @@ def dembo_on_rate(
     )
 
 
-SLIP_FORMS = ("one_plus_peclet", "peclet", "saturating")
+SLIP_FORMS = ("one_plus_peclet", "peclet", "saturating", "in_series")
 """Forms of the slip-dependent on-rate factor (`slip_on_rate_factor`)."""
 
 
 def slip_on_rate_factor(slip_speed_um_per_s, encounter_length_um, diffusivity_um2_per_s,
-                        form="one_plus_peclet", max_enhancement=None):
-    """Enhancement of the on rate by relative motion of the surfaces, dimensionless.
+                        form="one_plus_peclet", max_enhancement=None, rest_fraction=1.0,
+                        on_rate_per_s=None):
+    """Enhancement of the on rate by relative motion of the surfaces, dimensionless: the
+    factor that multiplies k_f0.
 
     Chang & Hammer (1999, Biophys J 76:1280) showed that sliding of one reactive surface past
     the other raises the forward rate of surface-tethered reactants, linearly in the Péclet
     number Pe = |v| ℓ / D at small Pe, with |v| = `slip_speed_um_per_s` the speed of the
     sphere's contact point relative to the wall, ℓ = `encounter_length_um` the encounter
     (reaction) length and D = `diffusivity_um2_per_s` the relative lateral diffusivity of the
-    tethered reactants. `form` (static) chooses the reading (docs/model.md):
+    tethered reactants. `form` (static) chooses the reading (docs/model.md); ε is
+    `rest_fraction`, E `max_enhancement`:
 
-    - "one_plus_peclet": 1 + Pe, the first-order form (a diffusive floor plus convection);
+    - "one_plus_peclet": ε + Pe, the first-order form (a diffusive floor plus convection);
     - "peclet": Pe, the source's "proportional to the relative velocity" (no rate at rest);
-    - "saturating": E (1 + Pe) / (E + Pe), transport and reaction in series. The encounter
-      (transport) rate k_t = k_t0 (1 + Pe) grows with slip while the intrinsic reaction rate
-      k_r does not, so the forward rate k_t k_r / (k_t + k_r), normalised to its value at rest,
-      is linear at small Pe and bounded by E = (k_r + k_t0) / k_t0 = `max_enhancement` at large
+    - "saturating": E (ε + Pe) / (E + Pe), transport and reaction in series with a reaction
+      rate that does not depend on the species: linear at small Pe and bounded by E at large
       Pe, where binding becomes reaction-limited (the two-step encounter-complex picture of
       Bell 1978, Science 200:618; Chang & Hammer 1999 found the enhancement sub-linear beyond
-      Pe ≈ 1).
+      Pe ≈ 1);
+    - "in_series": the same two steps with the species' own reaction rate. Encounters happen
+      at the transport rate k_t = (D/ℓ²)(ε + Pe) = ε D/ℓ² + |v|/ℓ (diffusion across the
+      encounter length plus convection over it), the encounter complex reacts at the intrinsic
+      rate k_in = E · k_f0 (`on_rate_per_s` is k_f0), and the forward rate is
+      k_in k_t / (k_in + k_t): the factor is E k_t / (E k_f0 + k_t). A fast reaction is
+      transport-limited (its rate at rest, ≈ ε D/ℓ², hardly depends on k_f0) and convection
+      raises it up to E k_f0; a slow one is reaction-limited and gains little from motion.
+
+    `rest_fraction` ε (0–1) weighs the diffusive encounter rate beside convection's: 1 is the
+    first-order form's own floor; below 1 a cell at rest forms bonds more slowly
+    (docs/model.md, "Formation at rest").
     """
     peclet = slip_speed_um_per_s * encounter_length_um / diffusivity_um2_per_s
     if form == "one_plus_peclet":
-        return 1.0 + peclet
+        return rest_fraction + peclet
     if form == "peclet":
         return peclet
     if form == "saturating":
-        return max_enhancement * (1.0 + peclet) / (max_enhancement + peclet)
+        return max_enhancement * (rest_fraction + peclet) / (max_enhancement + peclet)
+    if form == "in_series":
+        transport = diffusivity_um2_per_s / encounter_length_um**2 * (rest_fraction + peclet)
+        return max_enhancement * transport / (max_enhancement * on_rate_per_s + transport)
     raise ValueError(f"slip form {form!r} is not one of {SLIP_FORMS}")
