@@ -5,7 +5,7 @@ integrator in float32 at dt 1e-6 (the paired reference), 2e-6, 3e-6, 5e-6 and 1e
 `--seeds` (32) × 1 s, and prints the per-seed paired bias (% of the reference, with its 95% CI)
 of mean V/V_H, mean bonds and mean bond lifetime, and the wall seconds per simulated
 cell-second. About 4 minutes on the 2-core machine when quiet at 32 seeds, 4 at 64. Written to
-complete accuracy_cost.py's dt range at high shear (docs/accuracy.md). `--shear-rate` and
+complete accuracy_cost.py's dt range at high shear (docs/results/accuracy.md). `--shear-rate` and
 `--time-steps` run the same densities at another shear rate and dts (the first dt is the
 reference), to check the rule dt·G = 3e-3 between its two measured ends.
 

@@ -10,7 +10,7 @@ statistic of every scene qualifies. About 15 minutes on the 2-core machine when 
 
 Written because `accuracy_cost.py`'s 32 seeds left the rolling scene's paused fraction at
 2e-5 s unresolved (+0.73 ± 1.83%), which had held the default at 1e-5 s; the default dt rule
-(`jaxad.scene.DEFAULT_DT_S`) is taken from this run (docs/accuracy.md, "Defaults").
+(`jaxad.scene.DEFAULT_DT_S`) is taken from this run (docs/results/accuracy.md, "Defaults").
 
 Options narrow or lengthen the run: `--time-steps` (the later dt, s; the 1e-6-s reference is
 always run first), `--scenes` (of `rolling boundary firm`) and `--duration` (s per run; longer

@@ -6,7 +6,7 @@ Both precisions draw a seed's events from the same float32 uniforms
 share their noise, and their per-seed difference measures the precision's own effect far more
 tightly than two independent means would. For each reference scene of `accuracy_cost.py`
 (rolling, boundary, firm, high shear) at its default dt (`jaxad.scene.default_dt_s`: 5e-5 s
-at G = 100 1/s, 1e-5 s when docs/accuracy/precision_paired.json was measured; 5e-6 s at
+at G = 100 1/s, 1e-5 s when results/accuracy/precision_paired.json was measured; 5e-6 s at
 1000 1/s, 2e-6 s then), it runs float32 on `--seeds` seeds and float64 on their
 first half (`accuracy_cost.FLOAT64_SEED_SHARE`), each for `--duration` s, and prints:
 

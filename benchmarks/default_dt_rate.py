@@ -3,14 +3,14 @@
 The scenes set no dt_s, so each runs at the measured 2% rule dt = min(5e-5 s, 5e-3 s / G)
 (`jaxad.scene.default_dt_s`): the calibrated selectin-only rolling scene (selectin 10 /µm²,
 implicit, float32, automatic capacity) at G = 100 1/s (dt 5e-5 s) and at G = 1000 1/s
-(dt 5e-6 s), and the high-shear reference scene of docs/accuracy.md (selectin 100 /µm²,
+(dt 5e-6 s), and the high-shear reference scene of docs/results/accuracy.md (selectin 100 /µm²,
 G = 1000 1/s). Each figure is the wall time of a second call of `jaxad.simulate` over `--steps`
 steps of `--cells` cells (the first call, one chunk, compiles; host loop, reducers and transfers
 included), as simulated cell-seconds per wall second and cell-steps per second.
 
 In the same run, the classic algorithm (`jaxad.reference`, one cell, explicit Euler) on the
 rolling scene at G = 100 1/s at `REFERENCE_DT_S`, the largest explicit dt whose V/V_H bias
-stays under 2% there (docs/accuracy.md, "Implicit against explicit"): both sides of
+stays under 2% there (docs/results/accuracy.md, "Implicit against explicit"): both sides of
 `speed_up_at_equal_error` are then within issue 8's 2%, and its target is ≥ 1000×. The
 reference's figure is the wall time of its time loop for `--reference-seconds`.
 
@@ -45,8 +45,8 @@ TARGET_CELL_SECONDS_PER_WALL_SECOND = 100.0
 
 REFERENCE_DT_S = 1e-6
 """Explicit Euler's largest dt (s) with |bias of V/V_H| + CI ≤ 2% on the rolling scene at
-G = 100 1/s (docs/accuracy.md, `benchmarks/accuracy_cost.py`), also the validator's limit for
-explicit (`jaxad.scene.DT_LIMIT_S`)."""
+G = 100 1/s (docs/results/accuracy.md, `benchmarks/accuracy_cost.py`), also the validator's
+limit for explicit (`jaxad.scene.DT_LIMIT_S`)."""
 
 TARGET_SPEED_UP_AT_EQUAL_ERROR = 1000.0
 """Issue 8's goal against the reference implementation at equal error, batched."""

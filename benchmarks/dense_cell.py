@@ -1,7 +1,7 @@
 """What a dense two-receptor cell costs, and what per-species capacity and the capped event
 supply save; measured in one run, prints one JSON object.
 
-The scene is from E7's densest family (EXPERIMENTS.md): integrin γ 4 Å and k_f0 1000 1/s,
+The scene is from E7's densest family (docs/results/studies.md): integrin γ 4 Å and k_f0 1000 1/s,
 G = 100 1/s, the default dt; by default selectin 10 /µm², ICAM-1 30 /µm², whose sizing allows
 16 formations per step (the Poisson tail of its fastest, fresh-contact rate), where a settled
 cell forms about one bond in a hundred steps. A first automatic run (`jaxad.simulate`, sizing

@@ -1,4 +1,5 @@
-"""What simulating only the scene's effects saves (DESIGN.md §3), measured in one run.
+"""What simulating only the scene's effects saves (docs/design/overview.md, "Scenes"), measured in
+one run.
 
 Prints one JSON object with cell-steps per second (batch 256, float32, capacity 64) for:
 - `selectin_only`: the selectin species alone;

@@ -14,7 +14,7 @@ One device (one core), so that kernels do not overlap in the trace.
     JAXAD_CPU_DEVICES=1 python benchmarks/gradient_profile.py [--steps 200] [--batch 16]
         [--top 15]
 
-Findings are in docs/gradients.md.
+Findings are in docs/results/gradients.md.
 """
 
 import argparse

@@ -19,7 +19,7 @@ whether every cell's peak bond count is the same: growth must change the cost, n
 
 Before growth in place (2026-12-15) the host reran the overflowed cells from t = 0 in a batch
 of their own: on 64 cells of E2's chunk 10 × 1 s from 64 slots that took 81.8 s against 46.5 s
-grown in place and 38.2 s sized right, with identical V/V_H (docs/algorithms.md, item 4).
+grown in place and 38.2 s sized right, with identical V/V_H (docs/design/algorithms.md, item 4).
 
     python benchmarks/overflow_growth.py [--quick] [--duration 1.0]
 """

@@ -3,8 +3,8 @@ prints one JSON object.
 
 The step keeps each species' bonds as nine arrays of the slots (`jaxad.state.BondArrays`), and
 XLA's CPU backend writes each in its own kernel at the end of a step: the profile at the
-defaults put writing new bonds at a quarter of the step (docs/performance.md). This benchmark
-runs the scan of `jaxad.simulate` two ways on the same batch, compiled first and then
+defaults put writing new bonds at a quarter of the step (docs/results/performance.md). This
+benchmark runs the scan of `jaxad.simulate` two ways on the same batch, compiled first and then
 alternated `--repeats` times, with process CPU time per cell-step:
 
 - `nine_arrays`: the shipped chunk (`jaxad.simulate._chunk`);
@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from step_profile import SCENE  # noqa: E402
 
 DT_S = 3e-5
-"""The time step (s) of the measurements in docs/performance.md (the default rule's before
+"""The time step (s) of the measurements in docs/results/performance.md (the default rule's before
 2026-12-20)."""
 
 FLOAT_FIELDS = ("wall_anchor_x", "wall_anchor_y", "extension_x", "extension_y", "hazard",

@@ -18,7 +18,7 @@ One device (one core), so that kernels do not overlap in the trace.
     JAXAD_CPU_DEVICES=1 python benchmarks/step_profile.py [--batch 128] [--steps 200]
         [--density 100] [--capacity 64] [--top 15] [--icam 0] [--integrin-on-rate 100]
 
-Findings that shaped the step are in docs/performance.md.
+Findings that shaped the step are in docs/results/performance.md.
 """
 
 import argparse

@@ -13,7 +13,7 @@ seconds (compile excluded), compile seconds (0 for a program this process alread
 one_dt's is grouped's 5e-6 s one) and cell-steps, per chunk and in all, and the ratios
 one_dt / grouped. Per point, V/V_H (seed mean ± standard error) in both and the
 difference in combined standard errors: the rule keeps each dt's bias within 2% of the
-converged value (docs/accuracy.md, "Defaults"), so the two agree to 2% plus seed noise.
+converged value (docs/results/accuracy.md, "Defaults"), so the two agree to 2% plus seed noise.
 
     python benchmarks/time_step_groups.py [--seeds 8] [--duration 1.0] [--quick]
 """

@@ -1,7 +1,7 @@
 """E0: calibration of the model conventions against the source's three sample points.
 
 The published states (issue "Reproduce the published adhesion states"; G = 100 1/s,
-k_f0,int = 1000 1/s, 10 s, other parameters at DESIGN.md's defaults):
+k_f0,int = 1000 1/s, 10 s, other parameters at the defaults (docs/design/overview.md)):
 
     selectin 1, ICAM-1 0 /µm²    no adhesion     V/V_H = 0.60
     selectin 10, ICAM-1 0         rolling         V/V_H = 0.04
@@ -12,7 +12,7 @@ plus the selectin-only density response (rolling at selectin 30, firm adhesion o
 
 Two parts:
 
-1. **Ablation.** Every convention of docs/model.md switched on and off (`ABLATION`), at the
+1. **Ablation.** Every convention of docs/design/model.md switched on and off (`ABLATION`), at the
    three target points and at selectin 30 and 60 alone: V/V_H (mean ± standard error over
    seeds), state, paused fraction, the window-velocity distribution, bonds per species and the
    error flags.
@@ -73,10 +73,11 @@ POINTS = (*TARGETS, *RESPONSE_POINTS)
 
 LITERAL_REPULSION = 'force_scale_pn_um = 5.5e11\ndecay_length_angstrom = 5.0'
 """The garbled repulsion read literally: F0·τ = 1.1e15 pN (about 10³ N) with 1/τ = 5 Å, which
-rests the tips at 18 nm (docs/model.md)."""
+rests the tips at 18 nm (docs/design/model.md)."""
 
 TETHERS = '["gravity", "repulsion", "slip_on_rate", "tether_extraction"]'
-"""The calibrated effects plus membrane-tether extraction by selectin bonds (docs/model.md)."""
+"""The calibrated effects plus membrane-tether extraction by selectin bonds
+(docs/design/model.md)."""
 
 ABLATION = {
     "literal": dict(model='preset = "literal"'),
@@ -126,7 +127,7 @@ ABLATION = {
     "calibrated": dict(),
 }
 """Ablation rows: TOML fragments over the calibrated defaults (`[model]` keys, effects, whole
-tables, keys of both species). docs/model.md explains each convention."""
+tables, keys of both species). docs/design/model.md explains each convention."""
 
 VALIDATION = {
     "response selectin 30": dict(point=(30.0, 0.0)),
@@ -146,8 +147,8 @@ VALIDATION = {
     "E8 β2 4 /µm², selectin 15": dict(point=(15.0, 1000.0), integrin=(
         'limiting = "cell"\ncell_density_per_um2 = 4.0')),
 }
-"""Points of the other studies (EXPERIMENTS.md) that the calibration was not fitted to, run on
-the calibrated model to judge it; (selectin, ICAM-1) /µm² with the study's changes."""
+"""Points of the other studies (docs/results/studies.md) that the calibration was not fitted to, run
+on the calibrated model to judge it; (selectin, ICAM-1) /µm² with the study's changes."""
 
 BOOTSTRAP_SAMPLES = 200
 HISTOGRAM_BINS = 25
@@ -274,7 +275,7 @@ means as well as the model allows."""
 
 
 def _state_interval(target):
-    """The V/V_H interval of the published state of a target value (DESIGN.md §1)."""
+    """The V/V_H interval of the published state of a target value (docs/design/model.md)."""
     if target > NO_ADHESION_RATIO:
         return NO_ADHESION_RATIO, 1.0
     if target > FIRM_ADHESION_RATIO:

@@ -1,6 +1,6 @@
 """Calibration cross-check (issue 7 item 6): the selectin bond stiffness by a gradient fit.
 
-The grid calibration (experiments/calibration.py; docs/model.md "Calibration") fitted one
+The grid calibration (experiments/calibration.py; docs/design/model.md "Calibration") fitted one
 constant, the selectin bond's force-law stiffness σ_b, to the published points (selectin 1,
 ICAM-1 0 /µm²) V/V_H = 0.60 and (10, 0) 0.04 at G = 100 1/s: σ_b = 0.73 dyn/cm, 68 % bootstrap
 interval 0.68–0.78 (8 seeds × 10 s, exact kinetics). Here the same constant is fitted by
@@ -48,10 +48,10 @@ POINTS = ((1.0, 0.0), (10.0, 0.0))
 
 PARAMETER = "selectin.bond_stiffness_dyn_per_cm"
 BOX_DYN_PER_CM = (0.04, 5.0)
-"""The stiffness's plausible range (docs/model.md "Calibration")."""
+"""The stiffness's plausible range (docs/design/model.md "Calibration")."""
 
 GRID_RESULT = {"value": 0.73, "interval_68": [0.68, 0.78]}
-"""The grid calibration's answer (docs/model.md), for the report's comparison."""
+"""The grid calibration's answer (docs/design/model.md), for the report's comparison."""
 
 
 class CalibrationProblem(fit.Problem):

@@ -1,4 +1,4 @@
-"""E10: in vivo rolling velocities of mouse neutrophils (EXPERIMENTS.md), at G = 1000 1/s.
+"""E10: in vivo rolling velocities of mouse neutrophils (docs/results/studies.md), at G = 1000 1/s.
 
     python experiments/e10_in_vivo.py [--quick] [--data CSV] [--out jaxad-output/e10]
         [fit settings, `jaxad.fit.SETTINGS_OPTIONS`: --duration 2 --seeds 8 --steps 60

@@ -1,9 +1,9 @@
 """E10's integrin ridge: which integrin on rates k_f0 and reactive compliances γ make wild-type
-cells roll at the measured in vivo velocities (EXPERIMENTS.md E10, G = 1000 1/s).
+cells roll at the measured in vivo velocities (E10 of docs/results/studies.md, G = 1000 1/s).
 
 E10 fits the integrin's k_f0 and γ to one velocity. The shipped data have no E-selectin-/- row,
 so that velocity is wild-type's, and one velocity cannot fix two parameters: the fit's
-curvature has a zero eigenvalue (docs/gradients.md, "E10"). This map shows the ridge the fit
+curvature has a zero eigenvalue (docs/results/gradients.md, "E10"). This map shows the ridge the fit
 moves along, the (k_f0, γ) pairs at which wild-type's simulated mean velocity equals each
 wild-type row's.
 
@@ -42,10 +42,10 @@ STUDY = "e10_integrin_ridge"
 ON_RATE, COMPLIANCE = "integrin_kf0_per_s", "integrin_gamma_angstrom"
 SELECTIN_DENSITY_PER_UM2 = 60.0
 """E10's first step at 1 s (8 seeds): the selectin density fitted to the CD18-/- rows, 60.0
-[56.8, 63.4] /µm² (docs/gradients.md, "E10")."""
+[56.8, 63.4] /µm² (docs/results/gradients.md, "E10")."""
 FIT_AT_1_S = (0.077, 541.0)
 """E10's integrin fit at 1 s × 4 seeds, (γ in Å, k_f0 in 1/s), from a start of (0.39, 100)
-(docs/gradients.md, "E10"; docs/e10/e10_1s_integrin_after_noise_fix.json)."""
+(docs/results/gradients.md, "E10"; results/e10/e10_1s_integrin_after_noise_fix.json)."""
 
 
 def _table(name, values):

@@ -1,10 +1,10 @@
-"""E1: sample trajectories of the three adhesive states (EXPERIMENTS.md).
+"""E1: sample trajectories of the three adhesive states (docs/results/studies.md).
 
 (selectin, ICAM-1) = (1, 0), (10, 0), (10, 4) /µm², k_f0,int = 1000 1/s, G = 100 1/s, other
-parameters at DESIGN.md's defaults. Several seeds per point. Writes `e1_trajectories.png`
-(x(t) of every seed) and `e1_trajectories.nc` (trajectories and per-seed statistics, with
-units) into the `--out` folder (default `jaxad-output/e1`), and prints V/V_H (mean ± standard
-error over seeds) and the state of each point.
+parameters at the defaults (docs/design/overview.md). Several seeds per point. Writes
+`e1_trajectories.png` (x(t) of every seed) and `e1_trajectories.nc` (trajectories and per-seed
+statistics, with units) into the `--out` folder (default `jaxad-output/e1`), and prints V/V_H (mean
+± standard error over seeds) and the state of each point.
 
     python experiments/e1_trajectories.py [--quick] [--seeds 8] [--duration 10] [--out DIR]
 

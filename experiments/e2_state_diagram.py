@@ -1,5 +1,6 @@
 """E2: the two-receptor state diagram, selectin × ICAM-1 wall density, at k_f0,int = 1000, 100
-and 10 1/s (EXPERIMENTS.md), other parameters at DESIGN.md's defaults (G = 100 1/s).
+and 10 1/s (docs/results/studies.md), other parameters at the defaults of docs/design/overview.md
+(G = 100 1/s).
 
 Writes `e2_state_diagram.png` (the map at k_f0,int = 1000 1/s, then the firm-adhesion and the
 no-adhesion boundaries of the three k_f0,int overlaid, with 68% bootstrap bands over seeds) and

@@ -1,5 +1,5 @@
-"""E3: effect of ICAM-1 density, 0, 1, 2, 4 /µm², at selectin 10 /µm² (EXPERIMENTS.md), other
-parameters at DESIGN.md's defaults (k_f0,int = 1000 1/s, G = 100 1/s).
+"""E3: effect of ICAM-1 density, 0, 1, 2, 4 /µm², at selectin 10 /µm² (docs/results/studies.md),
+other parameters at the defaults of docs/design/overview.md (k_f0,int = 1000 1/s, G = 100 1/s).
 
 Writes `e3_icam_density.png` (trajectories, window-velocity distributions, paused fraction with
 68% bootstrap bands) and `e3_icam_density.nc`, and prints V/V_H and the paused fraction (mean ±

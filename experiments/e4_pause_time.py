@@ -1,7 +1,7 @@
 """E4: pause time: the percentage of time a cell is paused (window velocity below the pause
 threshold, `[analysis]` keys) vs ICAM-1 density 0–5 /µm² at selectin 10 /µm², and vs selectin
-density 1–60 /µm² at ICAM-1 = 1 and 3 /µm² (EXPERIMENTS.md); other parameters at DESIGN.md's
-defaults (k_f0,int = 1000 1/s, G = 100 1/s).
+density 1–60 /µm² at ICAM-1 = 1 and 3 /µm² (docs/results/studies.md); other parameters at the
+defaults of docs/design/overview.md (k_f0,int = 1000 1/s, G = 100 1/s).
 
 Writes `e4_pause_time.png` (two panels of curves with 68% bootstrap bands over seeds) and
 `e4_pause_time_icam.nc`, `e4_pause_time_selectin.nc`, and prints each point's paused

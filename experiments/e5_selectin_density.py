@@ -1,5 +1,5 @@
-"""E5: effect of selectin density, 1, 10, 30, 60 /µm², at ICAM-1 1 /µm² (EXPERIMENTS.md), other
-parameters at DESIGN.md's defaults (k_f0,int = 1000 1/s, G = 100 1/s).
+"""E5: effect of selectin density, 1, 10, 30, 60 /µm², at ICAM-1 1 /µm² (docs/results/studies.md),
+other parameters at the defaults of docs/design/overview.md (k_f0,int = 1000 1/s, G = 100 1/s).
 
 Writes `e5_selectin_density.png` (trajectories, window-velocity distributions, paused fraction
 with 68% bootstrap bands) and `e5_selectin_density.nc`, and prints V/V_H and the paused

@@ -1,6 +1,6 @@
 """E6: the E2 boundaries (V/V_H = 0.02 and 0.5 on selectin × ICAM-1 density) at shear rates
-G = 100, 400, 1000 1/s, for k_f0,int = 1000 and 10 1/s (EXPERIMENTS.md); other parameters at
-DESIGN.md's defaults.
+G = 100, 400, 1000 1/s, for k_f0,int = 1000 and 10 1/s (docs/results/studies.md); other parameters
+at the defaults (docs/design/overview.md).
 
 Writes `e6_shear_rate.png` (the boundaries of the six families overlaid, 68% bootstrap bands over
 seeds) and `e6_shear_rate.nc`, and prints each boundary with its band.

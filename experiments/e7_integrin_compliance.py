@@ -1,6 +1,7 @@
 """E7: the E2 boundaries (V/V_H = 0.02 and 0.5 on selectin × ICAM-1 density) at integrin
-reactive compliance γ_int = 0.4, 1.0, 4.0 Å, for k_f0,int = 1000 and 10 1/s (EXPERIMENTS.md);
-other parameters at DESIGN.md's defaults (G = 100 1/s).
+reactive compliance γ_int = 0.4, 1.0, 4.0 Å, for k_f0,int = 1000 and 10 1/s
+(docs/results/studies.md); other parameters at the defaults of docs/design/overview.md
+(G = 100 1/s).
 
 Writes `e7_integrin_compliance.png` (the boundaries of the six families overlaid, 68% bootstrap
 bands over seeds) and `e7_integrin_compliance.nc`, and prints each boundary with its band.

@@ -1,6 +1,7 @@
 """E8: effect of the sphere-side β2-integrin density, 0, 1, 2, 4 /µm², with ICAM-1 in excess
 (1000 /µm² on the wall, so the cell side limits integrin formation) and selectin 15 /µm²
-(EXPERIMENTS.md), other parameters at DESIGN.md's defaults (k_f0,int = 1000 1/s, G = 100 1/s).
+(docs/results/studies.md), other parameters at the defaults of docs/design/overview.md (k_f0,int =
+1000 1/s, G = 100 1/s).
 
 Writes `e8_cell_integrin_density.png` (trajectories, window-velocity distributions, paused
 fraction with 68% bootstrap bands) and `e8_cell_integrin_density.nc`, and prints V/V_H and the

@@ -9,7 +9,8 @@ seed's events are keyed by seed and event number, so θe^{±h} see the same unif
 averaged over seeds. Estimate: the pathwise derivative of the smoothed model (forward mode,
 `jax.jacfwd`, per seed) at several temperatures T. Reported per T: bias (mean pathwise − mean
 finite difference, with its standard error) and the per-seed standard deviation of each
-estimator. Prints JSON; writes the figure (docs/gradient_validation.png by default).
+estimator. Prints JSON; writes the figure (by default
+docs/figures/gradient_validation/seeds_64_duration_2s.png).
 """
 
 import argparse
@@ -47,7 +48,8 @@ def main(argv=None):
     parser.add_argument("--step", type=float, default=STEP,
                         help="finite-difference step in ln k_f0 (default ±0.1)")
     parser.add_argument("--out", default="jaxad-output/gradient_validation")
-    parser.add_argument("--figure", default="docs/gradient_validation.png")
+    parser.add_argument("--figure",
+                        default="docs/figures/gradient_validation/seeds_64_duration_2s.png")
     arguments = parser.parse_args(argv)
     duration, count = (0.05, 8) if arguments.quick else (arguments.duration, arguments.seeds)
     step = arguments.step

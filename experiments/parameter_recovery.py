@@ -1,7 +1,7 @@
 """Parameter recovery at full length (issue 7, item 5): two parameters at once, from targets of
 the exact model.
 
-Two genotypes at G = 100 1/s on the calibrated defaults (docs/model.md), as in E10's mapping
+Two genotypes at G = 100 1/s on the calibrated defaults (docs/design/model.md), as in E10's mapping
 (`jaxad.fit.GENOTYPE_SPECIES`): CD18-/- (selectin bonds only) and wild-type (selectin and
 integrin bonds), with ICAM-1 at `ICAM_PER_UM2`. At the true parameters (`TRUTH`: selectin
 density 10 /µm², integrin k_f0 30 1/s, where the wild-type cell rolls and its velocity depends
@@ -36,7 +36,7 @@ from jaxad import fit
 SHEAR_RATE_PER_S = 100.0
 ICAM_PER_UM2 = 2.0
 """Wild-type's ICAM-1 density (/µm²): between E2's firm-adhesion boundaries at selectin
-10 /µm² for k_f0,int 10 and 100 1/s (6.3 and 0.94 /µm², docs/studies.md), so the wild-type
+10 /µm² for k_f0,int 10 and 100 1/s (6.3 and 0.94 /µm², docs/results/studies.md), so the wild-type
 cell rolls at the truth and its velocity falls with k_f0 (0.054, 0.037, 0.014 V/V_H at k_f0
 10, 30, 100 1/s; 8 seeds × 2 s)."""
 

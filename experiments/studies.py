@@ -1,12 +1,12 @@
-"""Shared pieces of the study scripts E2–E9 (EXPERIMENTS.md): command-line options, running a
-sweep scene into the study's resumable store, and the two kinds of study figures (boundary
+"""Shared pieces of the study scripts E2–E9 (docs/results/studies.md): command-line options, running
+a sweep scene into the study's resumable store, and the two kinds of study figures (boundary
 families; trajectories with velocity distributions and pause fractions).
 
 Each study script builds a scene text with a `[sweep]` table and calls these; its output folder
 (default `jaxad-output/<study>`) gets `<study>.png`, `<study>.nc` and `store/` (rerunning a
 study resumes its sweep). `--from-store` runs nothing and rebuilds the figure and the printed
 tables from a complete store as it was run, including one that an earlier default dt rule ran,
-which a rerun refuses to resume (docs/studies.md, "Time step rules"). The boundary studies'
+which a rerun refuses to resume (docs/results/studies.md, "Time step rules"). The boundary studies'
 `--partial` does the same from the chunks finished so far, for a look at a long sweep while it
 runs.
 """
@@ -32,7 +32,7 @@ default, the rule at each shear rate (5e-5, 1.25e-5 and 5e-6 s at 100, 400 and 1
 the largest rate's 2e-6 s everywhere: E6's quick run took 35 s at 1e-5 s and 64 s at 2e-6 s;
 E9's ran past 15 minutes at either dt under load 5 (both killed), so 5× its steps is not
 affordable in a pipeline check. Quick mode keeps 1e-5 s and prints the `TimeStepWarning` (a
-V/V_H bias of order −3% at 1000 1/s, docs/accuracy.md)."""
+V/V_H bias of order −3% at 1000 1/s, docs/results/accuracy.md)."""
 
 
 def parse(description, study, argv, quick_seeds=2, quick_duration=0.2, duration=10.0,

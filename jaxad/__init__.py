@@ -1,7 +1,8 @@
 """jaxad: batched, differentiable adhesive dynamics of leukocytes in shear flow.
 
-Layers, bottom to top (imports go one way only, DESIGN.md §4): `units`, `numerics` →
-`physics` → `state`, `scene` → `step` → `simulate` → `sweep` → `analysis` → `fit` → `plot`, `cli`.
+Layers, bottom to top (imports go one way only, docs/design/overview.md, "Layers"): `units`,
+`numerics` → `physics` → `state`, `scene` → `step` → `simulate` → `sweep` → `analysis` → `fit` →
+`plot`, `cli`.
 """
 
 import os as _os

@@ -1,6 +1,6 @@
 """Classification and statistics of runs (layer 7).
 
-States (DESIGN.md §1, from the mean translational velocity V over the run and the free
+States (docs/design/model.md, from the mean translational velocity V over the run and the free
 hydrodynamic velocity V_H):
 - `no_adhesion`: V > 0.5 V_H;
 - `rolling`: 0.02 V_H < V ≤ 0.5 V_H;

@@ -2,8 +2,8 @@
 host-side utility of layer 5, no JAX).
 
 A sweep's chunk can run for hours on a laptop-class CPU (E9's densest take 2–3 h on 2 cores,
-docs/studies.md). Finished chunks are kept by `jaxad.sweep`'s store; this keeps the work inside
-one. `jaxad.simulate` runs in blocks of `chunk_steps` steps; after a block, at most every
+docs/results/studies.md). Finished chunks are kept by `jaxad.sweep`'s store; this keeps the work
+inside one. `jaxad.simulate` runs in blocks of `chunk_steps` steps; after a block, at most every
 `interval_s` of wall time, it hands `Checkpoint.save` everything the rest of the run depends
 on: the cells' state (bonds, position, formation clocks, so also every random number still to
 be drawn, which depends only on seed and event count), the host-side sums so far, the sizes

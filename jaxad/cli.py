@@ -89,10 +89,10 @@ def _print_invalid(scene, report):
     if report["first_nonfinite_step"] >= 0:
         step = report["first_nonfinite_step"]
         print(f"non-finite state       from step {step} (t = {(step + 1) * scene.static.dt_s:.6g}"
-              " s); see docs/stability.md")
+              " s); see docs/design/stability.md")
     if report["flags"] & FLAG_GAP_GUARD:
         print("gap guard              a step was limited: dt is beyond the integrator's "
-              "stability (docs/stability.md)")
+              "stability (docs/design/stability.md)")
     if report["overflow"]:
         print(f"overflow               bonds lost: capacity {report['capacity']} after "
               f"{report['capacity_growths']} growths")
@@ -216,7 +216,8 @@ def build_parser():
     sweep.add_argument("--out", required=True, metavar="DIR",
                        help="store folder; rerunning into it resumes")
     sweep.add_argument("--scheduler", metavar="ADDRESS",
-                       help="Dask scheduler address: run one chunk per task (docs/sweeps.md)")
+                       help="Dask scheduler address: run one chunk per task "
+                            "(docs/guide/cluster.md)")
     sweep.add_argument("--quiet", action="store_true", help="no progress on stderr")
     diagram = commands.add_parser("diagram", help="the two-receptor state diagram (selectin × "
                                                   "ICAM-1): state_diagram.png and .nc")

@@ -179,7 +179,7 @@ def kinetics_rule(run_plan, temperature):
 
 
 DEFAULT_TEMPERATURE = 0.1
-"""Default smoothing temperature (units of integrated hazard); docs/gradients.md."""
+"""Default smoothing temperature (units of integrated hazard); docs/results/gradients.md."""
 
 DEFAULT_PAUSE_SMOOTHING_UM_PER_S = 0.25
 """Default width s of the smoothed pause indicator σ((threshold − v)/s), µm/s."""
@@ -196,12 +196,12 @@ def run_cells(run_plan, parameters, seeds, temperature=DEFAULT_TEMPERATURE,
 
 
 FORWARD_MODE_MAX_PARAMETERS = 2
-"""`value_and_gradient` and `jacobian` differentiate in forward mode (one tangent per
-parameter, pushed through the run with the primal: no recomputation, memory of a forward run)
-up to this many parameters, in reverse mode (the checkpointed backward sweep) beyond. Measured
-on the two-receptor benchmark (batch 16, 2000 steps, one process; docs/gradients.md, "Two more
-fixes"): forward mode costs 3.4× the forward for one parameter and 6.2× for three, reverse mode
-4.8× and 5.2×; at two they tie (about 5×), and forward mode keeps less memory."""
+"""`value_and_gradient` and `jacobian` differentiate in forward mode (one tangent per parameter,
+pushed through the run with the primal: no recomputation, memory of a forward run) up to this many
+parameters, in reverse mode (the checkpointed backward sweep) beyond. Measured on the two-receptor
+benchmark (batch 16, 2000 steps, one process; docs/results/gradients.md, "Where the gradient's time
+goes"): forward mode costs 3.4× the forward for one parameter and 6.2× for three, reverse mode 4.8×
+and 5.2×; at two they tie (about 5×), and forward mode keeps less memory."""
 
 
 def _uses_forward_mode(values):

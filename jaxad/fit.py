@@ -5,7 +5,7 @@
 - Genotype → scene (`genotype_scene`): "CD18-/-" simulates selectin bonds only (no β2
   integrins); "E-selectin-/-" integrin bonds only; "wild-type" both. Rows of other genotypes
   are not used (`map_rows` says which rows are used and why not the others).
-- Model: ../shared/EXPERIMENTS.md E10 at G = 1000 1/s (`E10_SPECIES`), overridable.
+- Model: E10 of docs/results/studies.md at G = 1000 1/s (`E10_SPECIES`), overridable.
 - Loss: mean over used rows of ((V_sim − V_measured)/σ)², σ² = sem² + (simulation standard
   error over seeds)², with `DEFAULT_RELATIVE_ERROR` × V_measured where the row gives no sem.
 - Optimiser: optax Adam in log-parameter space, clipped to each parameter's box, from several
@@ -62,8 +62,9 @@ E10_SPECIES = {
     "selectin": dict(gamma_angstrom=0.18, kr0_per_s=2.4, kf0_per_s=84.0),
     "integrin": dict(kr0_per_s=0.1),
 }
-"""E10's constants (../shared/EXPERIMENTS.md): E-selectin γ = 0.18 Å, k_r0 = 2.4 1/s,
-k_f0 = 84 1/s; activated integrin k_r0 = 0.1 1/s; the rest DESIGN.md's defaults."""
+"""E10's constants (docs/results/studies.md): E-selectin γ = 0.18 Å, k_r0 = 2.4 1/s,
+k_f0 = 84 1/s; activated integrin k_r0 = 0.1 1/s; the rest the defaults of
+docs/design/overview.md."""
 
 DEFAULT_RELATIVE_ERROR = 0.2
 """σ of a row that gives no sem, as a fraction of its mean (a typical spread of in vivo mean

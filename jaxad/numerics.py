@@ -25,7 +25,7 @@ def safe_sqrt(x):
 
     Double where (the JAX FAQ's pattern): where x ≤ 0 the root is taken of 1, not of 0, so
     sqrt's infinite derivative at 0 never meets a zero cotangent as 0 × ∞ = NaN, e.g. in a
-    masked slot or a discarded `where` branch (docs/gradients.md, "The NaN gradient"). Its
+    masked slot or a discarded `where` branch (docs/results/gradients.md, "The NaN gradient"). Its
     values are those of sqrt(max(x, 0)), so forward results do not change."""
     xp = namespace(x)
     positive = x > 0.0
@@ -38,7 +38,7 @@ def materialized(tree):
     XLA's CPU backend fuses elementwise producers into every consumer, so a per-cell value that
     several per-slot kernels read is recomputed in each of them, and with its small odd shapes
     ((cells, 2) Gaussian pieces, (cells, K) formation candidates) LLVM does not vectorize the
-    recomputation (docs/performance.md: the formation sampler's normal CDFs and quantile ran
+    recomputation (docs/results/performance.md: the formation sampler's normal CDFs and quantile ran
     four times per step). `lax.optimization_barrier` does not stop this on CPU, where it is
     removed before fusion. A reduction is a kernel's root, written once: here a sum of x and
     a zero, x + 0 = x exactly (XLA does not fold it, since −0 + 0 = +0: the sign of a zero is
@@ -61,8 +61,8 @@ def kahan_add(total, compensation, increment):
     Returns the new `(total, compensation)`. The rounding error of each addition is carried in
     `compensation` and fed back into the next one, so the error of a sum of n terms is O(ε)
     instead of O(nε). jaxad uses it for integrated bond hazards and travelled distance, which
-    add increments of 1e-6 of the running sum for 1e6 steps (DESIGN.md §2, items 2 and 5).
-    XLA does not reassociate floating-point additions, so the compensation survives jit
+    add increments of 1e-6 of the running sum for 1e6 steps (docs/design/algorithms.md, items 2 and
+    5). XLA does not reassociate floating-point additions, so the compensation survives jit
     (tests/test_kinetics.py checks it).
     """
     corrected = increment - compensation
@@ -77,8 +77,8 @@ def sums_over_last_axis(arrays):
     Under JAX it is one variadic `lax.reduce`, which XLA compiles into a single pass that
     computes every sum, with the arrays' elementwise producers fused in; separate `sum`s would
     each be a kernel that reads its inputs again (the 6×6 bond stiffness needs 37 sums over the
-    slots: docs/performance.md). Its derivative is declared (`_variadic_sums`): a sum is linear,
-    so the tangents are summed the same way. NumPy sums each array."""
+    slots: docs/results/performance.md). Its derivative is declared (`_variadic_sums`): a sum is
+    linear, so the tangents are summed the same way. NumPy sums each array."""
     xp = namespace(*arrays)
     if xp is np:
         return tuple(np.sum(array, axis=-1) for array in arrays)
@@ -91,7 +91,7 @@ def _variadic_sums():
 
     JAX differentiates a general `lax.reduce` through a pairwise tree of the reducer over the
     axis, log₂(slots) levels of kernels for each of the 37 sums, and transposes that too: 40%
-    of a reverse-mode gradient's kernel time went there (docs/gradients.md). Declared
+    of a reverse-mode gradient's kernel time went there (docs/results/gradients.md). Declared
     linear, the tangents are plain sums, and their transposes broadcasts."""
     import jax
     import jax.numpy as jnp
@@ -122,7 +122,7 @@ def running_count(mask):
 
     For up to `RUNNING_COUNT_PRODUCT_UP_TO` entries it is a product with an upper-triangular
     matrix of ones in float32 (exact below 2²⁴), which XLA's CPU backend runs 2–3× faster than
-    `cumsum`'s reduce-window at 64 slots (docs/performance.md); longer axes use `cumsum`."""
+    `cumsum`'s reduce-window at 64 slots (docs/results/performance.md); longer axes use `cumsum`."""
     xp = namespace(mask)
     size = mask.shape[-1]
     if size > RUNNING_COUNT_PRODUCT_UP_TO:
@@ -143,7 +143,7 @@ def solve_symmetric_positive_definite(matrix, rhs):
     Under JAX the solve is a `jax.lax.custom_linear_solve`: its derivative is that of the
     linear system (∂x = A⁻¹(∂b − ∂A x), and the transpose solves with the same factor, A being
     symmetric), not the derivative of each unrolled factorisation step, which made the
-    gradient's kernels for the motion several times the forward's (docs/gradients.md). The
+    gradient's kernels for the motion several times the forward's (docs/results/gradients.md). The
     forward values are the same operations either way."""
     xp = namespace(matrix, rhs)
     factor, scale = _scaled_cholesky(matrix, xp)

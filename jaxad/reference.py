@@ -1,9 +1,9 @@
 """The classic adhesive-dynamics algorithm, done literally: the oracle and the baseline.
 
-This is the algorithm of Hammer & Apte (1992, Biophys J 63:35), as DESIGN.md §2 describes it,
-written in plain NumPy (float64) for one cell at a time with explicit Euler at a small dt. It
-shares only the *physics* with the fast path (`jaxad.physics`: the sphere–wall resistance, the
-bond and repulsion forces, Bell's and Dembo's rates, the cutoff of the contact disk), never its
+This is the algorithm of Hammer & Apte (1992, Biophys J 63:35), as docs/design/algorithms.md
+describes it, written in plain NumPy (float64) for one cell at a time with explicit Euler at a small
+dt. It shares only the *physics* with the fast path (`jaxad.physics`: the sphere–wall resistance,
+the bond and repulsion forces, Bell's and Dembo's rates, the cutoff of the contact disk), never its
 algorithms: no Poisson formation rate, no integrated hazards, no relative coordinates, no
 fixed-capacity slots, no JAX. Tests use it as the oracle the fast step must agree with in
 distribution (tests/test_reference.py); benchmarks use it as the baseline
@@ -60,7 +60,7 @@ side's density is the free-molecule density.
 Stability is the caller's concern (any dt is accepted). Explicit Euler needs dt · λ_max < 2
 for the stiffest mode of M·K: the tangential one, about σ · 8.4 µm/(pN·s) · (bonds), and the
 normal one against the repulsion, M_zz · F0/ε² (M_zz ≈ 0.48 µm/(pN·s) near contact), which
-stiffens as bond loads press the tips together. With DESIGN.md's defaults (σ = 100 dyn/cm,
+stiffens as bond loads press the tips together. With the source's defaults (σ = 100 dyn/cm,
 G = 100 s⁻¹) one loaded integrin bond drives the tip gap below 0.1 nm, and dt = 1e-6 s then
 oscillates in z (the gap guard engaged in 96 of 5000 steps), while dt = 1e-7 s does not. A run
 whose `gap_guard_engagements` is not zero is not a converged reference.

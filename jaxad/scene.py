@@ -7,10 +7,10 @@ raises `SceneError` naming the key and the allowed range. The result is a `Scene
 `static` part (a hashable `StaticConfig`) is all the compiled step depends on; the physical
 values become dynamic arrays through `Scene.parameters`.
 
-Keys, units and defaults (defaults are DESIGN.md's table; `jaxad scene-keys` prints this table):
-see `SCHEMA` below. `scene.dt_s` has no fixed default: a scene without it gets
-`default_dt_s(G)` = min(5e-5 s, 5e-3 / G), the measured 2% rule (docs/accuracy.md); an explicit
-dt_s above the rule is run as given, with a `TimeStepWarning`. The contract:
+Keys, units and defaults (defaults are the table of docs/design/overview.md; `jaxad scene-keys`
+prints this table): see `SCHEMA` below. `scene.dt_s` has no fixed default: a scene without it gets
+`default_dt_s(G)` = min(5e-5 s, 5e-3 / G), the measured 2% rule (docs/results/accuracy.md); an
+explicit dt_s above the rule is run as given, with a `TimeStepWarning`. The contract:
 
     [scene]   duration_s, dt_s, integrator ("implicit" | "explicit"), seed, precision
               ("float32" | "float64"), effects (list of EFFECTS), capacity, chunk_steps,
@@ -54,7 +54,7 @@ DEPLETION_RULES = ("contact_disk", "both_sides", "all_bonds")
 disk (the classic algorithm's "unbound molecules in the contact area"); the same and, on the
 excess side, those whose sphere anchors lie over it, so that a finite excess-side density caps
 the bonds ("both_sides"); or every bond of the species (jaxad's first reading, which capped
-bonds at ρ·A_c). docs/model.md."""
+bonds at ρ·A_c). docs/design/model.md."""
 
 ON_RATE_CONVENTIONS = ("per_molecule", "per_pair")
 """What k_f0 is per: one limiting molecule, or one receptor–ligand pair (times the partners
@@ -65,7 +65,7 @@ SLIP_FORMS = kinetics.SLIP_FORMS
 KINETICS_MODES = ("exact", "smoothed")
 """Bond kinetics: hard thresholds on integrated hazards, or sigmoid-weighted slots whose
 forward statistics approach the exact mode as the smoothing temperature goes to 0 and whose
-gradients flow through event timing (`jaxad.step.SmoothedKinetics`, docs/gradients.md)."""
+gradients flow through event timing (`jaxad.step.SmoothedKinetics`, docs/results/gradients.md)."""
 
 PRESETS = {
     "calibrated": dict(depletion="contact_disk", on_rate="per_molecule",
@@ -83,20 +83,20 @@ CALIBRATED_BOND_STIFFNESS_DYN_PER_CM = {"selectin": 0.73, "integrin": 0.73}
 Selectin's is fitted by `experiments/calibration.py` to the published (1, 0) and (10, 0) /µm²
 points (8 seeds × 10 s: 0.73, 68% interval 0.68–0.78 dyn/cm). The published (10, 4) point does
 not determine integrin's (V/V_H 0.0014–0.0015 for 0.5–1.26 dyn/cm), so integrin takes the same
-value: one functional form, one reading of the complex's stiffness (docs/model.md)."""
+value: one functional form, one reading of the complex's stiffness (docs/design/model.md)."""
 
 DT_LIMIT_S = {"explicit": 1e-6, "implicit": 1e-4}
 """Largest dt (s) each integrator accepts.
 
 - explicit Euler (the classic reference) is stable only for dt ≲ 2e-6 s / bonds (the contact
-  point's tangential mobility, about 10 µm/(pN·s), times σ = 1e5 pN/µm; DESIGN.md §1), and,
-  once bonds press the tips together with ~1e3 pN, for dt ≲ 2e-7 s in the normal direction
-  (repulsion stiffness F0/ε² at ε ≈ 0.05 nm times the normal mobility 0.5 µm/(pN·s)). The
-  limit 1e-6 s admits runs with at most two bonds; use 1e-7 s with more. Beyond stability the
-  gap guard (`jaxad.step.FLAG_GAP_GUARD`) flags the run, and its result is invalid.
+  point's tangential mobility, about 10 µm/(pN·s), times σ = 1e5 pN/µm; docs/design/overview.md),
+  and, once bonds press the tips together with ~1e3 pN, for dt ≲ 2e-7 s in the normal direction
+  (repulsion stiffness F0/ε² at ε ≈ 0.05 nm times the normal mobility 0.5 µm/(pN·s)). The limit
+  1e-6 s admits runs with at most two bonds; use 1e-7 s with more. Beyond stability the gap guard
+  (`jaxad.step.FLAG_GAP_GUARD`) flags the run, and its result is invalid.
 - the linearly implicit scheme is stable at any dt; 1e-4 s keeps k_r dt ≤ 0.01 for the default
   off rates under load and the free sphere's motion per step below 0.05 µm, the scale over
-  which the formation annulus and bond forces change (docs/accuracy.md).
+  which the formation annulus and bond forces change (docs/results/accuracy.md).
 """
 
 
@@ -110,16 +110,15 @@ unresolved (+0.76 ± 1.49%); with 128 seeds × 4 s it passes too (+0.78 ± 1.02%
 dt·G = 5e-3 (`DEFAULT_DT_SHEAR_PRODUCT`) at 100 1/s, so one law covers 100–1000 1/s. Below
 100 1/s the dt stays at this measured value (no larger dt was measured). A millisecond is 20
 steps, so the default 1-ms trajectory is sampled exactly and a 10-s run is 200 000 steps.
-docs/accuracy.md, "Defaults"; reproduce with `python benchmarks/accuracy_low_shear.py --seeds
-128 --duration 4 --scenes rolling --time-steps 3e-5 5e-5` (the default was 1e-5 s until
-2026-12-15, 2e-5 s until 2026-12-19 and 3e-5 s until 2026-12-20)."""
+docs/results/accuracy.md, "Defaults"; reproduce with `python benchmarks/accuracy_low_shear.py
+--seeds 128 --duration 4 --scenes rolling --time-steps 3e-5 5e-5`."""
 
 DEFAULT_DT_SHEAR_PRODUCT = 5e-3
 """Default dt × G (dimensionless) above 100 1/s: the bias is first order in the per-step motion
 V_H·dt ∝ G·dt. At G = 1000 1/s (selectin 100 /µm², 64 seeds × 1 s against dt 1e-6 s) the V/V_H
 bias was −0.38 ± 0.37% at dt 2e-6 s, −0.65 ± 0.35% at 3e-6 s, −1.24 ± 0.42% at 5e-6 s =
 5e-3 / G (every statistic's |bias| + CI at most 1.66%) and −3.2 ± 0.6% at 1e-5 s. At 400 1/s
-1.5e-5 s passed, above the rule's 1.25e-5 s. docs/accuracy.md ("High shear with 64 seeds");
+1.5e-5 s passed, above the rule's 1.25e-5 s. docs/results/accuracy.md ("High shear with 64 seeds");
 reproduce with `python benchmarks/accuracy_high_shear.py --seeds 64`."""
 
 BIAS_PER_SHEAR_PRODUCT = 0.015
@@ -132,8 +131,8 @@ at 1e-4 s, 2 units), so it is a guide to the order of the bias, not a correction
 def default_dt_s(shear_rate_per_s):
     """The default time step (s) at wall shear rate G (1/s): min(`DEFAULT_DT_S`,
     `DEFAULT_DT_SHEAR_PRODUCT` / G), the measured rule keeping every statistic's bias under 2%
-    with its CI (5e-5 s up to G = 100 1/s, 2.5e-5 s at 200, 5e-6 s at 1000 1/s). docs/accuracy.md,
-    "Defaults"."""
+    with its CI (5e-5 s up to G = 100 1/s, 2.5e-5 s at 200, 5e-6 s at 1000 1/s).
+    docs/results/accuracy.md, "Defaults"."""
     return min(DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT / shear_rate_per_s)
 
 
@@ -152,7 +151,7 @@ def dt_above_rule(dt_s, shear_rate_per_s, stacklevel=2):
     warnings.warn(
         f"scene.dt_s = {dt_s:g} s is above the measured 2% rule at G = {shear_rate_per_s:g} 1/s: "
         f"min({DEFAULT_DT_S:g} s, {DEFAULT_DT_SHEAR_PRODUCT:g} / G) = {rule:g} s. Expect a V/V_H "
-        f"bias of order −{100 * bias:.2g}% (first order in dt·G; docs/accuracy.md, "
+        f"bias of order −{100 * bias:.2g}% (first order in dt·G; docs/results/accuracy.md, "
         "\"Defaults\"); leave dt_s out to get the rule's value",
         TimeStepWarning, stacklevel=stacklevel + 1)
     return True
@@ -233,7 +232,7 @@ SCHEMA = {
         "rest_length_nm": Key(20.0, high=1000.0, unit="nm", doc="λ", **_POSITIVE),
     },
     "repulsion": {
-        "force_scale_pn_um": Key(0.05, high=1e13, unit="pN·µm", doc="F0 (docs/model.md)",
+        "force_scale_pn_um": Key(0.05, high=1e13, unit="pN·µm", doc="F0 (docs/design/model.md)",
                                  **_POSITIVE),
         "decay_length_angstrom": Key(5.0, low=0.1, high=1e3, unit="Å", doc="1/τ"),
     },
@@ -247,7 +246,7 @@ SCHEMA = {
     },
     "tether_extraction": {
         "species": Key(["selectin"], choices=SPECIES,
-                       doc="species whose bonds extrude tethers (docs/model.md)"),
+                       doc="species whose bonds extrude tethers (docs/design/model.md)"),
         "crossover_force_pn": Key(45.0, high=1e4, unit="pN",
                                   doc="f_c: force above which a bond extrudes a tether",
                                   **_POSITIVE),
@@ -290,9 +289,9 @@ SPECIES_DEFAULTS = {
                      kr0_per_s=0.1, gamma_angstrom=0.39, kf0_per_s=1000.0,
                      reach_area_nm2=1256.6),
 }
-"""DESIGN.md's defaults. The non-limiting side is in excess (1000/µm²) unless stated. The
-reach area π λ² = 1257 nm² (a disk of one rest length's radius) is used only by the "per_pair"
-on-rate convention; the bond stiffness comes from the preset."""
+"""The defaults of docs/design/overview.md. The non-limiting side is in excess (1000/µm²) unless
+stated. The reach area π λ² = 1257 nm² (a disk of one rest length's radius) is used only by the
+"per_pair" on-rate convention; the bond stiffness comes from the preset."""
 
 
 @dataclasses.dataclass(frozen=True)

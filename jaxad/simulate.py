@@ -97,7 +97,7 @@ def _empty_bonds(static, name, slots):
 
 
 def initial_state(static, parameters):
-    """A cell at its gravity–repulsion equilibrium gap with no bonds (DESIGN.md §1)."""
+    """A cell at its gravity–repulsion equilibrium gap with no bonds (docs/design/model.md)."""
     dtype = static.dtype
     zero = jnp.zeros((), dtype)
     return CellState(
@@ -334,7 +334,7 @@ sizing rule takes the fastest rate, an empty contact disk's at 1.5× a free sphe
 a dense cell holds only until its disk fills: E7's densest cell (selectin and ICAM-1 100 /µm²,
 γ_int 4 Å, k_f0,int 1000 1/s) was given 131 072 events per 5000-step chunk and formed at most
 87 in one. Drawing and holding them (5 uniforms each, 2.6 MB per cell) cost 1.4–1.8× its
-step time (benchmarks/dense_cell.py, docs/performance.md), with results bit-identical at
+step time (benchmarks/dense_cell.py, docs/results/performance.md), with results bit-identical at
 any supply. A run that needs more doubles its supply in place (one chunk repeated, module
 docstring)."""
 
@@ -350,7 +350,7 @@ def sized_for_steps(static, parameters, total_steps, growable=True):
     - capacity, per species: the scene's, or less where `CAPACITY_HEADROOM` × the molecules
       of the species' full contact disk (`_rate_bounds`) + the formations per step is lower,
       at least 8; growth in place enlarges it. A sparse species does not pay for a dense one's
-      slots (each slot costs the same work per step, docs/performance.md).
+      slots (each slot costs the same work per step, docs/results/performance.md).
     """
     chunk = even_chunk_steps(total_steps, static.chunk_steps, static.trajectory_stride_steps)
     rate, molecules = _rate_bounds(static, parameters)

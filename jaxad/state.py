@@ -23,7 +23,8 @@ EVENT_FIELDS = 5
 
 
 class SpeciesParameters(eqx.Module):
-    """Kinetic, mechanical and density parameters of one receptor–ligand pair (DESIGN.md §1).
+    """Kinetic, mechanical and density parameters of one receptor–ligand pair
+    (docs/design/model.md).
 
     - densities in molecules/µm² (the limiting side, chosen per species in the scene, sets the
       free-molecule density of the formation rate; the other side is in excess);
@@ -31,9 +32,9 @@ class SpeciesParameters(eqx.Module):
       `unstressed_on_rate_per_s` k_f0 (1/s);
     - `bond_spring_constant` (pN/µm): the stiffness of the bond's force law σ(L − λ), the
       complex with its linkers. Dembo et al. (1988) distinguish it from the transition-state
-      stiffness σ_ts of the on rate (`Parameters.spring_constant`); docs/model.md;
+      stiffness σ_ts of the on rate (`Parameters.spring_constant`); docs/design/model.md;
     - `reach_area_um2` (µm²): the area within which one limiting molecule finds partners of
-      the excess side, used only by the "per_pair" on-rate convention (docs/model.md).
+      the excess side, used only by the "per_pair" on-rate convention (docs/design/model.md).
     """
 
     wall_density_per_um2: jax.Array
@@ -54,7 +55,7 @@ class SpeciesParameters(eqx.Module):
 
     def on_rate_per_limiting_molecule(self, limiting_side, convention):
         """The unstressed on rate (1/s) of one limiting molecule under the static on-rate
-        `convention` (docs/model.md):
+        `convention` (docs/design/model.md):
 
         - "per_molecule": k_f0 itself, the source read literally;
         - "per_pair": k_f0 per receptor–ligand pair times the partners within reach,
@@ -120,7 +121,7 @@ class Parameters(eqx.Module):
         )
 
     def hydrodynamic_velocity_um_per_s(self):
-        """V_H: velocity (µm/s) of a free sphere at its equilibrium height (DESIGN.md §1).
+        """V_H: velocity (µm/s) of a free sphere at its equilibrium height (docs/design/model.md).
 
         The reference for every state classification; it is evaluated at the gravity–repulsion
         equilibrium whether or not the scene enables those effects.
@@ -166,7 +167,7 @@ def make_parameters(values, dtype):
 
 
 class BondArrays(eqx.Module):
-    """Fixed-capacity bond slots of one species (DESIGN.md §2.4), capacity C.
+    """Fixed-capacity bond slots of one species (docs/design/algorithms.md, item 4), capacity C.
 
     - `active` (C,) bool; `wall_anchor_x`, `wall_anchor_y` (C,), µm relative to the sphere
       centre, and `extension_x`, `extension_y` (C,), µm from wall anchor to sphere anchor
@@ -210,7 +211,7 @@ class BondArrays(eqx.Module):
 
 
 class FormationClock(eqx.Module):
-    """Formation of one species as an integrated hazard (DESIGN.md §2.1–2.2).
+    """Formation of one species as an integrated hazard (docs/design/algorithms.md, items 1–2).
 
     The formation rate is integrated in `hazard` (Kahan-compensated); a bond forms each time it
     passes the next event's Exp(1) gap, which is then subtracted. `event_count` numbers the
@@ -241,7 +242,8 @@ class SpeciesReducers(eqx.Module):
 
 
 class Reducers(eqx.Module):
-    """Per-chunk statistics accumulated on the fly (DESIGN.md §2.6); the host sums chunks.
+    """Per-chunk statistics accumulated on the fly (docs/design/algorithms.md, item 6); the host
+    sums chunks.
 
     - `window_distance_um`, `window_steps`: the open pause window;
     - `windows`, `paused_windows`: closed windows and those slower than the pause threshold;

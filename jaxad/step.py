@@ -15,7 +15,8 @@ One step of length dt, in order:
    shifted by −Δx, −Δy and the sphere anchors turned by Δθ, and the on rate's slip factor from
    the contact point's velocity ("slip_on_rate"; `_move`);
 4. breakage: each bond adds k_r(F) dt, F its tension in step 1, to its compensated hazard and
-   breaks when the hazard passes its Exp(1) threshold (DESIGN.md §2.2; `_break_bonds`);
+   breaks when the hazard passes its Exp(1) threshold (docs/design/algorithms.md, item 2;
+   `_break_bonds`);
 5. formation at the new gap: the species' formation rate (`_formation_rate`: the free molecules
    of the contact disk under the scene's depletion rule, the on-rate convention and the slip
    factor) is added to its formation hazard; each time that passes the next event's Exp(1)
@@ -24,7 +25,8 @@ One step of length dt, in order:
 6. reducers: window velocity, pause, histogram, bond counts, lifetimes.
 
 The error bitmask `state.flags` records what must never be silent (jax-md's overflow idiom);
-`state.first_nonfinite_step` records when a cell first went NaN or infinite (docs/stability.md).
+`state.first_nonfinite_step` records when a cell first went NaN or infinite
+(docs/design/stability.md).
 """
 
 import functools
@@ -57,7 +59,7 @@ became so; `CellState.first_nonfinite_step` says when first. The cell's results 
 FLAG_GAP_GUARD = 1 << 7
 """The step's change of the tip gap was limited: explicit Euler would have closed more than
 `GAP_GUARD_FRACTION` of it (dt beyond explicit stability), or the implicit step's change of
-ln ε exceeded `MAX_LOG_GAP_CHANGE` (never seen in valid scenes, docs/stability.md)."""
+ln ε exceeded `MAX_LOG_GAP_CHANGE` (never seen in valid scenes, docs/design/stability.md)."""
 
 GAP_GUARD_FRACTION = 0.9
 """Largest fraction of the tip gap one explicit step may close. The repulsion diverges as F0/ε,
@@ -141,7 +143,7 @@ class Implicit(eqx.Module):
         The same linear solve gives Δ ln ε = Δz/ε (the z row and column scale by ε), so to
         first order this is the z step. But the repulsion F0/ε is convex: its linearization
         in z jumps past ε = 0 whenever the load exceeds twice the current repulsion (bonds
-        pulling with ~1e3 pN at a gap of 0.1 nm; docs/stability.md). In ln ε the step stays
+        pulling with ~1e3 pN at a gap of 0.1 nm; docs/design/stability.md). In ln ε the step stays
         positive, and `floor`, the gap where the repulsion balances the step's downward load
         (`_balance_gap`), stops it where the true motion would stop."""
         change = normal_displacement / gap
@@ -155,7 +157,8 @@ INTEGRATORS = {"explicit": Explicit(), "implicit": Implicit()}
 
 
 class ExactKinetics(eqx.Module):
-    """Exact stochastic kinetics: hard thresholds on integrated hazards (DESIGN.md §2.1–2.2).
+    """Exact stochastic kinetics: hard thresholds on integrated hazards (docs/design/algorithms.md,
+    items 1–2).
 
     Every bond has weight 1 while its slot is active; the strategy carries no per-slot state
     (`formation_progress` is None), so the exact step traces no smoothing at all."""
@@ -183,7 +186,8 @@ is σ(−8) = 3.4e-4: the hard decisions happen where the weight is already ≈ 
 
 
 class SmoothedKinetics(eqx.Module):
-    """Smoothed kinetics: each slot carries a continuous weight w ∈ [0, 1] (docs/gradients.md).
+    """Smoothed kinetics: each slot carries a continuous weight w ∈ [0, 1]
+    (docs/results/gradients.md).
 
     w = σ(progress / T) · σ((threshold − hazard) / T), T = `temperature` in units of integrated
     hazard (dimensionless), multiplies the bond's force-law stiffness (so its force and
@@ -360,7 +364,7 @@ def _break_bonds(static, kinetics_rule, bonds, anchors, tension, motion, species
     The sphere anchor moves by Δxy + Δθ × p relative to the wall, the wall anchor by −Δxy
     relative to the centre. Each active bond adds k_r(F) dt (Bell, at its tension F of this
     step's start) to its compensated hazard and breaks when that passes its Exp(1) threshold
-    (DESIGN.md §2.2)."""
+    (docs/design/algorithms.md, item 2)."""
     dtype = motion.new_gap.dtype
     turn_x, turn_y = _turn(anchors, motion.rotation)
     shift = motion.shift
@@ -440,7 +444,7 @@ def _form_bonds(static, kinetics_rule, name, clock, breakage, motion, species, p
     The events are decided per cell first (`_formation_events`: a few scalars per possible
     formation), then written into the slots in one pass: the k-th formation goes to the free
     slot of rank k. Each slot array is read and written once per step, however many formations
-    the step allows (docs/performance.md)."""
+    the step allows (docs/results/performance.md)."""
     dtype = motion.new_gap.dtype
     # the on rate's Gaussian pieces at the new gap, shared by rate and sampler
     pieces = materialized(formation.gaussian_pieces(
@@ -526,7 +530,7 @@ def _candidate_bonds(uniforms, motion, species, p, pieces):
     exact sampler).
 
     The separation is `materialized`: XLA would otherwise recompute the normal quantile in
-    each of the anchor's two kernels (docs/performance.md)."""
+    each of the anchor's two kernels (docs/results/performance.md)."""
     separation = materialized(formation.sample_separation(
         uniforms[1], uniforms[2], motion.new_gap, species.reactive_compliance_um,
         p.spring_constant, p.rest_length_um, p.thermal_energy, pieces=pieces,
@@ -547,7 +551,7 @@ def _formation_events(static, kinetics_rule, clock, clock_state, motion, species
 
     Up to `UNROLLED_FORMATIONS` candidates are handled one by one as per-cell scalars: batched,
     each is a (cells,) array that vectorizes, where a (cells, K) array with its short minor
-    axis runs about 5× slower per element on XLA's CPU backend (docs/performance.md). More
+    axis runs about 5× slower per element on XLA's CPU backend (docs/results/performance.md). More
     candidates are decided in a `lax.scan` and placed as (K,) arrays."""
     supply = clock.events.shape[0]
     count = static.max_formations_per_step

@@ -579,7 +579,7 @@ def _bucket_scene(sweep, bucket):
 
 ETA_SLOTS_PER_CELL = 5
 """The progress estimate's per-cell cost of a step, in bond slots' worth: about 150 ns of
-per-cell work against about 30 ns per slot (docs/performance.md, "At the calibrated
+per-cell work against about 30 ns per slot (docs/results/performance.md, "At the calibrated
 defaults")."""
 
 
@@ -914,7 +914,7 @@ def _run_on_dask(scheduler, out, work, bar):
 def _stored_time_steps(manifest, sweep):
     """The time step (s) every grid point ran (C order over the axes), as the store's plan and
     identity recorded it, not as today's default rule would choose it: a store keeps the dt of
-    the rule it ran (docs/studies.md, "Time step rules")."""
+    the rule it ran (docs/results/studies.md, "Time step rules")."""
     ran = manifest["identity"]["resolved"]["static"]["dt_s"]
     buckets = manifest["plan"]["buckets"]
     time_steps = np.full(sweep.points, np.nan)

@@ -6,7 +6,7 @@ spring constant pN/µm (1 dyn/cm = 1e-3 N/m = 1e3 pN/µm), density of mass pN·s
 needed because gravity enters only as a buoyant weight per volume, pN/µm³.
 
 In these units no quantity of the model is near float32's limits (kT = 4.11e-3 pN·µm, not
-4.11e-21 J), which is the point of the choice (DESIGN.md §1).
+4.11e-21 J), which is the point of the choice (docs/design/model.md).
 """
 
 # --- conversions into code units -------------------------------------------------------------

@@ -231,7 +231,7 @@ def test_gap_guard_corner_limit_leaves_the_flagged_cells_results():
     |Δ ln ε| > 5 as they collapse onto thousands of new bonds, and are flagged. Without the
     limit, no cell goes invalid, and the flagged cells travel the same distance: the balance
     floor and the next step finish the collapse. 1e-5 relative is 100× float32 rounding of a
-    distance of about 0.5 µm over 60 steps (measured: 4e-7; docs/stability.md, section 5)."""
+    distance of about 0.5 µm over 60 steps (measured: 4e-7; docs/design/stability.md, section 5)."""
     import gap_guard_corner
 
     line = gap_guard_corner.main(["--seeds", "32", "--time-steps", "5e-5"])["by_dt"][0]

@@ -1,4 +1,4 @@
-"""The model conventions that decide the physics (docs/model.md): presets, the free-molecule
+"""The model conventions that decide the physics (docs/design/model.md): presets, the free-molecule
 (depletion) rule, the on-rate convention, the slip factor's forms, the bond stiffness."""
 
 import math

@@ -1,7 +1,7 @@
-"""The default time step is the measured 2% rule, dt = min(5e-5 s, 5e-3 / G) (docs/accuracy.md,
-"Defaults"): scenes, sweeps over shear (each shear rate at its own rule dt), and the fit's
-scenes. Parse-only, except short sweeps that check the dataset records the dt each point ran and
-that a time-step group gives what its points give run alone."""
+"""The default time step is the measured 2% rule, dt = min(5e-5 s, 5e-3 / G)
+(docs/results/accuracy.md, "Defaults"): scenes, sweeps over shear (each shear rate at its own rule
+dt), and the fit's scenes. Parse-only, except short sweeps that check the dataset records the dt
+each point ran and that a time-step group gives what its points give run alone."""
 
 import warnings
 
@@ -68,7 +68,7 @@ def test_explicit_dt_above_the_rule_runs_with_a_warning(dt, shear_rate, rule, bi
     assert len(caught) == 1
     message = str(caught[0].message)
     for fragment in (f"scene.dt_s = {dt:g} s", "above the measured 2% rule",
-                     f"G = {shear_rate:g} 1/s", f"= {rule}", bias, "docs/accuracy.md"):
+                     f"G = {shear_rate:g} 1/s", f"= {rule}", bias, "docs/results/accuracy.md"):
         assert fragment in message, (fragment, message)
     assert caught[0].filename == __file__  # points at the caller of parse_scene
 

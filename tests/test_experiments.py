@@ -135,7 +135,7 @@ def test_e10_integrin_ridge_quick(tmp_path, capsys):
 def test_gradient_validation_quick_agrees_in_sign(tmp_path):
     """A faster selectin on rate slows rolling: the exact model's CRN finite differences are
     negative by more than two standard errors, and the pathwise gradient has their sign at
-    every smoothing temperature (8 seeds × 0.05 s; docs/gradients.md has the full runs)."""
+    every smoothing temperature (8 seeds × 0.05 s; docs/results/gradients.md has the full runs)."""
     figure = tmp_path / "validation.png"
     report = load("gradient_validation").main(["--quick", "--out", str(tmp_path),
                                                "--figure", str(figure)])

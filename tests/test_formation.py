@@ -1,4 +1,5 @@
-"""Bond formation over the contact disk (jaxad.physics.formation, DESIGN.md §2.1).
+"""Bond formation over the contact disk (jaxad.physics.formation; docs/design/algorithms.md,
+item 1).
 
 What is checked, each against an independent computation:
 - the closed-form rate integral against dense Gauss–Legendre quadrature of the Dembo on rate

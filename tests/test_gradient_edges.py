@@ -1,4 +1,4 @@
-"""Finite gradients where a square root meets 0 (docs/gradients.md, "The NaN gradient").
+"""Finite gradients where a square root meets 0 (docs/results/gradients.md, "The NaN gradient").
 
 sqrt has an infinite derivative at 0; a masked slot or a discarded `where` branch passes it a
 zero cotangent, and 0 × ∞ = NaN then reaches every parameter. Each case below gave NaN before

@@ -1,5 +1,5 @@
-"""Hard cases of the stability envelope (issue 9, item 3; docs/stability.md lists each with its
-measured outcome). `pytest -m hard` runs them all (with the matrix of tests/test_stability.py
+"""Hard cases of the stability envelope (issue 9, item 3; docs/design/stability.md lists each with
+its measured outcome). `pytest -m hard` runs them all (with the matrix of tests/test_stability.py
 and the long hazard test of tests/test_kinetics.py); the default run takes the fast ones.
 
 Tethered cases hand-place bonds (tests/conftest.py `tethered`) so that one configuration is
@@ -34,7 +34,7 @@ ALARMS = FLAG_NONFINITE | FLAG_GAP_GUARD
 
 def tether_scene(precision="float64", dt=1e-5, shear=100.0, gamma=0.39, off_rate=1e-30,
                  integrator="implicit"):
-    """Hand-placed integrin bonds with DESIGN.md's stiff force law (100 dyn/cm, the hardest
+    """Hand-placed integrin bonds with the source's stiff force law (100 dyn/cm, the hardest
     case; the calibrated preset's law is softer), none forming."""
     return f"""
 [scene]

@@ -281,8 +281,8 @@ def test_resistance_entries_follow_the_gcb_convention():
 def test_far_from_the_wall_the_sphere_sees_stokes_drag():
     """At δ/a = 1e3 the wall corrections are ≤ 9/8 a/h = 1.1e-3: R ≈ diag(6πμa ×3, 8πμa³ ×3)
     and the load is Stokes drag at the local flow speed G h, 6πμa h G, and the vorticity torque
-    4πμa³ G (tolerance 1.2e-3 relative). DESIGN.md's order of magnitude: held still at contact,
-    G = 100/s, the shear force is 6πμa h G f_s ≈ 80 pN."""
+    4πμa³ G (tolerance 1.2e-3 relative). The order of magnitude of docs/design/overview.md: held
+    still at contact, G = 100/s, the shear force is 6πμa h G f_s ≈ 80 pN."""
     mu, a, g = VISCOSITY, RADIUS, SHEAR_RATE
     resistance, load = sphere_wall_resistance(1e3 * a, a, mu, g)
     translation, rotation = 6 * np.pi * mu * a, 8 * np.pi * mu * a**3

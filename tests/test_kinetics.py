@@ -1,8 +1,9 @@
 """Bond kinetics (jaxad.physics.kinetics, jaxad.numerics.kahan_add) and bond breakage through
-the real step (jaxad.step, DESIGN.md §1 Bonds and §2.2).
+the real step (jaxad.step, docs/design/model.md, "Bonds"; docs/design/algorithms.md, item 2).
 
 What is checked:
-- Bell's off rate and Dembo's on rate against their closed forms and DESIGN.md's table;
+- Bell's off rate and Dembo's on rate against their closed forms and the table of
+  docs/design/overview.md;
 - Kahan summation in float32 under jit + lax.scan against the exact (float64) sum over 1e6
   steps, and naive float32 summation failing the same bound (the compensation survives XLA);
 - bond lifetimes at constant force through `jaxad.step.make_step`: each bond breaks at the step
@@ -46,14 +47,15 @@ Z_MAX = 4.5
 # 1. Closed forms
 # ------------------------------------------------------------------------------------------
 def test_bell_off_rate_matches_design_table():
-    """A 100 pN bond with γ = 0.39 Å at 298 K: k_r/k_r0 = e^(γF/kT) = e^0.948, DESIGN.md's
-    'e^0.95' (given to 2 digits, hence ±0.005 on the exponent); the exponent itself to 1e-12
-    relative of its independent value γF/kT (float64 rounding)."""
+    """A 100 pN bond with γ = 0.39 Å at 298 K: k_r/k_r0 = e^(γF/kT) = e^0.948, the
+    'e^0.95' of docs/design/overview.md (given to 2 digits, hence ±0.005 on the exponent); the
+    exponent itself to 1e-12 relative of its independent value γF/kT (float64 rounding)."""
     ratio = kinetics.bell_off_rate(2.4, GAMMA, 100.0, KT) / 2.4
     exponent = GAMMA * 100.0 / KT
     assert math.log(ratio) == pytest.approx(exponent, rel=1e-12)
     assert abs(exponent - 0.95) <= 0.005
-    assert abs(KT - 4.11e-3) <= 0.005e-3  # DESIGN.md's kT at 298 K, given to 3 digits
+    # kT at 298 K as docs/design/units.md gives it, to 3 digits
+    assert abs(KT - 4.11e-3) <= 0.005e-3
 
 
 def test_bell_off_rate_limits_and_symmetry():
@@ -131,12 +133,12 @@ def scanned_sums(increments):
 @pytest.mark.parametrize("varying", [False, True])
 def test_kahan_sum_survives_jit_and_scan(varying):
     """1e6 float32 increments of ~1e-6 (the hazard of a bond with k_r dt = 1e-6 over its
-    lifetime, DESIGN.md §2.2): the compensated total equals the exact sum of the same float32
-    increments (float64, exact to 1e-16) within 1e-6 relative (Kahan's bound is 2 ulps =
-    1.2e-7 plus n ε² ≈ 1e-8); the naive float32 sum misses it by > 1e-4, 100 times that bound
-    (each addition to a total near 1 rounds the increment to a multiple of 6e-8, by up to 3%;
-    with a constant increment it errs the same way for a whole binade). Measured: Kahan ≤
-    6e-8, naive 1.5e-2 (constant) and 2.3e-4 (varying increments)."""
+    lifetime, docs/design/algorithms.md, item 2): the compensated total equals the exact sum of the
+    same float32 increments (float64, exact to 1e-16) within 1e-6 relative (Kahan's bound is 2 ulps
+    = 1.2e-7 plus n ε² ≈ 1e-8); the naive float32 sum misses it by > 1e-4, 100 times that bound
+    (each addition to a total near 1 rounds the increment to a multiple of 6e-8, by up to 3%; with a
+    constant increment it errs the same way for a whole binade). Measured: Kahan ≤ 6e-8, naive
+    1.5e-2 (constant) and 2.3e-4 (varying increments)."""
     steps = 1_000_000
     increments = np.full(steps, 1e-6, np.float32)
     if varying:  # increments of 0.5e-6 to 1.5e-6, so that no rounding pattern repeats

@@ -85,7 +85,7 @@ def test_tethered_sphere_reaches_force_and_torque_balance(precision, float64):
     assert np.all(np.abs(np.asarray(load[:3])) < tolerance * force_scale)
     assert np.all(np.abs(np.asarray(load[3:])) < tolerance * torque_scale)
     # It has stopped: over the last 5 ms it moves less than 1e-6 µm (float64) or creeps at the
-    # float32 round-off floor (~3e-3 µm/s measured, docs/accuracy.md).
+    # float32 round-off floor (~3e-3 µm/s measured, docs/results/accuracy.md).
     creep = float(distance[-1] - distance[-500])
     assert abs(creep) < (1e-6 if precision == "float64" else 5e-5)
     # One bond holds the sphere with ~1e3 pN: the torque balance about the centre needs
@@ -127,8 +127,9 @@ def test_explicit_and_implicit_agree_at_small_dt(float64):
 
 
 def test_implicit_is_stable_and_accurate_at_100_times_explicit_stable_dt(float64):
-    """Ten bonds: explicit Euler is stable at 1e-7 s and not at 2e-7 s (DESIGN.md: ~2e-6 s /
-    bonds); the linearly implicit step at 1e-5 s (100×) lands on the same steady tether."""
+    """Ten bonds: explicit Euler is stable at 1e-7 s and not at 2e-7 s (docs/design/overview.md:
+    ~2e-6 s / bonds); the linearly implicit step at 1e-5 s (100×) lands on the same steady
+    tether."""
     bonds = ring_bonds(10)
 
     def run(integrator, dt, duration=2e-3):

@@ -1,4 +1,5 @@
-"""The step's fused helpers equal their plain definitions (jaxad.numerics; docs/performance.md)."""
+"""The step's fused helpers equal their plain definitions (jaxad.numerics;
+docs/results/performance.md)."""
 
 import jax
 import jax.numpy as jnp

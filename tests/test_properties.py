@@ -1,5 +1,5 @@
 """Property-based tests (hypothesis) over random valid scenes inside the stability envelope
-(docs/stability.md; issue 9, item 2).
+(docs/design/stability.md; issue 9, item 2).
 
 Every example runs 200 implicit steps (2 ms) of a two-species cell with one fixed static
 configuration (so that one compiled program serves all examples) and random physical values
@@ -9,7 +9,8 @@ within the envelope. After every step:
 - every bond's length is bounded: λ + 50 F_s/σ + 5 nm, F_s the shear force on the held sphere
   and σ the species' force-law stiffness
   (a bond holding the sphere alone carries (a F_s + T_s)/|p_x| ≈ 15 F_s at its anchor
-  |p_x| ≈ 0.45 µm behind the contact point, docs/model.md; 50 leaves room for anchors closer in);
+  |p_x| ≈ 0.45 µm behind the contact point, docs/design/model.md; 50 leaves room for anchors
+  closer in);
 - every formation that found no slot is counted and flagged (overflow is never silent), the
   bond count changes exactly by formations − breakages, and a chunk that runs out of pre-drawn
   events is flagged;

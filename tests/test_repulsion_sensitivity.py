@@ -1,5 +1,5 @@
-"""The repulsion constants F0 and τ are our choice (DESIGN.md: the source's are garbled); the
-results must not depend on them within a factor of a few.
+"""The repulsion constants F0 and τ are our choice (the source's are garbled; docs/design/model.md);
+the results must not depend on them within a factor of a few.
 
 Chosen: F0 = 0.05 pN·µm and 1/τ = 5 Å, so that the 0.257 pN weight rests at a tip gap of
 3.0 nm and a load of 1e3 pN at 0.05 nm (F ≈ F0/ε): no bond load pushes through.

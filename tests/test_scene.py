@@ -194,7 +194,7 @@ def test_default_run_settings():
     assert scene.duration_s == 10.0 and scene.seed == 0
     assert static.dt_s == 5e-5 and static.integrator == "implicit"
     assert static.precision == "float32"
-    # the calibrated model's effects (docs/model.md): slip is part of the model
+    # the calibrated model's effects (docs/design/model.md): slip is part of the model
     assert static.effects == frozenset({"gravity", "repulsion", "slip_on_rate"})
     assert static.capacity == 64 and static.chunk_steps == 5000
     assert static.pause_window_steps == round(0.033 / 5e-5)

@@ -1,4 +1,5 @@
-"""Scenes compile only what they enable (DESIGN.md §3), shown on the jaxpr and compiled program."""
+"""Scenes compile only what they enable (docs/design/overview.md, "Scenes"), shown on the jaxpr and
+compiled program."""
 
 import dataclasses
 import functools

@@ -13,7 +13,7 @@ from jaxad.scene import parse_scene
 from jaxad.simulate import simulate
 from jaxad.step import FLAG_NONFINITE, capacity_flag
 
-pytestmark = pytest.mark.hard  # part of the hard-case matrix (docs/stability.md)
+pytestmark = pytest.mark.hard  # part of the hard-case matrix (docs/design/stability.md)
 
 DENSITIES = (0.0, 30.0, 1000.0)
 SHEAR_RATES = (10.0, 2000.0)
@@ -27,7 +27,7 @@ MATRIX_DT_S = 3e-5
 most compliant corner at 2000 1/s needs the implicit step's ln-gap guard in 7 and 9 of 32
 cells (6e-5 s: 1), which are then flagged invalid, not silent; at 2.5e-6, 1e-5–3e-5, 7e-5 and
 1e-4 s in none. The largest step of the cell's first collapse onto its bonds peaks at
-|Δ ln ε| ≈ 5.2 near 5e-5 s, just above the limit of 5 (docs/stability.md, section 5;
+|Δ ln ε| ≈ 5.2 near 5e-5 s, just above the limit of 5 (docs/design/stability.md, section 5;
 `benchmarks/gap_guard_corner.py`)."""
 
 

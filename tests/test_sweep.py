@@ -282,14 +282,14 @@ def test_changed_scene_refuses_to_resume(uninterrupted, tmp_path):
     assert resumed.attrs["sweep_hash"] == reference.attrs["sweep_hash"]
 
 
-COMMITTED_STORES = sorted((Path(__file__).resolve().parent.parent / "docs" / "studies")
+COMMITTED_STORES = sorted((Path(__file__).resolve().parent.parent / "results" / "studies")
                           .glob("*_run/store/*/manifest.json"))
-"""The full studies' stores in docs/studies (E2's, E7's and E9's, and E6's as it runs): hours
+"""The full studies' stores in results/studies (E2's, E7's and E9's, and E6's as it runs): hours
 of work each, which their commands rebuild or resume only if the sweep still hashes the same."""
 
 DT_RULES = {"2026-12-19": (3e-5, 3e-3), "2026-12-20": (5e-5, 5e-3)}
 """(`DEFAULT_DT_S` s, `DEFAULT_DT_SHEAR_PRODUCT`) of each default dt rule a committed store
-ran, by the date it became the default (docs/accuracy.md, "Defaults"): E2, E7 and E9 ran
+ran, by the date it became the default (docs/results/accuracy.md, "Defaults"): E2, E7 and E9 ran
 min(3e-5 s, 3e-3 / G), E6 the rule after it. A store records the dt it ran, so a new default
 refuses it, by design."""
 

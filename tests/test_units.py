@@ -14,7 +14,7 @@ def test_code_unit_constants():
     assert units.ANGSTROM == 1e-4 and units.NANOMETRE == 1e-3  # µm
     assert 100 * units.DYN_PER_CM == 1e5  # pN/µm
     assert 0.01 * units.POISE == 1e-3  # pN·s/µm²
-    # DESIGN.md's orders of magnitude: weight of a 5 µm sphere with Δρ 0.05 g/cm³
+    # the orders of magnitude of docs/design/overview.md: weight of a 5 µm sphere with Δρ 0.05 g/cm³
     assert forces.buoyant_weight(5.0, 0.05) == pytest.approx(0.257, rel=2e-3)
 
 
@@ -39,7 +39,7 @@ def test_loads_scale_as_the_formulas_say(factor):
             shear[index] * factor, rel=1e-12)
         assert loads(5.0, 1e-3, 100.0 * factor)[0][index] == pytest.approx(
             shear[index] * factor, rel=1e-12)
-    # and the shear load on the sphere held near contact is DESIGN.md's "about 84 pN"
+    # and the shear load on the sphere held near contact is "about 84 pN" (docs/design/overview.md)
     # (82.2 pN at the resting δ/a = 0.045, where f_s = 1.668 rather than its contact 1.70)
     assert shear[0] == pytest.approx(84.0, rel=0.05)
 

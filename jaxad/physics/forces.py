@@ -1,11 +1,11 @@
 """Forces and torques on the sphere: bonds, wall repulsion, gravity (pure functions).
 
-Geometry (DESIGN.md §1). The wall is z = 0; the sphere has radius a and smooth-surface gap δ.
-Bonds and repulsion act between roughness-bump tips: the sphere's tips lie on a sphere of
-radius a_tip = a + ε_sphere about the centre, the wall's on the plane z = ε_wall, and their
-separation at the closest point is the *tip gap* ε = δ − ε_sphere − ε_wall.
+Geometry (docs/design/model.md). The wall is z = 0; the sphere has radius a and smooth-surface gap
+δ. Bonds and repulsion act between roughness-bump tips: the sphere's tips lie on a sphere of radius
+a_tip = a + ε_sphere about the centre, the wall's on the plane z = ε_wall, and their separation at
+the closest point is the *tip gap* ε = δ − ε_sphere − ε_wall.
 
-Bond anchors are stored in relative coordinates (DESIGN.md §2 item 5):
+Bond anchors are stored in relative coordinates (docs/design/algorithms.md, item 5):
 - `wall_anchor_x`, `wall_anchor_y`: the wall anchor's x, y relative to the sphere centre;
 - `extension_x`, `extension_y`: the sphere-side anchor's x, y minus the wall anchor's, the
   bond's horizontal extent (zero when it forms vertically).
@@ -78,7 +78,7 @@ def bond_tension(bond_length_um, spring_constant, rest_length_um):
 def tether_extension(tether_length_um, tension_pn, spring_constant, crossover_force_pn,
                      effective_viscosity_pn_s_per_um, dt_s):
     """Tether length (µm) after one step of a bond whose cell-side anchor can be extruded into
-    a membrane tether (effect `tether_extraction`, docs/model.md).
+    a membrane tether (effect `tether_extraction`, docs/design/model.md).
 
     The bond (force law σ, `spring_constant` pN/µm) is in series with a membrane tether of length
     ℓ, so the bond's rest length is λ + ℓ. Above the crossover force f_c the tether is extruded

@@ -1,4 +1,5 @@
-"""Bond formation over the contact disk in closed form, and its exact sampler (DESIGN.md §2.1).
+"""Bond formation over the contact disk in closed form, and its exact sampler
+(docs/design/algorithms.md, item 1).
 
 Molecules get coordinates only when they bind (Hammer & Apte 1992). The free molecules of the
 limiting side are spread at density ρ over the *contact disk*, the region where the local tip
@@ -69,7 +70,7 @@ def _jax_normal_quantile():
 
     `jax.scipy.special.ndtri` is a piecewise rational approximation (Cephes' ndtri, via netlib) with
     no derivative rule, so JAX differentiated each of its three branches' polynomial ratios:
-    dozens of divisions per formation event in every gradient step (docs/gradients.md). The
+    dozens of divisions per formation event in every gradient step (docs/results/gradients.md). The
     declared derivative is the inverse function's, exact up to the approximation's own error
     (≈ 1e-7 relative). Values are `ndtri`'s, unchanged."""
     import jax

@@ -1,7 +1,7 @@
 """Resistance of a rigid sphere moving in linear shear flow above a plane wall (pure functions).
 
-Geometry (DESIGN.md §1): the wall is z = 0, the flow u = G·z·x̂, the sphere has radius a, centre
-height h and smooth-surface gap δ = h − a. Generalized coordinates are (x, y, z, θx, θy, θz);
+Geometry (docs/design/model.md): the wall is z = 0, the flow u = G·z·x̂, the sphere has radius a,
+centre height h and smooth-surface gap δ = h − a. Generalized coordinates are (x, y, z, θx, θy, θz);
 Ω_y > 0 is forward rolling (rolling without slip would be Ω_y = U_x / a). Stokes flow.
 
 Dimensionless resistance functions, all functions of δ/a (`ResistanceFunctions`):

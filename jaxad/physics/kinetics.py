@@ -54,7 +54,7 @@ def slip_on_rate_factor(slip_speed_um_per_s, encounter_length_um, diffusivity_um
     number Pe = |v| ℓ / D at small Pe, with |v| = `slip_speed_um_per_s` the speed of the
     sphere's contact point relative to the wall, ℓ = `encounter_length_um` the encounter
     (reaction) length and D = `diffusivity_um2_per_s` the relative lateral diffusivity of the
-    tethered reactants. `form` (static) chooses the reading (docs/model.md):
+    tethered reactants. `form` (static) chooses the reading (docs/design/model.md):
 
     - "one_plus_peclet": 1 + Pe, the first-order form (a diffusive floor plus convection);
     - "peclet": Pe, the source's "proportional to the relative velocity" (no rate at rest);
