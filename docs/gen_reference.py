@@ -1,0 +1,116 @@
+"""Write the site's reference pages at build time (run by mkdocs-gen-files, see mkdocs.yml).
+
+Nothing here is copied by hand: the scene keys come from `jaxad.scene.schema_table()` and
+`jaxad.sweep.options_table()` (what `jaxad scene-keys` prints), the command line from
+`jaxad.cli.build_parser()`, and the Python API pages are mkdocstrings directives that read
+the docstrings of the installed sources.
+"""
+
+import argparse
+import os
+
+import mkdocs_gen_files
+
+# argparse wraps help text to the terminal's width; fix it so the page does not depend on it
+os.environ["COLUMNS"] = "100"
+
+from jaxad import cli, scene, sweep  # noqa: E402
+
+API_MODULES = {
+    "scene": "Scenes: the TOML description of one experiment, validated.",
+    "simulate": "Running a batch of cells: `simulate`, `SimulationResult`, sizing and growth.",
+    "sweep": "Grids of scenes, the resumable store, Dask.",
+    "analysis": "States, seed statistics, boundaries and bands.",
+    "plot": "Figures: state maps, boundaries, trajectories, distributions, pause curves.",
+    "fit": "Fitting rates and densities to measured velocities.",
+    "differentiable": "Whole runs as one checkpointed scan, for gradients.",
+    "state": "The equinox modules: parameters, cell state, bond arrays, reducers.",
+    "step": "The pure step: integrators and kinetics modes.",
+    "validation": "Checks of input given in Python.",
+    "checkpoint": "Checkpoints inside a running chunk.",
+    "reference": "The classic serial algorithm, the oracle and baseline.",
+    "numerics": "Compensated sums, the 6×6 solve, safe square roots.",
+    "units": "Units and physical constants.",
+    "physics.hydrodynamics": "Goldman–Cox–Brenner and Brenner mobility functions.",
+    "physics.kinetics": "Bell off rate, Dembo on rate, the slip factor.",
+    "physics.forces": "Bond geometry, loads and stiffness; repulsion; gravity; tethers.",
+    "physics.formation": "Formation over the contact disk in closed form, and its sampler.",
+}
+
+
+def scene_keys_page():
+    return "\n".join([
+        "# Scene keys",
+        "",
+        "Every key a scene file may set, with its default, its allowed range and its meaning.",
+        "This page is generated when the site is built, from `jaxad.scene.schema_table()` and",
+        "`jaxad.sweep.options_table()`; `jaxad scene-keys` prints the same tables.",
+        "Units are in the key's name or in the range column (µm, s, pN unless stated).",
+        "",
+        "## Scene",
+        "",
+        scene.schema_table(),
+        "",
+        "## Sweep",
+        "",
+        "The `[sweep]` table turns a scene into a grid (see the guide's "
+        "[sweeps page](../guide/sweeps.md)).",
+        "",
+        "| key | default | allowed | meaning |",
+        "|---|---|---|---|",
+        sweep.options_table(),
+        "",
+    ])
+
+
+def _subcommands(parser):
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices
+    return {}
+
+
+def cli_page():
+    parser = cli.build_parser()
+    lines = [
+        "# Command line",
+        "",
+        "The `jaxad` command's help text, generated from `jaxad.cli.build_parser()` when the",
+        "site is built. Exit codes: 0 success, 2 bad input (the message names the key and the",
+        "allowed range), 1 an invalid run (non-finite values, a step limited by the gap guard,",
+        "or unresolved bond overflow).",
+        "",
+        "```text",
+        parser.format_help().rstrip(),
+        "```",
+    ]
+    for name, sub in _subcommands(parser).items():
+        lines += ["", f"## jaxad {name}", "", "```text", sub.format_help().rstrip(), "```"]
+    return "\n".join(lines) + "\n"
+
+
+def api_pages():
+    index = [
+        "# Python API",
+        "",
+        "Generated from the docstrings by mkdocstrings. Layers, bottom to top (imports go one",
+        "way only): `units`, `numerics` → `physics` → `state`, `scene`, `validation` → `step`",
+        "→ `simulate`, `differentiable` → `sweep` → `analysis` → `fit` → `plot`, `cli`.",
+        "",
+        "| module | what it holds |",
+        "|---|---|",
+    ]
+    for module, what in API_MODULES.items():
+        page = f"reference/api/{module}.md"
+        with mkdocs_gen_files.open(page, "w") as handle:
+            handle.write(f"# jaxad.{module}\n\n::: jaxad.{module}\n")
+        index.append(f"| [`jaxad.{module}`]({module}.md) | {what} |")
+    with mkdocs_gen_files.open("reference/api/index.md", "w") as handle:
+        handle.write("\n".join(index) + "\n")
+
+
+with mkdocs_gen_files.open("reference/scene-keys.md", "w") as handle:
+    handle.write(scene_keys_page())
+with mkdocs_gen_files.open("reference/cli.md", "w") as handle:
+    handle.write(cli_page())
+api_pages()
