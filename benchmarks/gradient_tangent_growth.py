@@ -3,8 +3,8 @@
 Forward mode (one tangent, d/dk_f0 of the selectin's unstressed on rate) through one cell of
 the two-receptor scene under smoothed kinetics (T = 0.1), the same step and sizes as
 `jaxad.differentiable.run_cells`, recording every `--record-every` steps the cell's travelled
-distance (µm), its tangent (µm per 1/s) and its bonds per species. docs/results/gradients.md ("Two
-more fixes", the 1e6-step paragraph) reads the growth of the tangent from it.
+distance (µm), its tangent (µm per 1/s) and its bonds per species. docs/results/gradients.md
+("Found at 1e6 steps") reads the growth of the tangent from it.
 
     python benchmarks/gradient_tangent_growth.py --seed 7 --steps 1000000
 """
