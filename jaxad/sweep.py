@@ -94,7 +94,8 @@ from .state import SPECIES, make_parameters
 STORE_FORMAT = 1
 DEFAULT_CHUNK_CELLS = 256
 """Cells per chunk unless memory asks for fewer: past ~128 cells per CPU device the throughput
-per cell no longer grows (README, Performance), and smaller chunks resume at a finer grain."""
+per cell no longer grows (docs/results/performance.md, "Throughput by batch"), and smaller
+chunks resume at a finer grain."""
 MIN_CHUNK_CELLS = 8
 AUTOMATIC_BUCKETS = 4
 BUCKET_CELL_STEPS = 5e7
