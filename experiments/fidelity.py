@@ -2,7 +2,7 @@
 G = 100 1/s, as a check with a value, its uncertainty and pass or fail.
 
 The statements (densities as (selectin, ICAM-1) per µm², integrin k_f0 1000 1/s unless said;
-docs/model.md, "Fidelity scorecard", gives each with the reading chosen here):
+docs/design/model.md, "Fidelity scorecard", gives each with the reading chosen here):
 
 - Fig. 2's sample points: (1, 0) no adhesion at V/V_H 0.60, (10, 0) rolling at 0.04 (within
   2×), (10, 4) firm adhesion at 0.003.
@@ -39,7 +39,7 @@ criterion holds for the seed mean; the JSON keeps every value for a stricter rea
 
 `--over` is a TOML fragment of model keys laid over the default scene (for example
 `[slip_on_rate]\\ndiffusivity_um2_per_s = 0.005`), to score another model. Writes
-`fidelity.json` and `fidelity.md` (the table docs/model.md carries) into `--out` (default
+`fidelity.json` and `fidelity.md` (the table docs/design/model.md carries) into `--out` (default
 `jaxad-output/fidelity`). `--quick` (2 seeds × 0.3 s) checks the pipeline in CI; its values
 are not converged.
 """

@@ -56,7 +56,7 @@ def slip_on_rate_factor(slip_speed_um_per_s, encounter_length_um, diffusivity_um
     number Pe = |v| ℓ / D at small Pe, with |v| = `slip_speed_um_per_s` the speed of the
     sphere's contact point relative to the wall, ℓ = `encounter_length_um` the encounter
     (reaction) length and D = `diffusivity_um2_per_s` the relative lateral diffusivity of the
-    tethered reactants. `form` (static) chooses the reading (docs/model.md); ε is
+    tethered reactants. `form` (static) chooses the reading (docs/design/model.md); ε is
     `rest_fraction`, E `max_enhancement`:
 
     - "one_plus_peclet": ε + Pe, the first-order form (a diffusive floor plus convection);
@@ -76,7 +76,7 @@ def slip_on_rate_factor(slip_speed_um_per_s, encounter_length_um, diffusivity_um
 
     `rest_fraction` ε (0–1) weighs the diffusive encounter rate beside convection's: 1 is the
     first-order form's own floor; below 1 a cell at rest forms bonds more slowly
-    (docs/model.md, "Formation at rest").
+    (docs/design/model.md, "Formation at rest").
     """
     peclet = slip_speed_um_per_s * encounter_length_um / diffusivity_um2_per_s
     if form == "one_plus_peclet":
