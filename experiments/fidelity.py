@@ -38,28 +38,24 @@ criterion holds for the seed mean; the JSON keeps every value for a stricter rea
                                    [--over TOML]
 
 `--over` is a TOML fragment of model keys laid over the default scene (for example
-`[slip_on_rate]\\ndiffusivity_um2_per_s = 0.005`), to score another model. Writes
-`fidelity.json` and `fidelity.md` (the table docs/design/model.md carries) into `--out` (default
-`jaxad-output/fidelity`). `--quick` (2 seeds × 0.3 s) checks the pipeline in CI; its values
-are not converged.
+`[slip_on_rate]\\ndiffusivity_um2_per_s = 0.005`), to score another model. The points run as
+one sweep (a case each, `[sweep] cases`) into the resumable store `OUT/store`. Writes
+`fidelity.json` and `fidelity.md` (the table docs/design/model.md carries) into `--out`
+(default `jaxad-output/fidelity`). `--quick` (2 seeds × 0.3 s) checks the pipeline in CI; its
+values are not converged.
 """
 
 import argparse
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import tomllib
 
-from jaxad.analysis import FIRM_ADHESION_RATIO, NO_ADHESION_RATIO, classify
-from jaxad.scene import parse_scene
-from jaxad.simulate import simulate
-from jaxad.sweep import bond_need
+from jaxad import sweep
+from jaxad.analysis import FIRM_ADHESION_RATIO, NO_ADHESION_RATIO, classify, mean_pause_s
 
 READING_TOLERANCE = 0.05
 """Paused shares read off the source's figure are matched to ±0.05 (its curves' line width and
@@ -70,8 +66,14 @@ BOUNDARY_SPREAD = 2.0
 k_f0,int 10, 100, 1000 1/s at most 2."""
 SELECTIN_TO_ICAM = (10**0.5, 10**1.5)
 """S7's "about an order of magnitude": the ratio within half a decade of 10."""
+MARGIN_ERRORS = 2.0
+"""A state check's miss is read this many standard errors towards its nearer bound."""
+STATE_WEIGHT = {key: 100.0 for key in ("fig2_no_adhesion", "fig2_rolling", "fig2_firm", "s1",
+                                       "s2", "s3", "s4", "s5")}
+"""The published states weigh 100× in the search's loss: a state comes before a shape."""
 BOOTSTRAP_SAMPLES = 400
 BUCKETS = 3
+"""Capacity buckets of the scorecard's sweep: dense and sparse points compile apart."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,14 +114,20 @@ def points():
     return unique
 
 
-def scene_text(point, duration, over=""):
-    """The scene of one point: the default model with `over` (TOML) laid over it."""
+def sweep_text(seeds, duration, over="", axes="", chosen=None):
+    """The scorecard as one sweep: the default model with `over` (TOML: model keys laid over
+    it) and a case per point of `chosen` (default `points()`); `axes` (lines of `[sweep]`)
+    adds axes, such as model constants, over which every case is repeated
+    (`experiments/model_search.py`)."""
+    cases = ",\n".join(
+        f"  {{name = \"{p.label}\", species.selectin.wall_density_per_um2 = {p.selectin}, "
+        f"species.integrin.wall_density_per_um2 = {p.icam}, species.integrin.kf0_per_s = "
+        f"{p.kf0}}}" for p in (chosen or points()))
     document = {"scene": {"duration_s": duration},
-                "species": {"selectin": {"wall_density_per_um2": point.selectin},
-                            "integrin": {"wall_density_per_um2": point.icam,
-                                         "kf0_per_s": point.kf0}}}
+                "species": {"selectin": {}, "integrin": {}}}
     _merge(document, tomllib.loads(over))
-    return document
+    return (_toml(document) + f"\n[sweep]\nseeds = {seeds}\ncapacity_buckets = {BUCKETS}\n"
+            f"{axes}\ncases = [\n{cases}\n]\n")
 
 
 def _merge(base, extra):
@@ -130,40 +138,44 @@ def _merge(base, extra):
             base[key] = value
 
 
-def run_points(chosen, seeds, duration, over="", progress=True):
-    """Per-seed statistics of every point: {point: dict of (seeds,) arrays}, batched into
-    `BUCKETS` compiled runs of similar bond need (vmapped over points × seeds)."""
-    scenes = [parse_scene(scene_text(p, duration, over)) for p in chosen]
-    stacked = jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves),
-                                     *[s.parameters() for s in scenes])
-    need = bond_need(scenes[0].static, stacked)
-    order = np.argsort(need, kind="stable")
-    statistics = {}
-    for number, members in enumerate(np.array_split(order, min(BUCKETS, len(chosen)))):
-        if not len(members):
-            continue
-        started = time.perf_counter()
-        parameters = jax.tree_util.tree_map(
-            lambda leaf, rows=members: jnp.repeat(leaf[rows], seeds, 0), stacked)
-        result = simulate(scenes[members[0]], parameters=parameters,
-                          seeds=np.tile(np.arange(seeds), len(members)))
-        for position, index in enumerate(members):
-            cells = slice(position * seeds, (position + 1) * seeds)
-            statistics[chosen[index]] = _cell_statistics(result, cells)
-        if progress:
-            print(f"bucket {number + 1}: {len(members)} points in "
-                  f"{time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
-    return statistics
+def _toml(document, prefix=""):
+    """A nested dict of numbers, strings and lists as TOML tables."""
+    scalars = [f"{key} = {json.dumps(value)}" for key, value in document.items()
+               if not isinstance(value, dict)]
+    text = (f"[{prefix}]\n" if prefix and (scalars or not document) else "") + "".join(
+        line + "\n" for line in scalars)
+    for key, value in document.items():
+        if isinstance(value, dict):
+            text += _toml(value, f"{prefix}.{key}" if prefix else key)
+    return text
 
 
-def _cell_statistics(result, cells):
-    paused = result.paused_fraction[cells]
-    ratio = result.velocity_ratio[cells]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        moving = ratio / (1.0 - paused)
-    return {"velocity_ratio": ratio, "paused_fraction": paused,
-            "mean_pause_s": result.mean_pause_s[cells], "moving_velocity_ratio": moving,
-            "valid": result.valid[cells] & (result.flags[cells] == 0)}
+def run_scorecard(seeds, duration, store, over="", axes="", chosen=None, progress=True):
+    """Run the scorecard's sweep into the resumable `store` (rerunning resumes); returns the
+    dataset (`jaxad.sweep.assemble`, dimensions [axes,] case, seed)."""
+    return sweep.run(sweep.parse_sweep(sweep_text(seeds, duration, over, axes, chosen)), store,
+                     progress=progress)
+
+
+def statistics(dataset):
+    """Per-seed statistics of every point from a scorecard dataset with no axes but `case`
+    (select the other axes first): {point: dict of (seeds,) arrays}."""
+    pauses = mean_pause_s(dataset)
+    ratio, paused = dataset["velocity_ratio"], dataset["paused_fraction"]
+    valid = (dataset["flags"] == 0) & (dataset["overflow"] == 0) & np.isfinite(ratio)
+    stats = {}
+    for case in range(dataset.sizes["case"]):
+        at = {"case": case}
+        point = Point(*(float(dataset[name][case]) for name in (
+            "selectin_wall_density_per_um2", "integrin_wall_density_per_um2",
+            "integrin_kf0_per_s")))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            moving = (ratio[at] / (1.0 - paused[at])).values
+        stats[point] = {"velocity_ratio": ratio[at].values,
+                               "paused_fraction": paused[at].values,
+                               "mean_pause_s": pauses[at].values,
+                               "moving_velocity_ratio": moving, "valid": valid[at].values}
+    return stats
 
 
 # --- reading the statistics -------------------------------------------------------------------
@@ -222,26 +234,72 @@ def _entry(label, number, error=None, band=None):
     return entry
 
 
-def _state_check(stats, point, state, extra=None):
+STATE_RANGES = {"no_adhesion": (NO_ADHESION_RATIO, np.inf),
+                "rolling": (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO),
+                "firm_adhesion": (0.0, FIRM_ADHESION_RATIO)}
+
+
+class Outcome:
+    """A check's result: whether it passed, its measured values (`_entry`s), and its miss, a
+    distance ≥ 0 from passing (0 when it passes) in units of a factor e of a velocity or of
+    `READING_TOLERANCE` of a paused share, which the model search sums in squares."""
+
+    def __init__(self, miss, entries, passed=None):
+        self.miss = float(miss) if np.isfinite(miss) else 10.0
+        self.entries = entries
+        self.passed = self.miss == 0.0 if passed is None else bool(passed)
+
+
+def _log_outside(x, low, high):
+    """How far x lies outside [low, high], in natural-log units (0 inside)."""
+    if not np.isfinite(x) or x <= 0:
+        return np.inf if low > 0 else 0.0
+    below = np.log(low / x) if low > 0 else 0.0
+    above = np.log(x / high) if np.isfinite(high) else 0.0
+    return max(0.0, below, above)
+
+
+def _ratio_check(stats, point, low, high):
+    """V/V_H at `point` in [low, high] (the state ranges of `STATE_RANGES` are half-open; a
+    boundary value counts for the more adherent state, as `jaxad.analysis.classify`). The check
+    passes on the seed mean; its miss is measured `MARGIN_ERRORS` standard errors towards the
+    nearer bound, so that the search prefers a state held with margin."""
     ratio, error = value(stats, point)
-    passed = classify(ratio) == state and (extra is None or extra(ratio))
-    return passed, [_entry(f"V/V_H at {point.label}", ratio, error)]
+    error = error if np.isfinite(error) else 0.0
+    passed = _log_outside(ratio, low, high) == 0.0 and not (ratio == low and low > 0)
+    pessimistic = max(_log_outside(ratio - MARGIN_ERRORS * error, low, high),
+                      _log_outside(ratio + MARGIN_ERRORS * error, low, high))
+    return Outcome(pessimistic, [_entry(f"V/V_H at {point.label}", ratio, error)],
+                   passed=passed)
 
 
-def _all(results):
-    return all(passed for passed, _ in results), [e for _, entries in results for e in entries]
+def _state_check(stats, point, state):
+    return _ratio_check(stats, point, *STATE_RANGES[state])
+
+
+def _all(outcomes):
+    return Outcome(float(np.sqrt(sum(o.miss**2 for o in outcomes))),
+                   [e for o in outcomes for e in o.entries],
+                   passed=all(o.passed for o in outcomes))
 
 
 def _paused_near(stats, point, target):
     paused, error = value(stats, point, "paused_fraction")
-    return abs(paused - target) <= READING_TOLERANCE, [
-        _entry(f"paused at {point.label} (source {target:g})", paused, error)]
+    miss = max(0.0, abs(paused - target) - READING_TOLERANCE) / READING_TOLERANCE
+    return Outcome(miss, [_entry(f"paused at {point.label} (source {target:g})", paused,
+                                 error)])
 
 
 def _paused_above(stats, point, threshold):
     paused, error = value(stats, point, "paused_fraction")
-    return paused > threshold, [_entry(f"paused at {point.label} (> {threshold:g})", paused,
-                                       error)]
+    return Outcome(max(0.0, threshold - paused) / READING_TOLERANCE,
+                   [_entry(f"paused at {point.label} (> {threshold:g})", paused, error)])
+
+
+def _increasing(values):
+    """Log-distance of a sequence from strictly increasing (0 if it is)."""
+    return float(np.sqrt(sum(max(0.0, np.log(a / b)) ** 2 if a > 0 and b > 0 else 0.0
+                             for a, b in zip(values[:-1], values[1:], strict=True))))
 
 
 def _columns():
@@ -252,66 +310,90 @@ def _columns():
     return alone_selectin, alone_icam, on_rate
 
 
-def check_results(stats, seeds):
-    """Every check: id → {statement, passed, values}."""
+def _definitions(stats, seeds):
+    """(id, statement, thunk returning an `Outcome`) for every check."""
     P = Point
     alone_selectin, alone_icam, on_rate = _columns()
+    return [
+        ("fig2_no_adhesion", "(1, 0) no adhesion (source V/V_H 0.60)",
+         lambda: _state_check(stats, P(1, 0), "no_adhesion")),
+        ("fig2_rolling", "(10, 0) rolling within 2× of the source's 0.04",
+         lambda: _ratio_check(stats, P(10, 0), 0.02, 0.08)),
+        ("fig2_firm", "(10, 4) firm adhesion (source 0.003)",
+         lambda: _state_check(stats, P(10, 4), "firm_adhesion")),
+        ("s1", "selectin 30 alone rolls", lambda: _state_check(stats, P(30, 0), "rolling")),
+        ("s2", "above selectin 60 adhesion is firm: 80 and 100 alone",
+         lambda: _all([_state_check(stats, P(s, 0), "firm_adhesion") for s in (80, 100)])),
+        ("s3", "ICAM-1 3 alone rolls", lambda: _state_check(stats, P(0, 3), "rolling")),
+        ("s4", "(30, 3) firm whenever k_f0,int > 100 1/s: at 200 and 1000",
+         lambda: _all([_state_check(stats, P(30, 3, k), "firm_adhesion")
+                       for k in (200.0, 1000.0)])),
+        ("s5", "above ICAM-1 4 adhesion is firm: 5 and 6 alone",
+         lambda: _all([_state_check(stats, P(0, i), "firm_adhesion") for i in (5, 6)])),
+        ("s6", "the firm boundary's ICAM-1 hardly moves with k_f0,int 10–1000 (selectin 30), "
+         "and at k_f0,int 10 integrin alone does not arrest",
+         lambda: _s6(stats, on_rate, seeds)),
+        ("s7", "selectin needs about 10× the density of ICAM-1 for firm adhesion",
+         lambda: _s7(stats, alone_selectin, alone_icam, seeds)),
+        ("s8a", "selectin 10: paused rises with ICAM-1 to 0.97 at 3 and stays there",
+         lambda: _s8a(stats)),
+        ("s8b", "ICAM-1 1: paused 0.60, 0.80, 0.85 at selectin 1, 10, 60",
+         lambda: _all([_paused_near(stats, P(s, 1), t)
+                       for s, t in ((1, 0.6), (10, 0.8), (60, 0.85))])),
+        ("s8c", "ICAM-1 3: paused above 0.95 at selectin 1, 10, 30, 60",
+         lambda: _all([_paused_above(stats, P(s, 3), 0.95) for s in (1, 10, 30, 60)])),
+        ("s8d", "more ICAM-1, longer pauses (selectin 10, ICAM-1 1, 3, 5)",
+         lambda: _s8d(stats)),
+        ("s8e", "saltatory at high ICAM-1: moving windows at (10, 5) above 0.5 V_H",
+         lambda: _s8e(stats)),
+        ("s8f", "more selectin: pauses no longer (≤ 1.5×), the cell slower between them "
+         "(ICAM-1 1, selectin 1 against 60)", lambda: _s8f(stats)),
+        ("no_cliff", f"selectin alone falls at most {CLIFF_RATIO:g}× from 10 to 30 and 30 to 60",
+         lambda: _no_cliff(stats)),
+        ("valid", "no cell set an error flag or kept an overflow", lambda: _valid(stats)),
+    ]
+
+
+def check_results(stats, seeds):
+    """Every check whose points `stats` holds: id → {statement, passed, miss, values}."""
     checks = {}
-
-    def add(key, statement, outcome):
-        passed, entries = outcome
-        checks[key] = {"statement": statement, "passed": bool(passed), "values": entries}
-
-    add("fig2_no_adhesion", "(1, 0) no adhesion (source V/V_H 0.60)",
-        _state_check(stats, P(1, 0), "no_adhesion"))
-    add("fig2_rolling", "(10, 0) rolling within 2× of the source's 0.04",
-        _state_check(stats, P(10, 0), "rolling", lambda r: 0.02 <= r <= 0.08))
-    add("fig2_firm", "(10, 4) firm adhesion (source 0.003)",
-        _state_check(stats, P(10, 4), "firm_adhesion"))
-    add("s1", "selectin 30 alone rolls", _state_check(stats, P(30, 0), "rolling"))
-    add("s2", "above selectin 60 adhesion is firm: 80 and 100 alone",
-        _all([_state_check(stats, P(s, 0), "firm_adhesion") for s in (80, 100)]))
-    add("s3", "ICAM-1 3 alone rolls", _state_check(stats, P(0, 3), "rolling"))
-    add("s4", "(30, 3) firm whenever k_f0,int > 100 1/s: at 200 and 1000",
-        _all([_state_check(stats, P(30, 3, k), "firm_adhesion") for k in (200.0, 1000.0)]))
-    add("s5", "above ICAM-1 4 adhesion is firm: 5 and 6 alone",
-        _all([_state_check(stats, P(0, i), "firm_adhesion") for i in (5, 6)]))
-    add("s6", "the firm boundary's ICAM-1 hardly moves with k_f0,int 10–1000 (selectin 30), "
-        "and at k_f0,int 10 integrin alone does not arrest", _s6(stats, on_rate, seeds))
-    add("s7", "selectin needs about 10× the density of ICAM-1 for firm adhesion",
-        _s7(stats, alone_selectin, alone_icam, seeds))
-    add("s8a", "selectin 10: paused rises with ICAM-1 to 0.97 at 3 and stays there", _s8a(stats))
-    add("s8b", "ICAM-1 1: paused 0.60, 0.80, 0.85 at selectin 1, 10, 60",
-        _all([_paused_near(stats, P(s, 1), t) for s, t in ((1, 0.6), (10, 0.8), (60, 0.85))]))
-    add("s8c", "ICAM-1 3: paused above 0.95 at selectin 1, 10, 30, 60",
-        _all([_paused_above(stats, P(s, 3), 0.95) for s in (1, 10, 30, 60)]))
-    add("s8d", "more ICAM-1, longer pauses (selectin 10, ICAM-1 1, 3, 5)", _s8d(stats))
-    add("s8e", "saltatory at high ICAM-1: moving windows at (10, 5) above 0.5 V_H",
-        _s8e(stats))
-    add("s8f", "more selectin: pauses no longer (≤ 1.5×), the cell slower between them "
-        "(ICAM-1 1, selectin 1 against 60)", _s8f(stats))
-    add("no_cliff", f"selectin alone falls at most {CLIFF_RATIO:g}× from 10 to 30 and 30 to 60",
-        _no_cliff(stats))
-    valid = np.concatenate([np.asarray(s["valid"]) for s in stats.values()])
-    add("valid", "no cell set an error flag or kept an overflow",
-        (bool(valid.all()), [_entry("cells flagged or overflowed", int((~valid).sum()))]))
+    for key, statement, outcome in _definitions(stats, seeds):
+        try:
+            found = outcome()
+        except KeyError:  # a point this run did not simulate (a part of the scorecard)
+            continue
+        checks[key] = {"statement": statement, "passed": found.passed, "miss": found.miss,
+                       "values": found.entries}
     return checks
+
+
+def loss(checks):
+    """The model search's loss: the sum of the checks' weighted squared misses
+    (`STATE_WEIGHT` for the published states, 1 for the others)."""
+    return float(sum(STATE_WEIGHT.get(key, 1.0) * check["miss"] ** 2
+                     for key, check in checks.items()))
+
+
+def _valid(stats):
+    valid = np.concatenate([np.asarray(v["valid"]) for v in stats.values()])
+    return Outcome(float((~valid).sum()), [_entry("cells flagged or overflowed",
+                                                  int((~valid).sum()))])
 
 
 def _s6(stats, on_rate, seeds):
     found = {k: firm_boundary(stats, column) for k, column in on_rate.items()}
     bands = {k: _band(lambda s, c=column: firm_boundary(stats, c, s), seeds)
              for k, column in on_rate.items()}
-    finite = [b for b in found.values() if np.isfinite(b)]
-    spread = max(finite) / min(finite) if len(finite) == len(found) else float("inf")
+    spread = max(found.values()) / min(found.values())
     alone, error = value(stats, Point(0.0, 10.0, 10.0))
-    passed = (spread <= BOUNDARY_SPREAD and found[10.0] >= found[1000.0]
-              and classify(alone) != "firm_adhesion")
+    miss = np.sqrt(max(0.0, np.log(spread / BOUNDARY_SPREAD)) ** 2
+                   + max(0.0, np.log(found[1000.0] / found[10.0])) ** 2
+                   + _log_outside(alone, FIRM_ADHESION_RATIO, np.inf) ** 2)
     entries = [_entry(f"firm boundary, ICAM-1 /µm², k_f0,int {k:g}", found[k], band=bands[k])
                for k in sorted(found)]
     entries += [_entry("largest / smallest boundary", spread),
                 _entry("V/V_H at (0, 10, kf0 10)", alone, error)]
-    return passed, entries
+    return Outcome(miss, entries)
 
 
 def _s7(stats, alone_selectin, alone_icam, seeds):
@@ -319,38 +401,37 @@ def _s7(stats, alone_selectin, alone_icam, seeds):
         return firm_boundary(stats, alone_selectin, s) / firm_boundary(stats, alone_icam, s)
 
     found = ratio()
-    low, high = SELECTIN_TO_ICAM
-    return low <= found <= high, [
+    return Outcome(_log_outside(found, *SELECTIN_TO_ICAM), [
         _entry("selectin-alone firm boundary, /µm²", firm_boundary(stats, alone_selectin),
                band=_band(lambda s: firm_boundary(stats, alone_selectin, s), seeds)),
         _entry("ICAM-1-alone firm boundary, /µm²", firm_boundary(stats, alone_icam),
                band=_band(lambda s: firm_boundary(stats, alone_icam, s), seeds)),
-        _entry("ratio", found, band=_band(ratio, seeds))]
+        _entry("ratio", found, band=_band(ratio, seeds))])
 
 
 def _s8a(stats):
     column = [Point(10, i) for i in SELECTIN_TEN]
     paused = [value(stats, p, "paused_fraction") for p in column]
     means = [m for m, _ in paused]
-    rising = all(b > a for a, b in zip(means[:4], means[1:4], strict=False))
-    at_three = abs(means[3] - 0.97) <= READING_TOLERANCE
-    stays = all(m >= means[3] - READING_TOLERANCE for m in means[4:])
-    return rising and at_three and stays, [
-        _entry(f"paused at {p.label}", m, e) for p, (m, e) in zip(column, paused, strict=True)]
+    rising = sum(max(0.0, a - b) for a, b in zip(means[:3], means[1:4], strict=True))
+    at_three = max(0.0, abs(means[3] - 0.97) - READING_TOLERANCE)
+    stays = sum(max(0.0, means[3] - READING_TOLERANCE - m) for m in means[4:])
+    return Outcome((rising + at_three + stays) / READING_TOLERANCE, [
+        _entry(f"paused at {p.label}", m, e) for p, (m, e) in zip(column, paused, strict=True)])
 
 
 def _s8d(stats):
     column = [Point(10, i) for i in (1.0, 3.0, 5.0)]
     pauses = [value(stats, p, "mean_pause_s") for p in column]
-    means = [m for m, _ in pauses]
-    return means[0] < means[1] < means[2], [
+    return Outcome(_increasing([m for m, _ in pauses]), [
         _entry(f"mean pause (s) at {p.label}", m, e)
-        for p, (m, e) in zip(column, pauses, strict=True)]
+        for p, (m, e) in zip(column, pauses, strict=True)])
 
 
 def _s8e(stats):
     moving, error = value(stats, Point(10, 5), "moving_velocity_ratio")
-    return moving > 0.5, [_entry("V/V_H of moving windows at (10, 5)", moving, error)]
+    return Outcome(_log_outside(moving, 0.5, np.inf),
+                   [_entry("V/V_H of moving windows at (10, 5)", moving, error)])
 
 
 def _s8f(stats):
@@ -358,18 +439,20 @@ def _s8f(stats):
     pause_few, pause_many = value(stats, few, "mean_pause_s"), value(stats, many, "mean_pause_s")
     move_few = value(stats, few, "moving_velocity_ratio")
     move_many = value(stats, many, "moving_velocity_ratio")
-    passed = pause_many[0] <= 1.5 * pause_few[0] and move_many[0] < move_few[0]
-    return passed, [_entry("mean pause (s) at (1, 1)", *pause_few),
-                    _entry("mean pause (s) at (60, 1)", *pause_many),
-                    _entry("V/V_H of moving windows at (1, 1)", *move_few),
-                    _entry("V/V_H of moving windows at (60, 1)", *move_many)]
+    miss = np.hypot(_log_outside(pause_many[0] / pause_few[0], 0.0, 1.5),
+                    _increasing([move_many[0], move_few[0]]))
+    return Outcome(miss, [_entry("mean pause (s) at (1, 1)", *pause_few),
+                          _entry("mean pause (s) at (60, 1)", *pause_many),
+                          _entry("V/V_H of moving windows at (1, 1)", *move_few),
+                          _entry("V/V_H of moving windows at (60, 1)", *move_many)])
 
 
 def _no_cliff(stats):
     ratios = [value(stats, Point(s, 0))[0] for s in (10, 30, 60)]
     steps = [ratios[0] / ratios[1], ratios[1] / ratios[2]]
-    return max(steps) <= CLIFF_RATIO, [_entry("V/V_H(10, 0) / V/V_H(30, 0)", steps[0]),
-                                       _entry("V/V_H(30, 0) / V/V_H(60, 0)", steps[1])]
+    return Outcome(np.hypot(*[_log_outside(step, 0.0, CLIFF_RATIO) for step in steps]),
+                   [_entry("V/V_H(10, 0) / V/V_H(30, 0)", steps[0]),
+                    _entry("V/V_H(30, 0) / V/V_H(60, 0)", steps[1])])
 
 
 def point_table(stats):
@@ -422,7 +505,8 @@ def main(argv=None):
     out = Path(arguments.out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    stats = run_points(points(), arguments.seeds, arguments.duration, arguments.over)
+    dataset = run_scorecard(arguments.seeds, arguments.duration, out / "store", arguments.over)
+    stats = statistics(dataset)
     checks = check_results(stats, arguments.seeds)
     report = {"seeds": arguments.seeds, "duration_s": arguments.duration,
               "over": arguments.over, "wall_time_s": time.perf_counter() - started,

@@ -264,6 +264,17 @@ def seed_band(values, resamples=1000, seed=0):
                       coords={d: values[d] for d in dims if d in values.coords})
 
 
+def mean_pause_s(dataset):
+    """Mean duration (s) of a pause per cell of a sweep dataset: paused windows × the window
+    (`attrs["pause_window_s"]`) over the number of pauses, NaN where a cell never paused
+    (`jaxad.simulate.SimulationResult.mean_pause_s`)."""
+    pauses = dataset["pauses"]
+    paused_time = (dataset["paused_fraction"] * dataset["pause_windows"]
+                   * dataset.attrs["pause_window_s"])
+    return (paused_time / pauses.where(pauses > 0)).assign_attrs(
+        units="s", long_name="mean duration of a pause")
+
+
 def velocity_distribution(dataset):
     """Probability density of the window velocity / V_H over seeds (pooled), per point: the
     sweep's `velocity_histogram` summed over `seed` and normalised to unit area."""

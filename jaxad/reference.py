@@ -93,8 +93,8 @@ REORTHONORMALIZE_EVERY = 4096
 class SpeciesConstants:
     """One species' constants in code units: ρ the free-molecule density of the limiting side
     (1/µm²), k_r0 (1/s), γ (µm), the unstressed on rate of one limiting molecule under the
-    scene's on-rate convention (1/s), s_c the cutoff separation (µm), and the force law's
-    stiffness σ (pN/µm)."""
+    scene's on-rate convention (1/s), s_c the cutoff separation (µm), the force law's
+    stiffness σ (pN/µm) and the slip factor's E."""
 
     name: str
     density_per_um2: float
@@ -103,6 +103,7 @@ class SpeciesConstants:
     unstressed_on_rate_per_s: float
     cutoff_um: float
     bond_spring_constant: float
+    max_enhancement: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,7 +128,6 @@ class ReferenceConstants:
     repulsion_decay_per_um: float
     slip_encounter_length_um: float
     slip_diffusivity_um2_per_s: float
-    slip_max_enhancement: float
     slip_rest_fraction: float
     species: tuple
 
@@ -167,6 +167,7 @@ class ReferenceConstants:
                     values["rest_length_um"], fields["reactive_compliance_um"],
                     values["spring_constant"], kt)),
                 bond_spring_constant=float(fields["bond_spring_constant"]),
+                max_enhancement=float(fields["max_enhancement"]),
             ))
         return cls(
             shear_rate_per_s=float(values["shear_rate_per_s"]),
@@ -183,7 +184,6 @@ class ReferenceConstants:
             repulsion_decay_per_um=float(values["repulsion_decay_per_um"]),
             slip_encounter_length_um=float(values["slip_encounter_length_um"]),
             slip_diffusivity_um2_per_s=float(values["slip_diffusivity_um2_per_s"]),
-            slip_max_enhancement=float(values["slip_max_enhancement"]),
             slip_rest_fraction=float(values["slip_rest_fraction"]),
             species=tuple(species),
         )
@@ -412,7 +412,7 @@ def run_reference(scene, seed=None, duration_s=None, dt_s=None, trajectory_strid
                 slip_factor = float(kinetics.slip_on_rate_factor(
                     slip_speed, constants.slip_encounter_length_um,
                     constants.slip_diffusivity_um2_per_s, form=static.slip_form,
-                    max_enhancement=constants.slip_max_enhancement,
+                    max_enhancement=species.max_enhancement,
                     rest_fraction=constants.slip_rest_fraction,
                     on_rate_per_s=species.unstressed_on_rate_per_s))
             bonds = _form_in_disk(state, bonds, species, new_gap, slip_factor, constants,

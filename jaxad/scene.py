@@ -27,7 +27,7 @@ explicit dt_s above the rule is run as given, with a `TimeStepWarning`. The cont
     [species.selectin], [species.integrin] (each optional; with neither, a free sphere):
               wall_density_per_um2, cell_density_per_um2,
               limiting ("wall" | "cell"), kr0_per_s, gamma_angstrom, kf0_per_s,
-              bond_stiffness_dyn_per_cm, reach_area_nm2
+              bond_stiffness_dyn_per_cm, reach_area_nm2, max_enhancement
 """
 
 import dataclasses
@@ -251,7 +251,8 @@ SCHEMA = {
         "diffusivity_um2_per_s": Key(0.01, high=1e4, unit="µm²/s", doc="D in Pe = |v| ℓ / D",
                                      **_POSITIVE),
         "max_enhancement": Key(20.0, low=1.0, high=1e6, low_open=True,
-                               doc="bound E of the saturating slip factor"),
+                               doc="E of every species that sets none (species.NAME."
+                                   "max_enhancement)"),
         "rest_fraction": Key(1.0, low=0.0, high=1.0,
                              doc="ε: the slip factor at rest (share of k_f0 a cell at rest keeps)"),
     },
@@ -290,6 +291,10 @@ SPECIES_SCHEMA = {
     "reach_area_nm2": Key(None, high=1e6, unit="nm²",
                           doc="area holding a molecule's partners (per_pair on rate)",
                           **_POSITIVE),
+    "max_enhancement": Key(None, low=1.0, high=1e6, low_open=True,
+                           doc="E: the bound of the saturating slip factor, or the intrinsic "
+                               "reaction rate over k_f0 (in_series); absent: "
+                               "slip_on_rate.max_enhancement"),
 }
 
 SPECIES_DEFAULTS = {
@@ -511,6 +516,7 @@ def _species_sections(species_tables, sections):
                          if sections["model"]["preset"] == "calibrated"
                          else sections["bonds"]["spring_constant_dyn_per_cm"])
             fields = {**SPECIES_DEFAULTS[name], "bond_stiffness_dyn_per_cm": stiffness,
+                      "max_enhancement": sections["slip_on_rate"]["max_enhancement"],
                       **species_tables[name]}
             species[name] = _section(f"species.{name}", fields, SPECIES_SCHEMA)
     return species
@@ -564,7 +570,6 @@ def _physical_values(sections):
         repulsion_decay_per_um=1.0 / (sections["repulsion"]["decay_length_angstrom"] * ANGSTROM),
         slip_encounter_length_um=slip["encounter_length_nm"] * NANOMETRE,
         slip_diffusivity_um2_per_s=slip["diffusivity_um2_per_s"],
-        slip_max_enhancement=slip["max_enhancement"],
         slip_rest_fraction=slip["rest_fraction"],
         tether_crossover_force_pn=tether["crossover_force_pn"],
         tether_viscosity_pn_s_per_um=tether["effective_viscosity_pn_s_per_um"],
@@ -582,6 +587,7 @@ def _species_values(species):
             ("unstressed_on_rate_per_s", fields["kf0_per_s"]),
             ("bond_spring_constant", fields["bond_stiffness_dyn_per_cm"] * DYN_PER_CM),
             ("reach_area_um2", fields["reach_area_nm2"] * NANOMETRE**2),
+            ("max_enhancement", fields["max_enhancement"]),
         ))
         for name, fields in species.items()
     )

@@ -307,7 +307,7 @@ def _cell_rate_bounds(static, p):
         if use_slip:
             slip_factor, rest_factor = (kinetics.slip_on_rate_factor(
                 speed, p.slip_encounter_length_um, p.slip_diffusivity_um2_per_s,
-                form=static.slip_form, max_enhancement=p.slip_max_enhancement,
+                form=static.slip_form, max_enhancement=species.max_enhancement,
                 rest_fraction=p.slip_rest_fraction, on_rate_per_s=on_rate)
                 for speed in (slip_speed, jnp.zeros(())))
         fresh = density * formation.formation_rate_integral(

@@ -34,7 +34,9 @@ class SpeciesParameters(eqx.Module):
       complex with its linkers. Dembo et al. (1988) distinguish it from the transition-state
       stiffness σ_ts of the on rate (`Parameters.spring_constant`); docs/design/model.md;
     - `reach_area_um2` (µm²): the area within which one limiting molecule finds partners of
-      the excess side, used only by the "per_pair" on-rate convention (docs/design/model.md).
+      the excess side, used only by the "per_pair" on-rate convention (docs/design/model.md);
+    - `max_enhancement` E (dimensionless): the slip factor's bound ("saturating") or the ratio
+      of the intrinsic reaction rate to k_f0 ("in_series"; `jaxad.physics.kinetics`).
     """
 
     wall_density_per_um2: jax.Array
@@ -44,6 +46,7 @@ class SpeciesParameters(eqx.Module):
     unstressed_on_rate_per_s: jax.Array
     bond_spring_constant: jax.Array
     reach_area_um2: jax.Array
+    max_enhancement: jax.Array
 
     def limiting_density_per_um2(self, limiting_side):
         """Density (1/µm²) of the side that limits formation: "wall" or "cell" (static)."""
@@ -79,8 +82,8 @@ class Parameters(eqx.Module):
       force law's stiffness is per species (`SpeciesParameters.bond_spring_constant`);
     - `weight_pn`, the buoyant weight (pN), used when the scene enables gravity;
     - `repulsion_force_scale_pn_um` F0 (pN·µm) and `repulsion_decay_per_um` τ (1/µm);
-    - `slip_encounter_length_um` ℓ, `slip_diffusivity_um2_per_s` D, `slip_max_enhancement` E
-      and `slip_rest_fraction` ε of the slip-dependent on rate (used when enabled);
+    - `slip_encounter_length_um` ℓ, `slip_diffusivity_um2_per_s` D and `slip_rest_fraction` ε
+      of the slip-dependent on rate (used when enabled; its E is per species);
     - `tether_crossover_force_pn` f_c (pN) and `tether_viscosity_pn_s_per_um` η (pN·s/µm)
       of membrane-tether extraction (`jaxad.physics.forces.tether_extension`; used when the
       scene enables "tether_extraction");
@@ -100,7 +103,6 @@ class Parameters(eqx.Module):
     repulsion_decay_per_um: jax.Array
     slip_encounter_length_um: jax.Array
     slip_diffusivity_um2_per_s: jax.Array
-    slip_max_enhancement: jax.Array
     slip_rest_fraction: jax.Array
     tether_crossover_force_pn: jax.Array
     tether_viscosity_pn_s_per_um: jax.Array
@@ -160,7 +162,6 @@ def make_parameters(values, dtype):
         repulsion_decay_per_um=scalar("repulsion_decay_per_um"),
         slip_encounter_length_um=scalar("slip_encounter_length_um"),
         slip_diffusivity_um2_per_s=scalar("slip_diffusivity_um2_per_s"),
-        slip_max_enhancement=scalar("slip_max_enhancement"),
         slip_rest_fraction=scalar("slip_rest_fraction"),
         tether_crossover_force_pn=scalar("tether_crossover_force_pn"),
         tether_viscosity_pn_s_per_um=scalar("tether_viscosity_pn_s_per_um"),

@@ -339,8 +339,8 @@ def _move(static, integrator, state, p, resistance, load, stiffness):
     return Motion(shift, rotation, new_gap, slip_speed), distance, flags
 
 
-def _slip_factors(static, motion, on_rate, p):
-    """The on rate's slip factor at this step's contact speed and at rest, for a species whose
+def _slip_factors(static, motion, species, on_rate, p):
+    """The on rate's slip factor at this step's contact speed and at rest, for `species` whose
     limiting molecule's unstressed on rate is `on_rate` (1/s); both 1 without
     "slip_on_rate" (`jaxad.physics.kinetics.slip_on_rate_factor`)."""
     if not static.has("slip_on_rate"):
@@ -348,7 +348,7 @@ def _slip_factors(static, motion, on_rate, p):
         return one, one
     return tuple(kinetics.slip_on_rate_factor(
         speed, p.slip_encounter_length_um, p.slip_diffusivity_um2_per_s,
-        form=static.slip_form, max_enhancement=p.slip_max_enhancement,
+        form=static.slip_form, max_enhancement=species.max_enhancement,
         rest_fraction=p.slip_rest_fraction, on_rate_per_s=on_rate,
     ) for speed in (motion.slip_speed_um_per_s, jnp.zeros_like(motion.slip_speed_um_per_s)))
 
@@ -431,7 +431,7 @@ def _formation_rate(static, name, values, motion, species, pieces, p):
     area = formation.contact_disk_area(motion.new_gap, tip_radius, cutoff)
     density = species.limiting_density_per_um2(side)
     unenhanced = formation.formation_rate(density, holding, rate_integral, area)
-    slip_factor, rest_slip_factor = _slip_factors(static, motion, on_rate, p)
+    slip_factor, rest_slip_factor = _slip_factors(static, motion, species, on_rate, p)
     if static.capture_limit == "swept_flux":
         rate = formation.swept_capture_rate(
             unenhanced * rest_slip_factor, unenhanced * slip_factor,

@@ -146,6 +146,27 @@ class Axis:
 
 
 @dataclasses.dataclass(frozen=True)
+class CaseAxis:
+    """The sweep's list of cases (`[sweep] cases`): each case sets the scene keys `paths` to its
+    own `values` (a tuple per case, in `paths` order), so the cases are points picked by hand
+    rather than a grid. `labels` names each case ("" where a case has no `name`); `units` and
+    `docs` describe each path."""
+
+    paths: tuple
+    values: tuple
+    labels: tuple
+    units: tuple
+    docs: tuple
+    name = "case"
+    path = "case"
+    log = False
+
+    def settings(self, index):
+        """{path: value} of case `index`."""
+        return dict(zip(self.paths, self.values[index], strict=True))
+
+
+@dataclasses.dataclass(frozen=True)
 class Sweep:
     """A validated sweep: the base scene, its parsed TOML document (with `scene.dt_s` filled in
     where the module docstring's time-step rule chose it), the axes and options.
@@ -177,12 +198,15 @@ class Sweep:
     def seed_values(self):
         return self.scene.seed + np.arange(self.seeds)
 
+    def point_values(self, point):
+        """{scene key: value} that grid point `point` (C order over the axes) sets."""
+        return _point_settings(self.axes, point)
+
     def point_document(self, point):
         """The scene document of grid point `point` (C order over the axes), with the dt it
         runs."""
         document = _without_sweep(self.document)
-        values = {axis.path: axis.values[index] for axis, index
-                  in zip(self.axes, np.unravel_index(point, self.shape), strict=True)}
+        values = self.point_values(point)
         for path, value in values.items():
             _set_path(document, path, value)
         if self.time_step_by_shear_rate:
@@ -193,10 +217,8 @@ class Sweep:
         """The time step (s) every grid point runs, C order over the axes."""
         if not self.time_step_by_shear_rate:
             return np.full(self.points, self.scene.static.dt_s)
-        axis = [axis.path for axis in self.axes].index(SHEAR_RATE_PATH)
-        rates = np.asarray(self.axes[axis].values)[
-            np.unravel_index(np.arange(self.points), self.shape)[axis]]
-        return np.array([default_dt_s(rate) for rate in rates])
+        return np.array([default_dt_s(self.point_values(point)[SHEAR_RATE_PATH])
+                         for point in range(self.points)])
 
     def scene_at(self, dt_s):
         """The base scene with time step `dt_s` (s): one time-step group's scene."""
@@ -263,7 +285,13 @@ def parse_sweep(text, source="<string>"):
         raise SceneError(f"{source}: a sweep needs a [sweep] table naming at least one axis, "
                          "e.g. species.selectin.wall_density_per_um2 = [1, 10]")
     entries = [(path, value) for path, value in _flatten(table) if path not in OPTIONS]
-    filled = _with_sweep_time_step(document, dict(entries))
+    cases = [value for path, value in entries if path == CASES_KEY]
+    shear_rates = [value for path, value in entries if path == SHEAR_RATE_PATH]
+    shear_rates += [case["flow"]["shear_rate_per_s"] for case in
+                    (cases[0] if cases and isinstance(cases[0], list) else [])
+                    if isinstance(case, dict) and isinstance(case.get("flow"), dict)
+                    and "shear_rate_per_s" in case["flow"]]
+    filled = _with_sweep_time_step(document, shear_rates)
     scene = _parse_point(_without_sweep(filled), source=source)  # [scene] is a table past here
     rule_chose_dt = "dt_s" not in document.get("scene", {}) and "dt_s" in filled.get("scene", {})
     by_shear_rate = rule_chose_dt and "trajectory" not in scene.static.effects
@@ -273,21 +301,29 @@ def parse_sweep(text, source="<string>"):
     if not entries:
         raise SceneError("[sweep] names no axis; add one such as "
                          "species.integrin.wall_density_per_um2 = [0, 1, 2, 4]")
-    axes = tuple(_axis(path, value, document, scene) for path, value in entries)
-    shear_rates = next((axis.values for axis in axes if axis.path == SHEAR_RATE_PATH),
-                       (scene.value_dict()["shear_rate_per_s"],))
-    dt_above_rule(scene.static.dt_s, max(shear_rates), stacklevel=2)
+    axes = tuple(_case_axis(value, document, scene) if path == CASES_KEY
+                 else _axis(path, value, document, scene) for path, value in entries)
+    _refuse_repeated_keys(axes)
+    rates = [value for point in range(math.prod(len(axis.values) for axis in axes))
+             for path, value in _point_settings(axes, point).items() if path == SHEAR_RATE_PATH]
+    dt_above_rule(scene.static.dt_s, max(rates or [scene.value_dict()["shear_rate_per_s"]]),
+                  stacklevel=2)
     return Sweep(scene=scene, document=document, text=text, axes=axes,
                  time_step_by_shear_rate=by_shear_rate, **options)
 
 
-def _with_sweep_time_step(document, axes):
-    """`document` with `scene.dt_s` = the rule at the largest shear rate of a shear axis in
-    `axes` ({path: value}) when the scene sets no dt_s (module docstring, "Time step")."""
+def _with_sweep_time_step(document, shear_rates):
+    """`document` with `scene.dt_s` = the rule at the largest shear rate that a shear axis
+    (its list or range) or a case in `shear_rates` sets, when the scene sets no dt_s (module
+    docstring, "Time step")."""
     scene_table = document.get("scene", {})
-    if SHEAR_RATE_PATH not in axes or not isinstance(scene_table, dict) or "dt_s" in scene_table:
+    if not shear_rates or not isinstance(scene_table, dict) or "dt_s" in scene_table:
         return document
-    largest = max(_axis_values(SHEAR_RATE_PATH, axes[SHEAR_RATE_PATH])[0])
+    try:
+        largest = max(max(_axis_values(SHEAR_RATE_PATH, rate)[0]) if isinstance(
+            rate, (list, dict)) else float(rate) for rate in shear_rates)
+    except (SceneError, TypeError, ValueError):  # left to the axis and case checks
+        return document
     if largest <= 0:  # out of range: left to the point checks, which name the bad value
         return document
     return {**document, "scene": {**scene_table, "dt_s": default_dt_s(largest)}}
@@ -393,6 +429,77 @@ def _axis(path, value, document, scene):
         if point.static != scene.static:
             raise SceneError(f"[sweep] {path} changes the compiled program; it cannot be swept")
     return Axis(path=path, values=tuple(values), log=log, unit=key.unit, doc=key.doc)
+
+
+CASES_KEY = "cases"
+"""`[sweep] cases = [{...}, ...]` (or `[[sweep.cases]]` tables): points picked by hand, each a
+table of scene keys with numbers (dotted or nested) and an optional `name`."""
+
+
+def _case_axis(value, document, scene):
+    """The `CaseAxis` of `[sweep] cases`: every case sets the same numeric, sweepable keys and
+    passes the scene's own checks without changing the compiled program."""
+    if not isinstance(value, list) or not value or not all(isinstance(c, dict) for c in value):
+        raise SceneError("[sweep] cases must be a non-empty list of tables, e.g. cases = "
+                         "[{species.selectin.wall_density_per_um2 = 10}, ...]")
+    settings, labels = [], []
+    for number, case in enumerate(value):
+        name = case.get("name", "")
+        if not isinstance(name, str):
+            raise SceneError(f"[sweep] case {number}: name must be a string, got {name!r}")
+        fields = {path: v for path, v in _flatten({k: v for k, v in case.items()
+                                                   if k != "name"})}
+        if not fields:
+            raise SceneError(f"[sweep] case {number} sets no scene key")
+        for path, v in fields.items():
+            _axis_key(path, scene)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise SceneError(f"[sweep] case {number}: {path} must be a finite number, got "
+                                 f"{v!r}")
+        if settings and set(fields) != set(settings[0]):
+            raise SceneError(f"[sweep] case {number} sets {sorted(fields)}, but case 0 sets "
+                             f"{sorted(settings[0])}; every case must set the same keys")
+        settings.append(fields)
+        labels.append(name)
+    paths = tuple(settings[0])
+    base = _without_sweep(document)
+    for number, fields in enumerate(settings):
+        point = json.loads(json.dumps(base))
+        for path, v in fields.items():
+            _set_path(point, path, float(v))
+        try:
+            parsed = _parse_point(point)
+        except SceneError as error:
+            raise SceneError(f"[sweep] case {number}: {error}") from None
+        if parsed.static != scene.static:
+            raise SceneError(f"[sweep] case {number} changes the compiled program")
+    keys = [_axis_key(path, scene) for path in paths]
+    return CaseAxis(paths=paths,
+                    values=tuple(tuple(float(f[path]) for path in paths) for f in settings),
+                    labels=tuple(labels), units=tuple(k.unit for k in keys),
+                    docs=tuple(k.doc for k in keys))
+
+
+def _point_settings(axes, point):
+    """{path: value} that point `point` of `axes` sets (`Sweep.point_values`)."""
+    shape = tuple(len(axis.values) for axis in axes)
+    values = {}
+    for axis, index in zip(axes, np.unravel_index(point, shape), strict=True):
+        if isinstance(axis, CaseAxis):
+            values.update(axis.settings(index))
+        else:
+            values[axis.path] = axis.values[index]
+    return values
+
+
+def _refuse_repeated_keys(axes):
+    seen = set()
+    for axis in axes:
+        for path in (axis.paths if isinstance(axis, CaseAxis) else (axis.path,)):
+            if path in seen:
+                raise SceneError(f"[sweep] {path} is set by two axes (or by an axis and the "
+                                 "cases); set each key once")
+            seen.add(path)
 
 
 # --- parameters of grid points and the plan -------------------------------------------------
@@ -645,6 +752,8 @@ def _cell_variables(result):
                             {"units": "1", "long_name": "fraction of time paused"}),
         "pause_windows": (int32(result.windows), {"units": "1",
                                                  "long_name": "pause windows counted"}),
+        "pauses": (int32(result.pauses), {"units": "1",
+                                          "long_name": "runs of consecutive paused windows"}),
         "velocity_histogram": (int32(result.velocity_histogram),
                                {"units": "1", "long_name": "pause windows per velocity bin"}),
         "overflow": (result.overflow.astype(np.int8),
@@ -926,6 +1035,25 @@ def _stored_time_steps(manifest, sweep):
     return time_steps
 
 
+def _axis_coordinates(axis):
+    """The dataset coordinates of one axis: its values along its dimension; for the cases, the
+    case number along `case`, each key's values along it (named as an axis of that key would
+    be) and the cases' names."""
+    if not isinstance(axis, CaseAxis):
+        return {axis.name: (axis.name, np.asarray(axis.values))}
+    coords = {"case": ("case", np.arange(len(axis.values), dtype=np.int32),
+                       {"units": "1", "long_name": "case number ([sweep] cases)"})}
+    for column, (path, unit, doc) in enumerate(zip(axis.paths, axis.units, axis.docs,
+                                                   strict=True)):
+        name = path.removeprefix("species.").replace(".", "_")
+        coords[name] = ("case", np.array([case[column] for case in axis.values]),
+                        {"units": unit, "long_name": doc, "scene_key": path})
+    if any(axis.labels):
+        coords["case_name"] = ("case", np.array(axis.labels, dtype=object),
+                               {"long_name": "case name"})
+    return coords
+
+
 def assemble(out, partial=False):
     """The store's results as one `xarray.Dataset`: dimensions = the sweep's axes, `seed`
     (and `velocity_ratio_bin`, `time_s` where recorded); coordinates with units; the scene
@@ -972,14 +1100,17 @@ def assemble(out, partial=False):
                variable.values.reshape(grid + variable.shape[1:]), variable.attrs)
         for name, variable in cells.data_vars.items()
     }
-    coords = {axis.name: (axis.name, np.asarray(axis.values)) for axis in sweep.axes}
+    coords = {}
+    for axis in sweep.axes:
+        coords.update(_axis_coordinates(axis))
     coords["seed"] = ("seed", sweep.seed_values().astype(np.int32))
     coords.update({name: cells[name] for name in cells.coords if name != "cell"})
     dataset = xr.Dataset(variables, coords=coords)
     for axis in sweep.axes:
-        dataset[axis.name].attrs.update(units=axis.unit, long_name=axis.doc,
-                                        scene_key=axis.path,
-                                        spacing="log" if axis.log else "linear")
+        if not isinstance(axis, CaseAxis):
+            dataset[axis.name].attrs.update(units=axis.unit, long_name=axis.doc,
+                                            scene_key=axis.path,
+                                            spacing="log" if axis.log else "linear")
     dataset["seed"].attrs.update(long_name="random seed (jaxad.simulate)", units="1")
     time_steps = _stored_time_steps(manifest, sweep)
     dataset["time_step_s"] = (names[:-1], time_steps.reshape(sweep.shape),
@@ -991,6 +1122,8 @@ def assemble(out, partial=False):
         axes=" ".join(names[:-1]), scene_keys=" ".join(axis.path for axis in sweep.axes))
     if np.all(time_steps == time_steps[0]):
         dataset.attrs["dt_s"] = float(time_steps[0])
+    dataset.attrs["pause_window_s"] = float(sweep.scene.static.pause_window_steps
+                                            * sweep.scene.static.dt_s)
     if partial:
         dataset.attrs.update(cells_finished=cells_finished, cells_total=sweep.cells)
     return dataset

@@ -72,7 +72,6 @@ PARAMETER_RANGES = {
                                            "µm"),
     "slip_diffusivity_um2_per_s": _converted("slip_on_rate", "diffusivity_um2_per_s", 1.0,
                                              "µm²/s"),
-    "slip_max_enhancement": _converted("slip_on_rate", "max_enhancement", 1.0, ""),
     "slip_rest_fraction": _converted("slip_on_rate", "rest_fraction", 1.0, ""),
     "tether_crossover_force_pn": _converted("tether_extraction", "crossover_force_pn", 1.0,
                                             "pN"),
@@ -97,6 +96,7 @@ SPECIES_PARAMETER_RANGES = {
                                        "pN/µm", SPECIES_SCHEMA),
     "reach_area_um2": _converted("species.NAME", "reach_area_nm2", NANOMETRE**2, "µm²",
                                  SPECIES_SCHEMA),
+    "max_enhancement": _converted("species.NAME", "max_enhancement", 1.0, "", SPECIES_SCHEMA),
 }
 """Allowed range of each `SpeciesParameters` field, in code units."""
 

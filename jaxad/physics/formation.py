@@ -232,8 +232,8 @@ def swept_capture_rate(rest_rate, uncapped_rate, flux):
     chance of binding is 1 − exp(−exposure), with exposure (R − R₀)/F averaged over the chords
     (the uniform-exposure approximation, an upper bound by Jensen's inequality). Slow
     reactions (R − R₀ ≪ F) are unchanged; fast ones bind every swept molecule and the rate is
-    the flux, whatever k_f0 (docs/design/model.md, "Capture of swept molecules"). At rest (F = 0) the
-    excess is 0 too, and the rate is R₀.
+    the flux, whatever k_f0 (docs/design/model.md, "Capture of swept molecules"). At rest
+    (F = 0) the excess is 0 too, and the rate is R₀.
     """
     xp = namespace(rest_rate, flux)
     excess = xp.maximum(uncapped_rate - rest_rate, 0.0)
