@@ -185,10 +185,45 @@ def _diagram(arguments):
     x, y = (axis.name for axis in sweep.axes)
     scene = sweep.scene
     title = (f"Adhesive states in shear flow at {dict(scene.values)['shear_rate_per_s']:g} 1/s"
-             f"\n({scene.duration_s:g} s per run, {sweep.seeds} seeds per point)")
-    plot.save(plot.state_map(data, x, y, title=title), out / "state_diagram.png")
+             f" ({scene.duration_s:g} s per run, {sweep.seeds} seeds per point)")
+    points = _published_points(sweep)
+    figure = plot.diagram_figure(data, x, y, title, points)
+    figure.savefig(out / "state_diagram.png", dpi=130)
     print(f"figure                 {out / 'state_diagram.png'}")
+    for point in points:
+        here = _state_at(data, x, y, point)
+        if here is not None:
+            print(f"published ({point.selectin_per_um2:g}, {point.icam_per_um2:g}): "
+                  f"{point.state:13s} here: {here:13s} ({point.statement})")
     return code
+
+
+def _published_points(sweep):
+    """The source's published states (`jaxad.published`) when the diagram is theirs: selectin ×
+    ICAM-1 wall density at its shear rate and integrin on rate; otherwise none."""
+    from .published import INTEGRIN_ON_RATE_PER_S, PUBLISHED_STATES, SHEAR_RATE_PER_S
+
+    values = sweep.scene.value_dict()
+    paths = [axis.path for axis in sweep.axes]
+    integrin = values["species"].get("integrin", {})
+    if (paths == ["species.selectin.wall_density_per_um2",
+                  "species.integrin.wall_density_per_um2"]
+            and values["shear_rate_per_s"] == SHEAR_RATE_PER_S
+            and integrin.get("unstressed_on_rate_per_s") == INTEGRIN_ON_RATE_PER_S):
+        return PUBLISHED_STATES
+    return ()
+
+
+def _state_at(data, x, y, point):
+    """The diagram's state at a published point that lies on its grid, else None."""
+    from .analysis import INVALID_CODE, STATES
+
+    try:
+        code = int(data["point_state"].sel({x: point.selectin_per_um2,
+                                            y: point.icam_per_um2}))
+    except KeyError:
+        return None
+    return "invalid" if code == INVALID_CODE else STATES[code]
 
 
 def build_parser():

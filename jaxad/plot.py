@@ -185,13 +185,13 @@ def velocity_map(dataset, x, y, velocities_um_per_s, ax=None, title="Rolling vel
                          norm=matplotlib.colors.LogNorm(), shading="flat")
     bar = ax.figure.colorbar(mesh, ax=ax)
     bar.set_label("mean velocity (µm/s)")
-    for set_formatter in (bar.ax.yaxis.set_major_formatter, bar.ax.yaxis.set_minor_formatter):
-        set_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    bar.ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    bar.ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     for number, (label, level) in enumerate(velocities_um_per_s.items()):
         found = boundary(dataset, level / free, x, y)
         middle, lower, upper = _boundary_positions(found, _is_log(dataset[y]))
         ax.plot(x_positions, middle, "o-", color=f"C{number + 1}", lw=1.6, ms=3,
-                label=f"{label}: {level:g} µm/s")
+                label=f"{label}: {level:.3g} µm/s")
         ax.fill_between(x_positions, lower, upper, color=f"C{number + 1}", alpha=0.3, lw=0)
     ax.legend(fontsize=7, title="68% bootstrap bands", title_fontsize=7, loc="lower left")
     ax.set_title(title)
@@ -327,3 +327,53 @@ def loss_curve(report, ax=None):
     ax.set_ylabel("loss (mean squared residual / σ², dimensionless)")
     ax.set_title("Fit progress (best of the starts)")
     return ax
+
+
+def published_states(ax, dataset, x, y, points):
+    """Mark published states on a `state_map` of `dataset` over wall densities `x` (selectin)
+    and `y` (ICAM-1): each point of `points` (`jaxad.published.PublishedState`) within the
+    grid as a circle in its published state's colour, outlined black, so that it stands out
+    where the map's own state differs. Returns the legend handles."""
+    positions = []
+    for name in (x, y):
+        values = dataset[name].values.astype(float)
+        log = _is_log(dataset[name])
+        grid = axis_positions(values, log)
+        positions.append((values, grid, log))
+    drawn = False
+    for point in points:
+        where = []
+        for value, (values, grid, log) in zip((point.selectin_per_um2, point.icam_per_um2),
+                                              positions, strict=True):
+            if not values.min() <= value <= values.max():
+                break
+            where.append(grid[values == 0][0] if value == 0 and log else
+                         np.log10(value) if log else value)
+        if len(where) == 2:
+            ax.plot(*where, "o", ms=9, mfc=STATE_COLOURS[STATES.index(point.state)],
+                    mec="black", mew=1.4, zorder=5)
+            drawn = True
+    if not drawn:
+        return []
+    return [matplotlib.lines.Line2D([], [], ls="", marker="o", ms=8, mfc="white", mec="black",
+                                    mew=1.4, label="published state (its colour)")]
+
+
+def diagram_figure(dataset, x, y, title, points=()):
+    """The main state-diagram figure: the states with both boundaries and their bands, and
+    the published states `points` marked (left); the mean velocity on a log colour scale with
+    the same boundaries, where the rolling band shows as the range between them (right)."""
+    figure, (left, right) = plt.subplots(1, 2, figsize=(13.4, 6.6))
+    state_map(dataset, x, y, ax=left, title="Adhesive state")
+    handles = published_states(left, dataset, x, y, points)
+    if handles:
+        legend = left.get_legend()
+        left.legend(handles=[*legend.legend_handles, *handles], fontsize=7, ncol=2,
+                    loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
+    free = float(dataset["hydrodynamic_velocity_um_per_s"].mean())
+    velocity_map(dataset, x, y, {"firm adhesion / rolling": FIRM_ADHESION_RATIO * free,
+                                 "rolling / no adhesion": NO_ADHESION_RATIO * free},
+                 ax=right, title="Mean velocity (boundaries at 2% and 50% of free flow)")
+    figure.suptitle(title)
+    figure.tight_layout()
+    return figure
