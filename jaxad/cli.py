@@ -16,6 +16,7 @@ invalid run: non-finite values, a step limited by the gap guard, or unresolved b
 import argparse
 import csv
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -274,8 +275,17 @@ def main(argv=None):
         return 2
 
 
+def console_main() -> int:
+    """The `jaxad` command (and `python -m jaxad.cli`): `main` with matplotlib drawing off
+    screen. The command only writes figures to files, so it selects the "Agg" backend, unless
+    `MPLBACKEND` names another; the library itself (`jaxad.plot`) never chooses one, which would
+    switch a Jupyter kernel's inline figures off. Returns the exit code."""
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    return main()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())
 
 
 

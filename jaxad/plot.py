@@ -1,20 +1,22 @@
 """Figures (layer 9): state-diagram maps, overlaid boundaries, trajectories, velocity
-distributions and pause curves, drawn with matplotlib (Agg, off screen).
+distributions and pause curves, drawn with matplotlib.
 
 Every function takes an optional `ax` and returns the `matplotlib.axes.Axes` it drew on. Axis
 labels come from the sweep dataset's coordinates (plain words and units); titles are plain
 language. Log axes are drawn in log10 positions (`jaxad.analysis.axis_positions`), so that a
 value of 0 can be shown at the left or bottom edge, labelled "0".
+
+Importing this module leaves matplotlib's backend alone, so that a Jupyter kernel keeps its
+inline backend and shows the figures. The command line (`jaxad.cli.console_main`) draws off
+screen: it picks "Agg" unless `MPLBACKEND` says otherwise.
 """
 
 import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.lines  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.ticker  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
+import matplotlib.lines
+import matplotlib.pyplot as plt
+import matplotlib.ticker
+import numpy as np
+from matplotlib.patches import Patch
 
 from .analysis import (
     FIRM_ADHESION_RATIO,
