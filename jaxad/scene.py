@@ -99,6 +99,19 @@ DT_LIMIT_S = {"explicit": 1e-6, "implicit": 1e-4}
   which the formation annulus and bond forces change (docs/accuracy.md).
 """
 
+DT_MIN_S = 1e-9
+"""Smallest dt (s) a scene accepts, with either integrator. The smallest dt jaxad chooses
+itself is 5e-8 s (the 2% rule, `default_dt_s`, at the largest allowed shear rate, 1e5 1/s),
+and the finest any of its checks needs is the explicit integrator's ~2e-7 s with many bonds
+(`DT_LIMIT_S`); 1e-9 s is 50× below the former. A smaller dt resolves nothing more of the model
+and only multiplies the steps: at 1e-10 s, 10 s of one cell is 1e11 steps, which the progress
+line estimated at 148 038 s (41 hours) here."""
+
+MAX_TOTAL_STEPS = 2**31 - 1
+"""Most steps one run may take, duration_s / dt_s: the step counter of a cell is an int32
+(`jaxad.state`), and a longer run overflowed in JAX (an uncaught `OverflowError` at dt 1e-15 s)
+instead of running. At the default dt 5e-5 s it allows 1e5 s, the longest duration_s."""
+
 
 DEFAULT_DT_S = 5e-5
 """Default time step (s) at wall shear rates up to 100 1/s: the cheapest dt measured with every
@@ -173,6 +186,9 @@ class Key:
     doc: str = ""
     choices: tuple | None = None
     low_open: bool = False
+    allowed: str | None = None
+    """The allowed range in words, where `low`/`high` alone would misstate it (`scene.dt_s`,
+    whose bounds depend on the integrator and are checked with the scene)."""
 
 
 _POSITIVE = dict(low=0.0, low_open=True)
@@ -181,8 +197,10 @@ _NONNEGATIVE = dict(low=0.0)
 SCHEMA = {
     "scene": {
         "duration_s": Key(10.0, high=1e5, unit="s", doc="simulated time per run", **_POSITIVE),
-        "dt_s": Key(None, unit="s", doc="time step (limit depends on integrator); absent: "
+        "dt_s": Key(None, unit="s", doc="time step (at most 2**31 - 1 steps per run); absent: "
                     "min(5e-5 s, 5e-3 / flow.shear_rate_per_s), the measured 2% rule",
+                    allowed=", ".join(f"[{DT_MIN_S:g}, {limit:g}] s ({integrator})"
+                                      for integrator, limit in reversed(DT_LIMIT_S.items())),
                     **_POSITIVE),
         "integrator": Key("implicit", choices=("implicit", "explicit"), doc="time integrator"),
         "seed": Key(0, low=0, high=2**31 - 1, doc="random seed (see jaxad.simulate)"),
@@ -410,6 +428,8 @@ def _bound(value, missing):
 
 
 def _describe(key):
+    if key.allowed is not None:
+        return key.allowed
     if key.choices is not None:
         return "one of " + ", ".join(repr(c) for c in key.choices)
     low, high = _bound(key.low, "-inf"), _bound(key.high, "inf")
@@ -466,6 +486,12 @@ def parse_scene(document, source="<string>"):
             document = tomllib.loads(document)
         except tomllib.TOMLDecodeError as error:
             raise SceneError(f"{source}: not valid TOML: {error}") from None
+        if not document:
+            raise SceneError(
+                f"{source}: the scene is empty (no table); a scene names at least one, "
+                "such as [species.selectin] (a bond species to simulate; without any the "
+                "cell is a free sphere) or [scene] with duration_s; `jaxad scene-keys` lists "
+                "every key, and jaxad/scenes/two_receptor.toml is a complete example")
     # [sweep] belongs to jaxad.sweep, which validates it; a single run ignores it.
     unknown = sorted(set(document) - set(SCHEMA) - {"species", "sweep"})
     if unknown:
@@ -582,13 +608,32 @@ def _time_step(run, shear_rate_per_s):
     limit = DT_LIMIT_S[run["integrator"]]
     if dt > limit:
         raise SceneError(f"scene.dt_s = {dt:g} s exceeds the {run['integrator']} "
-                         f"integrator's limit; allowed (0, {limit:g}] s")
+                         f"integrator's limit; allowed [{DT_MIN_S:g}, {limit:g}] s")
+    if dt < DT_MIN_S:
+        raise SceneError(f"scene.dt_s = {dt:g} s is below the smallest time step jaxad runs "
+                         f"(jaxad.scene.DT_MIN_S); allowed [{DT_MIN_S:g}, {limit:g}] s")
     if run["duration_s"] < dt:
         raise SceneError(f"scene.duration_s = {run['duration_s']:g} s is shorter than "
                          f"scene.dt_s; allowed [{dt:g}, 1e5] s")
+    check_total_steps(run["duration_s"], dt)
     if "dt_s" in run:
         dt_above_rule(dt, shear_rate_per_s, stacklevel=3)
     return dt
+
+
+def check_total_steps(duration_s: float, dt_s: float, error=SceneError) -> int:
+    """The number of steps of a run of `duration_s` (s) at `dt_s` (s); raises `error` (a
+    `SceneError` class) naming scene.duration_s, scene.dt_s and the allowed range if it is
+    above `MAX_TOTAL_STEPS`."""
+    steps = max(1, round(duration_s / dt_s))
+    if steps > MAX_TOTAL_STEPS:
+        raise error(
+            f"scene.duration_s / scene.dt_s = {duration_s:g} s / {dt_s:g} s = {steps:.3g} "
+            f"steps, more than one run may take ({MAX_TOTAL_STEPS} = 2**31 - 1, "
+            f"jaxad.scene.MAX_TOTAL_STEPS); allowed: scene.dt_s in "
+            f"[{duration_s / MAX_TOTAL_STEPS:.3g}, {DT_LIMIT_S['implicit']:g}] s at this "
+            f"duration, or scene.duration_s ≤ {MAX_TOTAL_STEPS * dt_s:.3g} s at this dt")
+    return steps
 
 
 def _with_preset(document):
@@ -629,6 +674,9 @@ def read_scene_text(path):
         return path.read_bytes().decode("utf-8"), str(path)
     except UnicodeDecodeError as error:
         raise SceneError(f"{path}: not valid TOML (a scene file must be UTF-8): {error}") from None
+    except OSError as error:  # unreadable: permissions, a special file …
+        raise SceneError(f"cannot read the scene file {str(path)!r}: "
+                         f"{error.strerror or error}") from None
 
 
 class SceneNotFoundError(SceneError, FileNotFoundError):
@@ -638,6 +686,9 @@ class SceneNotFoundError(SceneError, FileNotFoundError):
 def _scene_path(text):
     """The file a scene argument names: an existing path, else the shipped scene of that name."""
     path = Path(text)
+    if path.is_dir():
+        raise SceneError(f"{str(text)!r} is a folder, not a scene file; give a scene TOML file "
+                         "or a shipped scene's name (" + ", ".join(shipped_scene_names()) + ")")
     if path.exists():
         return path
     if example_scene_path(str(text)).exists():

@@ -7,8 +7,9 @@ A scene file is validated key by key when it is parsed (`jaxad.scene.parse_scene
 - `validate_parameters(parameters)`: every leaf finite and inside its allowed range, in code
   units. The ranges are the scene keys' ranges (`jaxad.scene.SCHEMA`) converted into the units
   of the `Parameters` field, so a scene and its Parameters accept the same values;
-- `validate_scene(scene)`: the run settings a `Scene` object carries (duration, dt within the
-  integrator's limit, capacity, chunk length, seed).
+- `validate_scene(scene)`: the run settings a `Scene` object carries (duration, dt within
+  [`jaxad.scene.DT_MIN_S`, the integrator's limit], at most `jaxad.scene.MAX_TOTAL_STEPS`
+  steps, capacity, chunk length, seed).
 
 Both raise `ParameterError` (a `SceneError`, hence a `ValueError`; the CLI's exit code 2) naming
 the item, the offending cell of a batch and the allowed range. Other layers (sweep axes, fits)
@@ -21,7 +22,16 @@ import jax
 import numpy as np
 
 from .physics import forces
-from .scene import DT_LIMIT_S, SCHEMA, SPECIES_SCHEMA, Key, SceneError, _describe
+from .scene import (
+    DT_LIMIT_S,
+    DT_MIN_S,
+    SCHEMA,
+    SPECIES_SCHEMA,
+    Key,
+    SceneError,
+    _describe,
+    check_total_steps,
+)
 from .units import ANGSTROM, BOLTZMANN_PN_UM_PER_K, DYN_PER_CM, NANOMETRE, POISE
 
 ROUNDING_TOLERANCE = 1e-6
@@ -169,7 +179,7 @@ def validate_scene(scene):
                              f"be {_describe(run['precision'])}")
     limit = DT_LIMIT_S[static.integrator]
     checks = [
-        ("scene.dt_s", static.dt_s, Key(None, low=0.0, high=limit, unit="s", low_open=True,
+        ("scene.dt_s", static.dt_s, Key(None, low=DT_MIN_S, high=limit, unit="s",
                                        doc=f"the {static.integrator} integrator's limit")),
         ("scene.duration_s", scene.duration_s, Key(None, low=static.dt_s, high=run["duration_s"]
                                                    .high, unit="s", doc="at least scene.dt_s")),
@@ -182,4 +192,5 @@ def validate_scene(scene):
         if integer and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
             raise ParameterError(f"{path} must be an integer in {_describe(key)}, got {value!r}")
         _check_leaf(path, value, key)
+    check_total_steps(scene.duration_s, static.dt_s, error=ParameterError)
     return scene

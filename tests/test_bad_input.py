@@ -142,8 +142,8 @@ def test_parameters_of_the_wrong_kind_or_species(never_runs):
 
 @pytest.mark.parametrize("change, fragments", [
     (dict(capacity=0), ["scene.capacity = 0", "[1, 65536]"]),
-    (dict(dt_s=1e-3), ["scene.dt_s = 0.001", "(0, 0.0001] s", "implicit integrator's limit"]),
-    (dict(dt_s=1e-5, integrator="explicit"), ["scene.dt_s", "(0, 1e-06] s"]),
+    (dict(dt_s=1e-3), ["scene.dt_s = 0.001", "[1e-09, 0.0001] s", "implicit integrator's limit"]),
+    (dict(dt_s=1e-5, integrator="explicit"), ["scene.dt_s", "[1e-09, 1e-06] s"]),
     (dict(dt_s=float("nan")), ["scene.dt_s = nan", "is not finite"]),
     (dict(chunk_steps=0), ["scene.chunk_steps = 0", "[1, 16777216]"]),
     (dict(integrator="rk4"), ["'rk4'", "'implicit', 'explicit'"]),

@@ -227,8 +227,8 @@ def test_trajectory_when_duration_is_not_a_multiple_of_the_interval(capsys, tmp_
 @pytest.mark.parametrize(
     "text, fragments",
     [
-        ("[scene]\nduration_s = 0.002\ndt_s = 1e-3\n", ["scene.dt_s", "(0, 0.0001] s"]),
-        ('[scene]\nintegrator = "explicit"\ndt_s = 1e-5\n', ["scene.dt_s", "(0, 1e-06] s"]),
+        ("[scene]\nduration_s = 0.002\ndt_s = 1e-3\n", ["scene.dt_s", "[1e-09, 0.0001] s"]),
+        ('[scene]\nintegrator = "explicit"\ndt_s = 1e-5\n', ["scene.dt_s", "[1e-09, 1e-06] s"]),
         ("[scene]\nspeed = 1\n", ["scene.speed", "duration_s"]),
         ("[species.selectin]\nkr0_per_s = nan\n", ["species.selectin.kr0_per_s", "(0, 1e+06]"]),
         ("[species.integrin]\nkr0_per_s = -0.1\n", ["species.integrin.kr0_per_s", "(0, 1e+06]"]),
@@ -333,7 +333,7 @@ def test_real_exit_codes(tmp_path):
     console = [str(script)] if script.exists() else module
     commands = {
         "scene error": (module + ["simulate", str(bad), "--json"],
-                        ["scene.dt_s", "(0, 0.0001] s"]),
+                        ["scene.dt_s", "[1e-09, 0.0001] s"]),
         "missing file": (console + ["simulate", str(tmp_path / "missing.toml")],
                          ["missing.toml"]),
         "bad seed": (module + ["simulate", str(bad), "--seed", "abc"], ["--seed"]),
