@@ -9,8 +9,10 @@ statistics; fit its rates to measured rolling velocities.
     jaxad sweep SCENE.toml --out DIR [--scheduler ADDRESS]   (a [sweep] grid, resumable)
     jaxad diagram [--quick] [--out DIR]  (the two-receptor state diagram: PNG + netCDF)
 
-Exit codes: 0 success, 2 bad input (the message names the key and the allowed range), 1 an
-invalid run: non-finite values, a step limited by the gap guard, or unresolved bond overflow.
+Exit codes: 0 success, 2 bad input (the message names the key and the allowed range, or the
+output option whose path cannot be written: outputs are checked before anything runs), 1 an
+invalid run: non-finite values, a step limited by the gap guard, or unresolved bond overflow;
+130 interrupted (Ctrl-C; a sweep resumes when the same command is run again).
 """
 
 import argparse
@@ -29,6 +31,53 @@ from .scene import (
     schema_table,
     shipped_scene_names,
 )
+
+
+class OutputError(ValueError):
+    """An output path that cannot be written (the CLI's exit code 2), found before the run."""
+
+
+def _output_file(option: str, path) -> Path:
+    """`path` (a file that `option` names), checked before anything runs: not a folder, in an
+    existing folder that this process may write into, and writable if it exists. Raises
+    `OutputError` naming the option."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{option} {path}: is a folder; give a file name in it, such as "
+                          f"{path / 'trajectory.csv'}")
+    folder = path.parent
+    if not folder.exists():
+        raise OutputError(f"{option} {path}: the folder {folder} does not exist; create it "
+                          "or give a path in an existing folder (nothing was run)")
+    if not folder.is_dir():
+        raise OutputError(f"{option} {path}: {folder} is a file, not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"{option} {path}: cannot write into the folder {folder} "
+                          "(permission denied)")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise OutputError(f"{option} {path}: the file exists and cannot be written "
+                          "(permission denied)")
+    return path
+
+
+def _output_folder(option: str, path) -> Path:
+    """`path` (a folder that `option` names), created with its parents if missing, before
+    anything runs; raises `OutputError` naming the option if it is a file, lies under a file,
+    or cannot be created or written into."""
+    path = Path(path)
+    blocking = next((part for part in (path, *path.parents) if part.exists()), None)
+    if blocking is not None and not blocking.is_dir():
+        where = "is an existing file" if blocking == path else f"lies under the file {blocking}"
+        raise OutputError(f"{option} {path}: {where}, not a folder; give a folder (it is "
+                          "created if missing)")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OutputError(f"{option} {path}: cannot create the folder "
+                          f"({error.strerror or error})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise OutputError(f"{option} {path}: cannot write into the folder (permission denied)")
+    return path
 
 
 def _write_trajectory(result, path):
@@ -50,16 +99,33 @@ def _simulate(arguments):
     scene = load_scene(arguments.scene)
     if arguments.seed is not None:
         scene = scene.replace(seed=arguments.seed)
+    if arguments.trajectory:
+        _output_file("--trajectory", arguments.trajectory)
     if arguments.trajectory and "trajectory" not in scene.static.effects:
         stride = max(1, round(1e-3 / scene.static.dt_s))
         scene = scene.with_static(effects=scene.static.effects | {"trajectory"},
                                   trajectory_stride_steps=stride)
     result = simulate(scene, progress=not arguments.quiet)
     report = summary(result)
+    failed = None
     if arguments.trajectory:
-        _write_trajectory(result, arguments.trajectory)
-        report["trajectory_csv"] = str(arguments.trajectory)
-    if arguments.json:
+        try:
+            _write_trajectory(result, arguments.trajectory)
+            report["trajectory_csv"] = str(arguments.trajectory)
+        except OSError as error:  # checked before the run, so rare: print the statistics
+            failed = OutputError(f"--trajectory {arguments.trajectory}: writing failed after "
+                                 f"the run ({error.strerror or error}); its statistics are "
+                                 "printed above")
+    _print_report(arguments.json, scene, report)
+    if failed:
+        raise failed
+    return 0 if report["valid"] else 1
+
+
+def _print_report(as_json, scene, report):
+    """The statistics of a `simulate` run on stdout: one JSON object, or text
+    (`_print_invalid` for an invalid run)."""
+    if as_json:
         print(json.dumps(report))
     elif not report["valid"]:
         _print_invalid(scene, report)
@@ -76,9 +142,8 @@ def _simulate(arguments):
         print(f"overflow               {report['overflow']} "
               f"(capacity growths: {report['capacity_growths']}, "
               f"capacity {report['capacity']})")
-        if arguments.trajectory:
-            print(f"trajectory             {arguments.trajectory}")
-    return 0 if report["valid"] else 1
+        if "trajectory_csv" in report:
+            print(f"trajectory             {report['trajectory_csv']}")
 
 
 def _print_invalid(scene, report):
@@ -123,16 +188,20 @@ def _fit(arguments):
     settings = fit.settings_from_options(arguments, fit.QUICK if arguments.quick
                                          else fit.Settings())
     parameters = tuple(arguments.parameter) if arguments.parameter else fit.E10_PARAMETERS
+    out = _output_folder("--out", arguments.out)
 
     progress = (None if arguments.quiet
                 else fit.progress_printer("jaxad fit", settings, time.perf_counter()))
     report = fit.fit(rows, parameters, settings, progress=progress)
-    out = Path(arguments.out)
-    out.mkdir(parents=True, exist_ok=True)
-    plot.save(plot.fit_bars(report), out / "velocities.png")
-    plot.save(plot.loss_curve(report), out / "loss.png")
     report["figures"] = [str(out / "velocities.png"), str(out / "loss.png")]
-    (out / "fit.json").write_text(json.dumps(report, indent=1))
+    try:
+        (out / "fit.json").write_text(json.dumps(report, indent=1))
+        plot.save(plot.fit_bars(report), out / "velocities.png")
+        plot.save(plot.loss_curve(report), out / "loss.png")
+    except OSError as error:  # checked before the fit, so rare: the report still goes out
+        print(json.dumps(report))
+        raise OutputError(f"--out {out}: writing failed after the fit "
+                          f"({error.strerror or error}); the report is on stdout") from None
     print(json.dumps(report))
     return 0
 
@@ -160,7 +229,7 @@ def _sweep(arguments):
     from .sweep import load_sweep, run
 
     sweep = load_sweep(arguments.scene)
-    out = Path(arguments.out)
+    out = _output_folder("--out", arguments.out)
     dataset = run(sweep, out, progress=not arguments.quiet, scheduler=arguments.scheduler)
     return _sweep_outcome(dataset, out, "sweep")[1]
 
@@ -178,7 +247,7 @@ def _diagram(arguments):
     if len(sweep.axes) != 2:
         raise SceneError(f"{path}: a state diagram needs exactly two [sweep] axes, "
                          f"found {len(sweep.axes)}")
-    out = Path(arguments.out)
+    out = _output_folder("--out", arguments.out)
     # one store per version of the scene, so that an edited grid starts afresh
     store = out / "store" / f"{path.stem}-{sweep.digest()[:12]}"
     dataset = run(sweep, store, progress=not arguments.quiet)
@@ -195,8 +264,10 @@ def _diagram(arguments):
 def build_parser():
     parser = argparse.ArgumentParser(
         prog="jaxad", description=" ".join(__doc__.split("\n\n")[0].split()),
-        epilog="Exit codes: 0 success, 2 bad input, 1 an invalid run (non-finite values, a "
-               "step limited by the gap guard, or unresolved bond overflow). Scene keys: "
+        epilog="Exit codes: 0 success, 2 bad input (a scene key, an option, or an output "
+               "path that cannot be written: checked before anything runs), 1 an invalid run "
+               "(non-finite values, a step limited by the gap guard, or unresolved bond "
+               "overflow), 130 interrupted (a sweep resumes when rerun). Scene keys: "
                "`jaxad scene-keys`.",
     )
     parser.add_argument("--version", action="version", version=f"jaxad {__version__}")
@@ -267,12 +338,28 @@ def main(argv=None):
         if arguments.seed is not None and not 0 <= arguments.seed < 2**31:
             raise SceneError(f"--seed = {arguments.seed} is out of range; allowed [0, 2147483647]")
         return _simulate(arguments)
-    except (SceneError, DataError, FitError) as error:
+    except (SceneError, DataError, FitError, OutputError) as error:
         print(f"jaxad: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:
         print(f"jaxad: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(_interrupted(arguments), file=sys.stderr)
+        return INTERRUPTED
+
+
+INTERRUPTED = 130
+"""Exit code of a command stopped by Ctrl-C (128 + SIGINT, as a shell reports it)."""
+
+
+def _interrupted(arguments) -> str:
+    """The one line printed on Ctrl-C: what was kept, and how to go on."""
+    start = "\n" if getattr(sys.stderr, "isatty", lambda: False)() else ""  # end a \r line
+    if arguments.command in ("sweep", "diagram"):
+        return (f"{start}jaxad: interrupted; finished chunks are kept in {arguments.out} (the "
+                "running one from its last checkpoint): rerun the same command to resume")
+    return f"{start}jaxad: interrupted; nothing was written"
 
 
 def console_main() -> int:

@@ -7,7 +7,6 @@ import json
 import os
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import pytest
@@ -115,3 +114,143 @@ def test_a_folder_given_as_the_scene_is_named(capsys, tmp_path):
     code, _, err = run_main(capsys, "sweep", tmp_path, "--out", tmp_path / "store")
     assert code == 2 and "is a folder, not a scene file" in err and "Errno" not in err
     assert not (tmp_path / "store").exists()
+
+
+# --- output paths are checked before the run, and nothing computed is lost ----------------------
+
+SCENE = "[scene]\nduration_s = 0.002\ndt_s = 2e-5\n[species.selectin]\n"
+SWEEP = """
+[scene]
+duration_s = 0.2
+dt_s = 2e-5
+chunk_steps = 5000
+effects = ["gravity", "repulsion"]
+[species.selectin]
+[sweep]
+seeds = 3
+chunk_cells = 3
+capacity_buckets = 2
+species.selectin.wall_density_per_um2 = [1, 30]
+flow.shear_rate_per_s = [50, 100]
+"""
+DATA = ("source,genotype,mean_um_per_s,sem_um_per_s,wall_shear_rate_per_s,note\n"
+        "a,CD18-/-,20,2,100,\n")
+
+
+@pytest.fixture
+def files(tmp_path):
+    """A scene, a sweep scene, a data CSV and an existing regular file, in `tmp_path`."""
+    paths = {"scene": tmp_path / "scene.toml", "sweep": tmp_path / "sweep.toml",
+             "data": tmp_path / "data.csv", "file": tmp_path / "afile"}
+    for name, text in (("scene", SCENE), ("sweep", SWEEP), ("data", DATA), ("file", "x")):
+        paths[name].write_text(text, encoding="utf-8")
+    return paths
+
+
+@pytest.fixture
+def nothing_runs(monkeypatch, never_runs):
+    """Fail the test if a simulation, a sweep's chunk or a fit starts."""
+    from jaxad import fit, sweep
+
+    def refuse(*_args, **_kwargs):
+        raise AssertionError("an output path that cannot be written reached the run")
+
+    monkeypatch.setattr(sweep, "run_stored_chunk", refuse)
+    monkeypatch.setattr(fit, "fit", refuse)
+
+
+@pytest.mark.parametrize("command, fragments", [
+    # ran the whole simulation, then failed and printed no statistics
+    (["simulate", "{scene}", "--trajectory", "{tmp}/nodir/x.csv"],
+     ["--trajectory", "nodir/x.csv", "the folder", "does not exist"]),
+    (["simulate", "{scene}", "--trajectory", "{tmp}"], ["--trajectory", "is a folder"]),
+    # failed after the whole fit, and the JSON report was lost
+    (["fit", "{data}", "--quick", "--out", "{file}"],
+     ["--out", "afile", "is an existing file, not a folder"]),
+    (["fit", "{data}", "--quick", "--out", "{file}/fit"], ["--out", "lies under the file"]),
+    # a raw "[Errno 17] File exists"
+    (["sweep", "{sweep}", "--out", "{file}"], ["--out", "is an existing file, not a folder"]),
+    (["diagram", "--scene", "{sweep}", "--out", "{file}"],
+     ["--out", "is an existing file, not a folder"]),
+])
+def test_an_output_path_that_cannot_be_written_is_refused_before_the_run(
+        capsys, files, tmp_path, nothing_runs, command, fragments):
+    names = {**{name: str(path) for name, path in files.items()}, "tmp": str(tmp_path)}
+    code, out, err = run_main(capsys, *(part.format(**names) for part in command), "--quiet")
+    assert (code, out) == (2, "")
+    assert err.startswith("jaxad: error:") and "Errno" not in err, err
+    for fragment in fragments:
+        assert fragment in err, (fragment, err)
+
+
+def test_an_output_folder_is_created_before_the_run(capsys, files, tmp_path, monkeypatch):
+    """A missing --out folder (with its parents) is made before the fit starts."""
+    from jaxad import fit
+
+    out = tmp_path / "new" / "fit"
+    seen = []
+    monkeypatch.setattr(fit, "fit", lambda *a, **k: seen.append(out.is_dir()) or 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        run_main(capsys, "fit", files["data"], "--quick", "--out", out, "--quiet")
+    assert seen == [True]
+
+
+def test_a_fit_whose_figures_cannot_be_written_still_reports(capsys, files, tmp_path,
+                                                             monkeypatch):
+    """If writing fails after the fit (a full disk), the report still reaches stdout and
+    fit.json, and the error names --out."""
+    from jaxad import fit, plot
+
+    report = {"fitted": {"selectin.density_per_um2": {"value": 42.0}}, "groups": []}
+    monkeypatch.setattr(fit, "fit", lambda *a, **k: dict(report))
+
+    def full_disk(*_args, **_kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(plot, "save", full_disk)
+    code, out, err = run_main(capsys, "fit", files["data"], "--quick", "--out", tmp_path / "f",
+                              "--quiet")
+    assert code == 2
+    assert json.loads(out)["fitted"] == report["fitted"]
+    assert json.loads((tmp_path / "f" / "fit.json").read_text())["fitted"] == report["fitted"]
+    assert "--out" in err and "No space left on device" in err and "stdout" in err
+
+
+def test_a_trajectory_that_cannot_be_written_after_the_run_keeps_the_statistics(
+        capsys, files, tmp_path, monkeypatch):
+    from jaxad import analysis, cli
+    from jaxad import simulate as simulate_module
+
+    statistics = {"valid": True, "velocity_ratio": 0.25, "state": "rolling"}
+    monkeypatch.setattr(simulate_module, "simulate", lambda *a, **k: None)
+    monkeypatch.setattr(analysis, "summary", lambda result: dict(statistics))
+
+    def full_disk(*_args, **_kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(cli, "_write_trajectory", full_disk)
+    code, out, err = run_main(capsys, "simulate", files["scene"], "--json", "--quiet",
+                              "--trajectory", tmp_path / "x.csv")
+    assert code == 2
+    assert json.loads(out) == statistics
+    assert "--trajectory" in err and "No space left on device" in err
+
+
+# --- Ctrl-C ---------------------------------------------------------------------------------------
+
+
+def test_ctrl_c_in_a_sweep_says_how_to_resume(capsys, files, tmp_path, monkeypatch):
+    """It printed a 40-line traceback; now one line, exit code 130 (128 + SIGINT)."""
+    from jaxad import sweep
+
+    def interrupt(*_args, **_kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep, "run_stored_chunk", interrupt)
+    out = tmp_path / "store"
+    code, printed, err = run_main(capsys, "sweep", files["sweep"], "--out", out, "--quiet")
+    assert (code, printed) == (130, "")
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert "interrupted" in err and "rerun the same command to resume" in err
+    assert str(out) in err
+    assert (out / "manifest.json").is_file(), "the store it resumes from is there"
