@@ -796,24 +796,41 @@ WITHIN_CHUNK_LOG_INTERVAL_S = 60.0
 on a terminal the line is rewritten at most every `jaxad.progress.TERMINAL_INTERVAL_S`."""
 
 
+COMPILE_ESTIMATE_S = 15.0
+"""Seconds to compile one capacity bucket's chunk program, in the time left until a compile
+has been measured in this process: about 15 s for two species on this project's 2-core CPU
+(docs/sweeps.md, "Capacity buckets"); after that, the median of those measured."""
+
+
 class _Progress:
     """Progress over chunks on `stream`: one updating line on a terminal, plain lines
-    otherwise. The ETA is the seconds per unit of work (`chunk_work`) measured without compile
-    time, the median over the finished chunks (so that one chunk stretched by a suspended
-    process does not inflate it; `jaxad.progress.Pacing` does the same within a chunk), times
-    the work left. While a chunk runs, `within_chunk` reports its share of steps done (an E9
-    chunk runs for about an hour here). `clock`: `time.perf_counter` (replaceable for tests)."""
+    otherwise. A line when a chunk starts (saying whether it compiles first) and one when it
+    ends. Chunks and cells are counted against the whole plan, the chunks finished before this
+    run included (`done_chunks`, `done_cells`: a resumed store), so that a resumed run's last
+    chunk reads "2/2", not "1/1".
+
+    The time left is the work left (`chunk_work`) at the seconds per unit of work measured
+    without compile time, the median over the finished chunks (so that one chunk stretched by
+    a suspended process does not inflate it; `jaxad.progress.Pacing` does the same within a
+    chunk), plus the compiling still to come: one compile per capacity bucket not yet run in
+    this process (`buckets`: the bucket of each chunk left, in the order they run), at the
+    median compile time measured so far, or `COMPILE_ESTIMATE_S` before any. While a chunk
+    runs, `within_chunk` reports its share of steps done (an E9 chunk runs for about an hour
+    here). `clock`: `time.perf_counter` (replaceable for tests)."""
 
     def __init__(self, total_chunks, total_cells, total_work, stream, enabled,
-                 clock=time.perf_counter):
+                 clock=time.perf_counter, done_chunks=0, done_cells=0, buckets=()):
         self.total_chunks, self.total_cells, self.total_work = (total_chunks, total_cells,
                                                                 total_work)
         self.stream, self.enabled, self.clock = stream, enabled, clock
         self.terminal = enabled and hasattr(stream, "isatty") and stream.isatty()
         self.start = clock()
-        self.chunks = self.cells = self.work = 0
+        self.chunks, self.cells, self.work = done_chunks, done_cells, 0
         self.compile_seconds = 0.0
         self.seconds_per_work = []  # one per finished chunk, compile time excluded
+        self.uncompiled = set(buckets)  # buckets whose program this process has not compiled
+        self.compiles = []  # measured compile seconds of a bucket's first chunk here
+        self.compiling = None  # the bucket the running chunk compiles, if it does
 
     def _write(self, line, last=False):
         if self.terminal:
@@ -822,19 +839,43 @@ class _Progress:
             self.stream.write(line + "\n")
         self.stream.flush()
 
-    def chunk_done(self, info, work):
-        """After a chunk whose `run_stored_chunk` record is `info` and cost `work`."""
+    def compile_estimate_s(self):
+        """Seconds one bucket's compile is expected to take (see the class docstring)."""
+        return statistics.median(self.compiles) if self.compiles else COMPILE_ESTIMATE_S
+
+    def _compiling_left_s(self):
+        """Seconds of compiling still to come after the running chunk's."""
+        return len(self.uncompiled - {self.compiling}) * self.compile_estimate_s()
+
+    def chunk_started(self, cells, bucket=None):
+        """Before a chunk of `cells` cells of capacity bucket `bucket` runs here."""
+        self.compiling = bucket if bucket is not None and bucket in self.uncompiled else None
+        if not self.enabled:
+            return
+        what = (f"compiling its program (~{self.compile_estimate_s():.0f} s), then running"
+                if self.compiling is not None else "running")
+        self._write(f"[jaxad sweep] chunk {self.chunks + 1}/{self.total_chunks} ({cells} "
+                    f"cells): {what}; {self.clock() - self.start:.0f} s elapsed")
+
+    def chunk_done(self, info, work, bucket=None):
+        """After a chunk whose `run_stored_chunk` record is `info`, of cost `work` and capacity
+        bucket `bucket`."""
         self.chunks += 1
         self.cells += info["cells"]
         self.work += work
         self.compile_seconds += info["compile_time_s"]
+        if bucket is not None and bucket in self.uncompiled:
+            self.uncompiled.discard(bucket)
+            self.compiles.append(info["compile_time_s"])
+        self.compiling = None
         run_here = work * (1.0 - info.get("resumed_share", 0.0))  # a resumed chunk's rest
         self.seconds_per_work.append(
             max(info["wall_time_s"] - info["compile_time_s"], 0.0) / max(run_here, 1e-12))
         if not self.enabled:
             return
         elapsed = self.clock() - self.start
-        left = (self.total_work - self.work) * statistics.median(self.seconds_per_work)
+        left = ((self.total_work - self.work) * statistics.median(self.seconds_per_work)
+                + self._compiling_left_s())
         self._write(f"[jaxad sweep] chunk {self.chunks}/{self.total_chunks} "
                     f"({self.cells}/{self.total_cells} cells), {elapsed:.0f} s elapsed "
                     f"({self.compile_seconds:.0f} s compiling), ~{left:.0f} s left",
@@ -845,7 +886,8 @@ class _Progress:
         to finish, of cost `work`. Its first report only starts the clock (the first block of
         steps may include compiling); later ones print the chunk's share of steps done and the
         sweep's time left: this chunk's at its own pace, the rest at the finished chunks'
-        seconds per unit of work (this chunk's while none has finished)."""
+        seconds per unit of work (this chunk's while none has finished), and the compiling
+        still to come."""
         pacing = Pacing(TERMINAL_INTERVAL_S if self.terminal else WITHIN_CHUNK_LOG_INTERVAL_S)
 
         def report(done_steps, total_steps):
@@ -858,7 +900,8 @@ class _Progress:
             seconds_per_work = (statistics.median(self.seconds_per_work)
                                 if self.seconds_per_work else seconds_per_step * total_steps / work)
             left = ((total_steps - done_steps) * seconds_per_step
-                    + (self.total_work - self.work - work) * seconds_per_work)
+                    + (self.total_work - self.work - work) * seconds_per_work
+                    + self._compiling_left_s())
             self._write(f"[jaxad sweep] chunk {self.chunks + 1}/{self.total_chunks}: "
                         f"{100 * done_steps / total_steps:.0f}% of its steps, "
                         f"{now - self.start:.0f} s elapsed, ~{left:.0f} s left")
@@ -878,8 +921,10 @@ def run(sweep, out, progress=True, scheduler=None, stream=None):
     chunks = manifest["plan"]["chunks"]
     pending = [i for i in range(len(chunks)) if not chunk_done(out, i)]
     work = dict(zip(pending, chunk_work(sweep, manifest["plan"], pending), strict=True))
-    bar = _Progress(len(pending), sum(len(chunks[i]["cells"]) for i in pending),
-                    sum(work.values()), stream, progress)
+    done_cells = sum(len(chunks[i]["cells"]) for i in range(len(chunks)) if i not in work)
+    bar = _Progress(len(chunks), sum(len(chunk["cells"]) for chunk in chunks),
+                    sum(work.values()), stream, progress, done_chunks=len(chunks) - len(pending),
+                    done_cells=done_cells, buckets=[chunks[i]["bucket"] for i in pending])
     if progress:
         stream.write(f"[jaxad sweep] {sweep.cells} cells ({sweep.points} points × "
                      f"{sweep.seeds} seeds) in {len(chunks)} chunks of "
@@ -887,15 +932,19 @@ def run(sweep, out, progress=True, scheduler=None, stream=None):
                      f"{len(chunks) - len(pending)} already done\n")
     if scheduler is None:
         for index in pending:
+            bucket = chunks[index]["bucket"]
+            bar.chunk_started(len(chunks[index]["cells"]), bucket)
             within = bar.within_chunk(work[index]) if progress else False
-            bar.chunk_done(run_stored_chunk(out, index, within), work[index])
+            bar.chunk_done(run_stored_chunk(out, index, within), work[index], bucket)
     else:
-        _run_on_dask(scheduler, out, work, bar)
+        _run_on_dask(scheduler, out, work, bar,
+                     {index: chunks[index]["bucket"] for index in pending})
     return assemble(out)
 
 
-def _run_on_dask(scheduler, out, work, bar):
-    """Run the chunks `work` names (index: cost) as one Dask task each, reporting to `bar`."""
+def _run_on_dask(scheduler, out, work, bar, buckets):
+    """Run the chunks `work` names (index: cost) as one Dask task each, reporting to `bar`
+    (`buckets`: index → capacity bucket)."""
     from dask.distributed import Client, as_completed
 
     if not isinstance(scheduler, Client):  # an address, or a cluster object
@@ -905,7 +954,8 @@ def _run_on_dask(scheduler, out, work, bar):
         futures = {client.submit(run_stored_chunk, str(out), index, pure=False): index
                    for index in work}
         for future in as_completed(futures):
-            bar.chunk_done(future.result(), work[futures[future]])
+            index = futures[future]
+            bar.chunk_done(future.result(), work[index], buckets[index])
     finally:
         if client is not scheduler:
             client.close()

@@ -254,3 +254,91 @@ def test_ctrl_c_in_a_sweep_says_how_to_resume(capsys, files, tmp_path, monkeypat
     assert "interrupted" in err and "rerun the same command to resume" in err
     assert str(out) in err
     assert (out / "manifest.json").is_file(), "the store it resumes from is there"
+
+
+# --- the sweep's progress lines -------------------------------------------------------------------
+
+
+class _Log:
+    """A stream that is not a terminal (plain lines), keeping what was written."""
+
+    def __init__(self):
+        self.text = ""
+
+    def write(self, text):
+        self.text += text
+
+    def flush(self):
+        pass
+
+
+def _fake_sweep_run(monkeypatch, tmp_path, done=(), compile_s=30.0):
+    """Run SWEEP (4 chunks in 2 capacity buckets) through `jaxad.sweep.run` with chunks that
+    take no time but `compile_s` of compiling on each bucket's first chunk here, the chunks
+    in `done` already finished; returns (the plan, the log, what the log held as each chunk
+    started)."""
+    from jaxad import sweep
+
+    parsed = sweep.parse_sweep(SWEEP)
+    out = tmp_path / "store"
+    plan = sweep.open_store(parsed, out)["plan"]
+    log, seen, compiled = _Log(), [], set()
+
+    def run_stored_chunk(_out, index, _progress=False):
+        seen.append(log.text)
+        bucket = plan["chunks"][index]["bucket"]
+        first = bucket not in compiled
+        compiled.add(bucket)
+        return {"cells": len(plan["chunks"][index]["cells"]), "resumed_share": 0.0,
+                "wall_time_s": (compile_s if first else 0.0) + 1e-6,
+                "compile_time_s": compile_s if first else 0.0}
+
+    monkeypatch.setattr(sweep, "run_stored_chunk", run_stored_chunk)
+    monkeypatch.setattr(sweep, "chunk_done", lambda _out, index, **_: index in done)
+    monkeypatch.setattr(sweep, "assemble", lambda _out: None)
+    sweep.run(parsed, out, stream=log)
+    return plan, log.text, seen
+
+
+def _seconds_left(line):
+    return float(line.rsplit("~", 1)[1].split(" s left")[0])
+
+
+def test_the_sweeps_time_left_counts_the_compiling_to_come(monkeypatch, tmp_path):
+    """It left compiling out: "~4 s left" at 34 s, done at 63 s, while the second capacity
+    bucket's program compiled. Chunks here take no time but 30 s of compiling per bucket: after
+    the first bucket's chunks the second bucket's compile is still to come."""
+    plan, text, _ = _fake_sweep_run(monkeypatch, tmp_path)
+    buckets = [chunk["bucket"] for chunk in plan["chunks"]]
+    assert len(set(buckets)) == 2 and buckets == sorted(buckets), buckets
+    ends = [line for line in text.splitlines() if "s compiling), ~" in line]
+    assert len(ends) == 4
+    first_bucket = buckets.count(buckets[0])
+    for number, line in enumerate(ends, start=1):
+        # the second bucket's 30 s (the measured compile) until its first chunk has run
+        expected = 30.0 if number <= first_bucket else 0.0
+        assert _seconds_left(line) == pytest.approx(expected, abs=1.0), (number, line)
+
+
+def test_a_resumed_sweep_numbers_its_chunks_against_the_whole_plan(monkeypatch, tmp_path):
+    """A resumed run called its one chunk left "1/1" where it is 2 of 2; here 3 of 4 are left."""
+    _, text, _ = _fake_sweep_run(monkeypatch, tmp_path, done=(0,))
+    assert "4 chunks of 2 capacity bucket(s); 1 already done" in text
+    ends = [line for line in text.splitlines() if "s compiling), ~" in line]
+    assert [line.split()[3] for line in ends] == ["2/4", "3/4", "4/4"]
+    assert "(12/12 cells)" in ends[-1]
+
+
+def test_a_line_says_when_each_chunk_starts_and_whether_it_compiles(monkeypatch, tmp_path):
+    """35 s passed with no output while a resumed run compiled its chunk: each chunk now says
+    it started, before it runs, and whether it compiles first."""
+    plan, text, seen = _fake_sweep_run(monkeypatch, tmp_path)
+    starts = [line for line in text.splitlines() if "cells): " in line]
+    assert len(starts) == 4 == len(seen)
+    for number, (line, before) in enumerate(zip(starts, seen, strict=True), start=1):
+        assert line in before, "the start line is written before the chunk runs"
+        assert line.startswith(f"[jaxad sweep] chunk {number}/4 (3 cells): ")
+        first_of_bucket = number == 1 or (plan["chunks"][number - 1]["bucket"]
+                                          != plan["chunks"][number - 2]["bucket"])
+        assert ("compiling its program" in line) == first_of_bucket, line
+    assert "(~15 s)" in starts[0], "before any compile is measured: COMPILE_ESTIMATE_S"
