@@ -203,6 +203,9 @@ def _fit(arguments):
         raise OutputError(f"--out {out}: writing failed after the fit "
                           f"({error.strerror or error}); the report is on stdout") from None
     print(json.dumps(report))
+    if arguments.quick and not arguments.quiet:
+        print("[jaxad fit] --quick is a smoke test of the pipeline: its values are not a fit "
+              "(run without --quick for one)", file=sys.stderr)
     return 0
 
 
@@ -301,9 +304,14 @@ def build_parser():
                               "state_diagram[_quick].toml)")
     diagram.add_argument("--quiet", action="store_true", help="no progress on stderr")
     fitting = commands.add_parser(
-        "fit", help="fit rates/densities to measured mean rolling velocities (JSON on stdout)")
+        "fit", help="fit rates/densities to measured mean rolling velocities (JSON on stdout)",
+        epilog="--quick only checks that the pipeline runs end to end; a fit needs the "
+               "default settings (2-s runs, 8 seeds, 60 steps from 3 starts: far longer).")
     fitting.add_argument("data", help="CSV in the format of jaxad/data/in_vivo_rolling.csv")
-    fitting.add_argument("--quick", action="store_true", help="short runs, few steps (minutes)")
+    fitting.add_argument("--quick", action="store_true",
+                         help="a smoke test of the pipeline, not a fit (minutes): 0.1-s runs, 2 "
+                              "seeds, 8 steps from 2 starts, too few to settle: its loss may "
+                              "rise, and it may return its start")
     fitting.add_argument("--out", default="jaxad-output/fit",
                          help="folder for fit.json, velocities.png, loss.png")
     from . import fit

@@ -32,6 +32,7 @@ import dataclasses
 import math
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import equinox as eqx
@@ -42,7 +43,7 @@ import optax
 
 from . import differentiable
 from .differentiable import mean_velocity_ratio  # noqa: F401  (the documented entry point)
-from .scene import parse_scene
+from .scene import TimeStepWarning, parse_scene
 from .units import ANGSTROM, DYN_PER_CM
 
 DATA_PATH = Path(__file__).parent / "data" / "in_vivo_rolling.csv"
@@ -198,6 +199,10 @@ class Settings:
     perturbation: float = 0.1
     start_seed: int = 0
     final_learning_rate: float | None = None
+    warn_dt: bool = True
+    """Whether a `dt_s` above the measured 2% rule gives a `jaxad.scene.TimeStepWarning`:
+    false for a dt that jaxad chose itself (`QUICK`'s), so that no one is warned about a
+    setting they never made."""
 
     def __post_init__(self):
         for name in ("learning_rate", "perturbation", "duration_s"):
@@ -227,11 +232,14 @@ EXACT_ESTIMATORS = ("spsa", "differences")
 
 
 QUICK = Settings(duration_s=0.1, dt_s=1e-5, seeds=(0, 1), steps=8, restarts=2,
-                 learning_rate=0.25)
-"""A pipeline check on this project's 2-core CI (numbers are indicative only). Its dt stays
-1e-5 s, 3.3× the measured 2% rule at E10's 1000 1/s (a V/V_H bias of about −3.3%, and a
-`jaxad.scene.TimeStepWarning`): at the rule's 3e-6 s the quick E10 run would take about 3.3×
-its 2–3 minutes here."""
+                 learning_rate=0.25, warn_dt=False)
+"""A smoke test of the fitting pipeline (`jaxad fit --quick`) on this project's 2-core CI, not
+a fit: 8 steps on 0.1-s runs over 2 seeds are too few and too short for the optimiser to
+settle, and its loss may rise, so that it returns its start, the best point it saw (in the
+run reported in issue 33 the loss rose from 19 to 72). Its dt is 1e-5 s, 2× the measured 2%
+rule's 5e-6 s at E10's 1000 1/s (a V/V_H bias of about −3%); jaxad chose it, so it gives no
+`jaxad.scene.TimeStepWarning` (`Settings.warn_dt`). At the rule's dt the quick E10 run would
+take about 2× its 2–3 minutes here."""
 
 
 SETTINGS_OPTIONS = {
@@ -292,12 +300,16 @@ def genotype_scene(genotype, shear_rate_per_s=E10_SHEAR_RATE_PER_S, settings=Set
     run = {"duration_s": settings.duration_s}
     if settings.dt_s is not None:
         run["dt_s"] = settings.dt_s
-    return parse_scene({
+    document = {
         "scene": run,
         "flow": {"shear_rate_per_s": shear_rate_per_s},
         "species": {name: dict(species_values.get(name, {}))
                     for name in GENOTYPE_SPECIES[genotype]},
-    }, source=f"<{genotype} at G = {shear_rate_per_s:g} 1/s>")
+    }
+    with warnings.catch_warnings():
+        if not settings.warn_dt:
+            warnings.simplefilter("ignore", TimeStepWarning)
+        return parse_scene(document, source=f"<{genotype} at G = {shear_rate_per_s:g} 1/s>")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -342,3 +343,40 @@ def test_a_line_says_when_each_chunk_starts_and_whether_it_compiles(monkeypatch,
                                           != plan["chunks"][number - 2]["bucket"])
         assert ("compiling its program" in line) == first_of_bucket, line
     assert "(~15 s)" in starts[0], "before any compile is measured: COMPILE_ESTIMATE_S"
+
+
+# --- jaxad fit --quick ----------------------------------------------------------------------------
+
+
+def test_fit_quick_is_named_a_smoke_test_in_its_help(capsys):
+    """Its loss rose from 19 to 72 in 8 steps and it returned its start, while --help called
+    it "short runs, few steps"."""
+    from jaxad import cli
+
+    with pytest.raises(SystemExit) as exited:
+        cli.main(["fit", "--help"])
+    assert exited.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--quick a smoke test of the pipeline, not a fit" in text
+    assert "it may return its start" in text
+
+
+def test_a_dt_the_fit_chose_gives_no_time_step_warning():
+    """`jaxad fit --quick` warned about its own dt 1e-5 s (above the 2% rule's 5e-6 s at
+    1000 1/s), which the user never set; a dt the user sets still warns."""
+    import dataclasses
+
+    from jaxad import fit
+    from jaxad.scene import TimeStepWarning, default_dt_s
+
+    assert fit.QUICK.dt_s > default_dt_s(fit.E10_SHEAR_RATE_PER_S)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TimeStepWarning)
+        scene = fit.genotype_scene("wild-type", settings=fit.QUICK)
+    assert scene.static.dt_s == fit.QUICK.dt_s
+    chosen_by_the_user = fit.Settings(duration_s=0.1, dt_s=fit.QUICK.dt_s)
+    with pytest.warns(TimeStepWarning, match="scene.dt_s = 1e-05 s"):
+        fit.genotype_scene("wild-type", settings=chosen_by_the_user)
+    with pytest.warns(TimeStepWarning):  # replacing QUICK's dt is the user's choice too
+        fit.genotype_scene("wild-type", settings=dataclasses.replace(fit.QUICK, dt_s=2e-5,
+                                                                     warn_dt=True))
