@@ -96,3 +96,75 @@ def float64():
     jax.config.update("jax_enable_x64", True)
     yield
     jax.config.update("jax_enable_x64", previous)
+
+
+@dataclasses.dataclass
+class DrawnAxes:
+    """What one axes of a saved figure shows: its texts, and the data of its artists."""
+
+    title: str
+    xlabel: str
+    ylabel: str
+    lines: list  # (x, y, label) of each line with data
+    meshes: list  # the value array of each pcolormesh (masked points as NaN)
+    bars: list  # the height of each bar
+    legend: list  # the legend's texts
+
+    def line(self, label):
+        """(x, y) of the line labelled `label`."""
+        found = [(x, y) for x, y, name in self.lines if name == label]
+        assert len(found) == 1, (label, [name for *_, name in self.lines])
+        return found[0]
+
+
+def _drawn(figure):
+    import matplotlib.collections
+    import matplotlib.patches
+
+    drawn = []
+    for ax in figure.axes:
+        if ax.get_label() == "<colorbar>":
+            continue
+        legend = ax.get_legend()
+        drawn.append(DrawnAxes(
+            title=ax.get_title(), xlabel=ax.get_xlabel(), ylabel=ax.get_ylabel(),
+            lines=[(np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float),
+                    line.get_label()) for line in ax.get_lines() if len(line.get_xdata())],
+            meshes=[np.ma.filled(np.ma.asarray(mesh.get_array(), float), np.nan)
+                    for mesh in ax.collections
+                    if isinstance(mesh, matplotlib.collections.QuadMesh)],
+            bars=[patch.get_height() for patch in ax.patches
+                  if isinstance(patch, matplotlib.patches.Rectangle)],
+            legend=[text.get_text() for text in legend.get_texts()] if legend else []))
+    return drawn
+
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """Every figure the test saves (`matplotlib.figure.Figure.savefig`, which still writes the
+    file), as {file name: (suptitle, [DrawnAxes per axes, colour bars left out])}, recorded as
+    it is saved: tests then assert what a figure shows, not the size of its PNG."""
+    from matplotlib.figure import Figure
+
+    saved = {}
+    original = Figure.savefig
+
+    def savefig(figure, path, *args, **kwargs):
+        title = figure._suptitle.get_text() if figure._suptitle else ""
+        saved[os.path.basename(str(path))] = (title, _drawn(figure))
+        return original(figure, path, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    return saved
+
+
+def assert_drew_data(saved_figures, name):
+    """The figure saved as `name` has a titled axes that draws finite data (lines, bars or a
+    mesh): a check of what it shows for figures whose exact content a test does not rebuild."""
+    assert name in saved_figures, sorted(saved_figures)
+    _, axes = saved_figures[name]
+    drawn = [ax for ax in axes if ax.title or ax.xlabel or ax.ylabel]
+    assert drawn, name
+    values = [np.asarray(y, float) for ax in drawn for _, y, _ in ax.lines]
+    values += [np.asarray(ax.bars, float) for ax in drawn] + [m for ax in drawn for m in ax.meshes]
+    assert any(np.isfinite(v).any() for v in values if v.size), name

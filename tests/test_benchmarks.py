@@ -1,5 +1,5 @@
 """The accuracy-cost and cost-scaling benchmarks: their statistics (fast) and their --quick runs
-(slow: each compiles several step programs)."""
+(slow and integration: each compiles several step programs)."""
 
 import json
 import math
@@ -13,6 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 
 import accuracy_cost  # noqa: E402
 from accuracy_report import pareto_front  # noqa: E402
+from conftest import assert_drew_data  # noqa: E402
 
 
 def _point(cost, relative_bias, relative_ci, dt=1e-5):
@@ -77,12 +78,13 @@ def test_seeds_for_a_ci_width_follow_the_square_law():
 
 
 @pytest.mark.slow
-def test_accuracy_cost_quick(tmp_path, capsys):
+@pytest.mark.integration
+def test_accuracy_cost_quick(tmp_path, capsys, saved_figures):
     report = accuracy_cost.main(["--quick", "--out", str(tmp_path)])
     printed = json.loads(capsys.readouterr().out)
     assert printed["scenes"].keys() == {"rolling"} == report["scenes"].keys()
     for name in ("pareto.png", "bias_vs_dt.png", "statistical_error.png"):
-        assert (tmp_path / name).stat().st_size > 20_000
+        assert_drew_data(saved_figures, name)
     assert "Cheapest setting per bias level" in (tmp_path / "tables.md").read_text()
     scene = report["scenes"]["rolling"]
     ratio = np.asarray(scene["reference"]["statistics"]["velocity_ratio"])
@@ -102,6 +104,7 @@ def test_accuracy_cost_quick(tmp_path, capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.integration
 def test_accuracy_low_shear_narrowed_to_one_scene_and_dt(capsys):
     """`accuracy_low_shear.py --scenes rolling --time-steps 5e-5 --duration D`: the 1e-6-s
     reference and the one dt asked for, on that scene only, over D seconds; the paired biases
@@ -119,13 +122,16 @@ def test_accuracy_low_shear_narrowed_to_one_scene_and_dt(capsys):
 
 
 @pytest.mark.slow
-def test_cost_scaling_quick(tmp_path):
+@pytest.mark.integration
+def test_cost_scaling_quick(tmp_path, saved_figures):
     import cost_scaling
 
     report = cost_scaling.main(["--quick", "--out", str(tmp_path), "--steps", "500"])
-    assert (tmp_path / "cost_scaling.png").stat().st_size > 20_000
     assert [r["cells"] for r in report["batch"]] == [1, 16, 256]
     rates = [r["cell_steps_per_s"] for r in report["batch"]]
+    # the figure's first panel: the measured cell-steps per second against the batch size
+    batch_panel = saved_figures["cost_scaling.png"][1][0]
+    assert any(list(x) == [1, 16, 256] and np.allclose(y, rates) for x, y, _ in batch_panel.lines)
     assert rates[-1] > rates[0]  # batching pays
     assert [r["capacity"] for r in report["capacity"]] == [16, 64]
     assert all(0 < r["fraction_of_roofline"] <= 1 for r in report["batch"] + report["capacity"])
@@ -134,6 +140,7 @@ def test_cost_scaling_quick(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.integration
 def test_tangent_growth_ends_at_the_differentiable_runs_derivative():
     """The tangent-growth benchmark's last record is the forward-mode derivative that
     `jaxad.differentiable.run_cells` gives for the same seed and length (another program:
@@ -168,6 +175,7 @@ def test_tangent_growth_ends_at_the_differentiable_runs_derivative():
 
 
 @pytest.mark.slow
+@pytest.mark.integration
 def test_overflow_growth_quick_changes_the_cost_not_the_result():
     """Started at 16 slots, dense firm cells overflow within 0.05 s and grow in place; their
     V/V_H and peak bonds equal those of the run sized right from the start (growth replays
@@ -216,6 +224,7 @@ def test_packed_slots_round_trip_is_exact(layout):
 
 
 @pytest.mark.slow
+@pytest.mark.integration
 def test_packed_slots_quick_runs_the_same_step():
     """The packed carry moves data only, so 200 steps of 8 rolling cells end bit-identical."""
     import packed_slots
@@ -226,6 +235,7 @@ def test_packed_slots_quick_runs_the_same_step():
 
 
 @pytest.mark.slow
+@pytest.mark.integration
 def test_gap_guard_corner_limit_leaves_the_flagged_cells_results():
     """In the stability matrix's extreme corner at dt 5e-5 s, some cells ask for a step of
     |Δ ln ε| > 5 as they collapse onto thousands of new bonds, and are flagged. Without the

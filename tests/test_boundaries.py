@@ -149,7 +149,9 @@ def test_a_point_with_no_valid_seed_is_a_gap_not_a_crossing():
 
 
 @pytest.mark.parametrize("draw", ["map", "overlay"])
-def test_figures_are_drawn(draw, tmp_path):
+def test_figures_are_drawn(draw, tmp_path, saved_figures):
+    """The saved figure shows the dataset: the map's cells are its point states (y by x), an
+    overlay's curves are its boundaries at the axes' log positions."""
     data = synthetic(lambda x, y: np.minimum(1.0, 3.0 / (1 + y * np.sqrt(x))), noise=0.2)
     if draw == "map":
         ax = plot.state_map(data, X, Y, title="Adhesive states")
@@ -158,7 +160,21 @@ def test_figures_are_drawn(draw, tmp_path):
     assert ax.get_xlabel() == "selectin density on the wall (1/µm²)"
     assert "0" in [t.get_text() for t in ax.get_yticklabels()]
     plot.save(ax, tmp_path / "figure.png")
-    assert (tmp_path / "figure.png").stat().st_size > 10_000
+    assert (tmp_path / "figure.png").is_file()
+    (drawn,) = saved_figures["figure.png"][1]
+    assert drawn.xlabel == "selectin density on the wall (1/µm²)"
+    if draw == "map":
+        assert drawn.title == "Adhesive states"
+        states = data["point_state"].transpose(Y, X).values
+        assert len(set(states.ravel())) > 1, "the synthetic field shows more than one state"
+        np.testing.assert_array_equal(drawn.meshes[0], states)
+    else:
+        found = analysis.boundary(data, 0.02, X, Y)
+        assert np.isfinite(found["position"].values).any()
+        for label in ("a", "b"):
+            x, y = drawn.line(label)
+            np.testing.assert_allclose(x, np.log10(data[X].values))
+            np.testing.assert_allclose(y, found["position"].values)
 
 
 @pytest.mark.parametrize("families", [2, plot.LEGEND_INSIDE_MAX + 2])

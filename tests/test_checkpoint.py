@@ -124,6 +124,7 @@ def test_a_foreign_or_damaged_checkpoint_is_set_aside(uninterrupted, tmp_path, c
     _assert_same_result(result, uninterrupted)
 
 
+@pytest.mark.integration  # a process killed with kill -9
 def test_a_sweep_killed_inside_a_chunk_resumes_it_from_its_checkpoint(tmp_path, capsys):
     """kill -9 once the first chunk's checkpoint (after its first of two blocks) is on disk;
     the rerun resumes that chunk from step 5000 and assembles the uninterrupted dataset."""

@@ -324,6 +324,7 @@ def test_scene_keys(capsys):
             assert f"{name} {value:g}" in row, (name, key, row)
 
 
+@pytest.mark.integration  # the CLI as processes
 def test_real_exit_codes(tmp_path):
     """Run a few bad inputs as real processes (concurrently: each pays JAX's start-up)."""
     bad = tmp_path / "bad.toml"

@@ -8,6 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import assert_drew_data
+
+from jaxad import plot
+from jaxad.analysis import (
+    FIRM_ADHESION_RATIO,
+    NO_ADHESION_RATIO,
+    axis_positions,
+    boundary,
+    seed_band,
+)
 
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 
@@ -19,9 +29,9 @@ def load(name):
     return module
 
 
-def test_e1_quick_writes_figure_and_data(tmp_path, capsys):
+@pytest.mark.integration
+def test_e1_quick_writes_figure_and_data(tmp_path, capsys, saved_figures):
     load("e1_trajectories").main(["--quick", "--out", str(tmp_path)])
-    assert (tmp_path / "e1_trajectories.png").stat().st_size > 10_000
     data = xr.open_dataset(tmp_path / "e1_trajectories.nc")
     assert data.sizes["point"] == 3 and data.sizes["seed"] == 4
     distance = data["distance_um"].values
@@ -31,7 +41,18 @@ def test_e1_quick_writes_figure_and_data(tmp_path, capsys):
     assert np.all((ratio > 0) & (ratio <= 1.0 + 1e-4))
     # no ICAM-1 means no integrin bonds
     assert np.all(data["mean_bonds_integrin"].values[:2] == 0)
-    assert "V/V_H" in capsys.readouterr().out
+    # the figure: every seed's x(t) of each point, labelled with the point's mean V/V_H
+    left, _ = saved_figures["e1_trajectories.png"][1]
+    assert len(left.lines) == 3 * 4 and len(left.legend) == 3
+    for point in range(3):
+        for seed in range(4):
+            x, y = left.lines[4 * point + seed][:2]
+            np.testing.assert_allclose(x, data["time_s"].values)
+            np.testing.assert_allclose(y, distance[point, seed])
+        mean = float(data["velocity_ratio"].isel(point=point).mean())
+        assert f"V/V_H = {mean:.3g} ± " in left.legend[point]
+    printed = capsys.readouterr().out
+    assert all(label in printed for label in left.legend)
 
 
 def _check_sweep_output(path, dims):
@@ -45,106 +66,202 @@ def _check_sweep_output(path, dims):
     return data
 
 
-def _trajectory_study(name, tmp_path, capsys, axis):
+def _trajectory_study(name, tmp_path, capsys, saved_figures, axis):
     load(name).main(["--quick", "--out", str(tmp_path)])
-    assert (tmp_path / f"{name}.png").stat().st_size > 20_000
     data = _check_sweep_output(tmp_path / f"{name}.nc", {axis: 4, "seed": 2})
     distance = data["trajectory_distance_um"].values
     assert np.all(np.diff(distance, axis=-1) > -0.05), "x(t) recoils by less than a tether"
-    assert capsys.readouterr().out.count("V/V_H = ") == 4
+    # the figure: x(t) of the first seed at each value, and the paused fraction along the axis
+    trajectories, distributions, pauses = saved_figures[f"{name}.png"][1]
+    printed = capsys.readouterr().out.splitlines()
+    for value in data[axis].values:
+        point = data.sel({axis: value})
+        label = plot.value_label(data[axis], value)
+        x, y = trajectories.line(label)
+        np.testing.assert_allclose(x, data["time_s"].values)
+        np.testing.assert_allclose(y, point["trajectory_distance_um"].isel(seed=0).values)
+        statistics = (f": V/V_H = {float(point['velocity_ratio_mean']):.3g} ± "
+                      f"{float(point['velocity_ratio_standard_error']):.2g}, paused ")
+        assert any(line.startswith(label + " (") and statistics in line for line in printed), (
+            label, statistics)
+    assert len(distributions.lines) == 4
+    ((x, y, _),) = pauses.lines
+    np.testing.assert_allclose(x, data[axis].values)
+    np.testing.assert_allclose(y, 100 * seed_band(data["paused_fraction"])["mean"].values)
     return data
 
 
-def test_e3_quick(tmp_path, capsys):
-    data = _trajectory_study("e3_icam_density", tmp_path, capsys,
+@pytest.mark.integration
+def test_e3_quick(tmp_path, capsys, saved_figures):
+    data = _trajectory_study("e3_icam_density", tmp_path, capsys, saved_figures,
                              "integrin_wall_density_per_um2")
     assert np.all(data["mean_bonds_integrin"].sel(integrin_wall_density_per_um2=0.0) == 0)
 
 
-def test_e5_quick(tmp_path, capsys):
-    data = _trajectory_study("e5_selectin_density", tmp_path, capsys,
+@pytest.mark.integration
+def test_e5_quick(tmp_path, capsys, saved_figures):
+    data = _trajectory_study("e5_selectin_density", tmp_path, capsys, saved_figures,
                              "selectin_wall_density_per_um2")
     bonds = data["mean_bonds_selectin"].mean("seed").values
     assert bonds[-1] > bonds[0], "60 /µm² of selectin holds more bonds than 1 /µm²"
 
 
-def test_e8_quick(tmp_path, capsys):
-    data = _trajectory_study("e8_cell_integrin_density", tmp_path, capsys,
+@pytest.mark.integration
+def test_e8_quick(tmp_path, capsys, saved_figures):
+    data = _trajectory_study("e8_cell_integrin_density", tmp_path, capsys, saved_figures,
                              "integrin_cell_density_per_um2")
     assert np.all(data["mean_bonds_integrin"].sel(integrin_cell_density_per_um2=0.0) == 0)
 
 
-def test_e2_quick(tmp_path, capsys):
+def _families(data, families):
+    """(label, member) of each family of a boundary study, as `studies.boundary_families`
+    labels and draws them."""
+    stacked = data.stack(family=families)
+    for number in range(stacked.sizes["family"]):
+        member = stacked.isel(family=number)
+        label = ", ".join(plot.value_label(data[f], float(member[f])) for f in families)
+        yield label, member.drop_vars(["family", *families])
+
+
+def _check_boundary_panels(panels, data, families, x, y, printed):
+    """Each panel (one per level, firm adhesion then adhesion) draws every family's boundary
+    along `y` at the crossings `jaxad.analysis.boundary` finds in the dataset, over the axis
+    `x`, and prints it."""
+    for panel, level in zip(panels, (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO), strict=True):
+        families_drawn = list(_families(data, families))
+        assert [name for *_, name in panel.lines] == [label for label, _ in families_drawn]
+        for label, member in families_drawn:
+            found = boundary(member, level, x, y)
+            curve_x, curve_y = panel.line(label)
+            np.testing.assert_allclose(curve_x, axis_positions(data[x].values, True))
+            np.testing.assert_allclose(curve_y, found["position"].values)  # NaN: no crossing
+            assert any(line.startswith(f"V/V_H = {level:g} boundary, {label}: ")
+                       for line in printed), (level, label)
+
+
+@pytest.mark.integration
+def test_e2_quick(tmp_path, capsys, saved_figures):
     load("e2_state_diagram").main(["--quick", "--out", str(tmp_path)])
-    assert (tmp_path / "e2_state_diagram.png").stat().st_size > 20_000
-    _check_sweep_output(tmp_path / "e2_state_diagram.nc",
-                        {"integrin_kf0_per_s": 3, "selectin_wall_density_per_um2": 4,
-                         "integrin_wall_density_per_um2": 4, "seed": 2})
-    assert capsys.readouterr().out.count("boundary") == 6
+    data = _check_sweep_output(tmp_path / "e2_state_diagram.nc",
+                               {"integrin_kf0_per_s": 3, "selectin_wall_density_per_um2": 4,
+                                "integrin_wall_density_per_um2": 4, "seed": 2})
+    states, *panels = saved_figures["e2_state_diagram.png"][1]
+    np.testing.assert_array_equal(
+        states.meshes[0], data["point_state"].sel(integrin_kf0_per_s=1000.0)
+        .transpose("integrin_wall_density_per_um2", "selectin_wall_density_per_um2").values)
+    _check_boundary_panels(panels, data, ["integrin_kf0_per_s"], "selectin_wall_density_per_um2",
+                           "integrin_wall_density_per_um2", capsys.readouterr().out.splitlines())
 
 
-def test_e4_quick(tmp_path, capsys):
+@pytest.mark.integration
+def test_e4_quick(tmp_path, capsys, saved_figures):
     load("e4_pause_time").main(["--quick", "--out", str(tmp_path)])
-    assert (tmp_path / "e4_pause_time.png").stat().st_size > 20_000
     icam = _check_sweep_output(tmp_path / "e4_pause_time_icam.nc",
                                {"integrin_wall_density_per_um2": 6, "seed": 2})
+    selectin = _check_sweep_output(tmp_path / "e4_pause_time_selectin.nc",
+                                   {"integrin_wall_density_per_um2": 2,
+                                    "selectin_wall_density_per_um2": 5, "seed": 2})
     assert np.all((icam["paused_fraction"] >= 0) & (icam["paused_fraction"] <= 1))
-    assert capsys.readouterr().out.count("paused") == 6 + 10
+    # the figure and the printout: the paused fraction (%, mean over seeds) at every point
+    along_icam, along_selectin = saved_figures["e4_pause_time.png"][1]
+    printed = capsys.readouterr().out.splitlines()
+    curves = [(along_icam, "selectin 10 /µm²", icam, "integrin_wall_density_per_um2")]
+    curves += [(along_selectin, f"ICAM-1 {value:g} /µm²",
+                selectin.sel(integrin_wall_density_per_um2=value),
+                "selectin_wall_density_per_um2")
+               for value in selectin["integrin_wall_density_per_um2"].values]
+    for panel, label, data, along in curves:
+        x, y = panel.line(label)
+        band = seed_band(data["paused_fraction"])
+        np.testing.assert_allclose(x, data[along].values)
+        np.testing.assert_allclose(y, 100 * band["mean"].values)
+        for value, mean in zip(data[along].values, band["mean"].values, strict=True):
+            assert any(line.startswith(label.removesuffix(" /µm²")) and f" {value:g}: paused "
+                       f"{100 * mean:.1f} ± " in line for line in printed), (label, value)
 
 
-@pytest.mark.parametrize("name, families", [
-    ("e6_shear_rate", {"flow_shear_rate_per_s": 3, "integrin_kf0_per_s": 2}),
-    ("e7_integrin_compliance", {"integrin_gamma_angstrom": 3, "integrin_kf0_per_s": 2}),
-    ("e9_activation_diagram", {"flow_shear_rate_per_s": 2, "integrin_gamma_angstrom": 3}),
+@pytest.mark.integration
+@pytest.mark.parametrize("name, families, x, y", [
+    ("e6_shear_rate", {"flow_shear_rate_per_s": 3, "integrin_kf0_per_s": 2},
+     "selectin_wall_density_per_um2", "integrin_wall_density_per_um2"),
+    ("e7_integrin_compliance", {"integrin_gamma_angstrom": 3, "integrin_kf0_per_s": 2},
+     "selectin_wall_density_per_um2", "integrin_wall_density_per_um2"),
+    ("e9_activation_diagram", {"flow_shear_rate_per_s": 2, "integrin_gamma_angstrom": 3},
+     "integrin_kf0_per_s", "integrin_cell_density_per_um2"),
 ])
-def test_boundary_studies_quick(name, families, tmp_path, capsys):
+def test_boundary_studies_quick(name, families, x, y, tmp_path, capsys, saved_figures):
     load(name).main(["--quick", "--out", str(tmp_path)])
-    assert (tmp_path / f"{name}.png").stat().st_size > 20_000
     _check_sweep_output(tmp_path / f"{name}.nc", {**families, "seed": 2})
-    printed = capsys.readouterr().out.splitlines()  # (the tmp path's name holds "boundary")
-    assert sum(line.startswith("V/V_H = ") and "boundary" in line for line in printed) == 2 * 6
+    printed = capsys.readouterr().out.splitlines()
     # one line per family: its points by state, summing over the families to the dataset's
     summary = re.compile(r": (\d+) no adhesion, (\d+) rolling, (\d+) firm adhesion points; "
                          r"of (\d+) cells (\d+) flagged, (\d+) overflowed$")
     counts = np.array([[int(g) for g in m.groups()] for m in map(summary.search, printed) if m])
     assert counts.shape == (6, 6)
     with xr.open_dataset(tmp_path / f"{name}.nc") as data:
+        data = data.load()
         states = data["point_state"].values
         assert list(counts[:, :3].sum(axis=0)) == [np.sum(states == k) for k in range(3)]
         assert counts[:, 3].sum() == data["flags"].size
         assert counts[:, 4].sum() == np.sum(data["flags"].values != 0)
         assert counts[:, 5].sum() == np.sum(data["overflow"].values != 0)
+    # the figure: each family's two boundaries as computed from the dataset, and printed
+    _check_boundary_panels(saved_figures[f"{name}.png"][1], data, list(families), x, y, printed)
 
 
-def test_e10_integrin_ridge_quick(tmp_path, capsys):
+@pytest.mark.integration
+def test_e10_integrin_ridge_quick(tmp_path, capsys, saved_figures):
     """The ridge map: a faster integrin on rate holds more integrin bonds and slows the cell at
     every reactive compliance (the same seeds at every point); one level set line per
     wild-type row."""
+    from jaxad import fit
+
     load("e10_integrin_ridge").main(["--quick", "--out", str(tmp_path)])
-    assert (tmp_path / "e10_integrin_ridge.png").stat().st_size > 20_000
-    data = _check_sweep_output(tmp_path / "e10_integrin_ridge.nc",
-                               {"integrin_kf0_per_s": 3, "integrin_gamma_angstrom": 3,
-                                "seed": 2}).mean("seed")
+    cells = _check_sweep_output(tmp_path / "e10_integrin_ridge.nc",
+                                {"integrin_kf0_per_s": 3, "integrin_gamma_angstrom": 3,
+                                 "seed": 2})
+    data = cells.mean("seed")
     slow, fast = (data.isel(integrin_kf0_per_s=i) for i in (0, -1))
     assert np.all(fast["mean_bonds_integrin"] > slow["mean_bonds_integrin"])
     assert np.all(fast["mean_velocity_um_per_s"] < slow["mean_velocity_um_per_s"])
-    printed = capsys.readouterr().out
-    assert printed.count("integrin on rate (1/s) at γ = ") == 2
+    # the figure: the velocity map (µm/s) and one level set per wild-type row, as printed
+    (ridge,) = saved_figures["e10_integrin_ridge.png"][1]
+    free = float(cells["hydrodynamic_velocity_um_per_s"].mean())
+    np.testing.assert_allclose(ridge.meshes[0], free * 10.0 ** cells["log_velocity_ratio_mean"]
+                               .transpose("integrin_kf0_per_s", "integrin_gamma_angstrom").values,
+                               rtol=1e-6)
+    printed = capsys.readouterr().out.splitlines()
+    rows = [row for row in fit.load_rolling_data() if row.genotype == "wild-type"]
+    assert rows
+    for row in rows:
+        label = f"wild-type, {' '.join(row.source.split()[:4])}"
+        found = boundary(cells, row.mean_um_per_s / free, "integrin_gamma_angstrom",
+                         "integrin_kf0_per_s")
+        _, y = ridge.line(f"{label}: {row.mean_um_per_s:g} µm/s")
+        np.testing.assert_allclose(y, found["position"].values)
+        assert any(line.startswith(f"{label} ({row.mean_um_per_s:g} µm/s): integrin on rate "
+                                   "(1/s) at γ = ") for line in printed), label
 
 
-def test_gradient_validation_quick_agrees_in_sign(tmp_path):
+@pytest.mark.integration
+def test_gradient_validation_quick_agrees_in_sign(tmp_path, saved_figures):
     """A faster selectin on rate slows rolling: the exact model's CRN finite differences are
     negative by more than two standard errors, and the pathwise gradient has their sign at
     every smoothing temperature (8 seeds × 0.05 s; docs/gradients.md has the full runs)."""
     figure = tmp_path / "validation.png"
     report = load("gradient_validation").main(["--quick", "--out", str(tmp_path),
                                                "--figure", str(figure)])
-    assert figure.stat().st_size > 20_000
     assert json.loads((tmp_path / "gradient_validation.json").read_text()) == report
     assert report["finite_difference_mean"] + 2 * report["finite_difference_standard_error"] < 0
     rows = report["temperatures"]
     assert [row["temperature"] for row in rows] == [0.003, 0.01, 0.03, 0.1, 0.3]
     assert all(row["pathwise_mean"] < 0 and row["bias_standard_error"] > 0 for row in rows)
+    # the figure: the pathwise mean and spread over seeds at each temperature
+    means, spreads = saved_figures["validation.png"][1]
+    assert any(np.allclose(y, [row["pathwise_mean"] for row in rows]) for _, y, _ in means.lines)
+    x, y = spreads.line("pathwise")
+    np.testing.assert_allclose(x, [row["temperature"] for row in rows])
+    np.testing.assert_allclose(y, [row["pathwise_std"] for row in rows])
 
 
 def test_a_study_refuses_another_sweeps_store_with_exit_code_2(tmp_path, capsys):
@@ -315,6 +432,7 @@ def test_calibration_point_statistics_lifetimes_skip_runs_without_breakage():
 
 
 @pytest.mark.slow
+@pytest.mark.integration
 def test_calibration_gradient_fit_quick_descends(tmp_path):
     """Gradient fits of the selectin stiffness from 0.3 and 2.0 dyn/cm (quick settings: 2
     seeds × 0.2 s, 6 Adam steps each) lower the calibration's loss, and stiffer bonds roll
@@ -328,9 +446,10 @@ def test_calibration_gradient_fit_quick_descends(tmp_path):
 
 
 @pytest.mark.slow
-def test_calibration_quick_writes_tables_and_figure(tmp_path):
+@pytest.mark.integration
+def test_calibration_quick_writes_tables_and_figure(tmp_path, saved_figures):
     report = load("calibration").main(["--quick", "--out", str(tmp_path)])
-    assert (tmp_path / "calibration.png").stat().st_size > 10_000
+    assert_drew_data(saved_figures, "calibration.png")
     assert set(report["ablation"]) == set(load("calibration").ABLATION)
     for fit in report["fits"]:
         assert fit["bond_stiffness_dyn_per_cm"] > 0 and fit["log_standard_error"] >= 0
@@ -338,9 +457,10 @@ def test_calibration_quick_writes_tables_and_figure(tmp_path):
 
 
 @pytest.mark.slow
-def test_e10_quick_states_rows_and_writes_figure(tmp_path, capsys):
+@pytest.mark.integration
+def test_e10_quick_states_rows_and_writes_figure(tmp_path, capsys, saved_figures):
     report = load("e10_in_vivo").main(["--quick", "--out", str(tmp_path)])
-    assert (tmp_path / "e10_velocities.png").stat().st_size > 10_000
+    assert_drew_data(saved_figures, "e10_velocities.png")
     assert (tmp_path / "e10.json").exists()
     # the shipped data have no E-selectin-/- row: wild-type is fitted, not predicted
     assert report["integrin_fitted_to"] == "wild-type"
@@ -352,13 +472,14 @@ def test_e10_quick_states_rows_and_writes_figure(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_parameter_recovery_quick_writes_report_and_figure(tmp_path):
+@pytest.mark.integration
+def test_parameter_recovery_quick_writes_report_and_figure(tmp_path, saved_figures):
     """The full-length recovery's pipeline on quick settings: exact-model targets for both
     genotypes, fitted values inside their boxes, and the verdicts computed against the
     truth."""
     module = load("parameter_recovery")
     result = module.main(["--quick", "--out", str(tmp_path)])
-    assert (tmp_path / "parameter_recovery.png").stat().st_size > 10_000
+    assert_drew_data(saved_figures, "parameter_recovery.png")
     assert json.loads((tmp_path / "parameter_recovery.json").read_text())["recovery"]
     assert [group["genotype"] for group in result["targets"]] == ["CD18-/-", "wild-type"]
     for group in result["targets"]:

@@ -1,6 +1,7 @@
 """Fitting (`jaxad.fit`, `jaxad fit`): data validation, genotype mapping, parameter recovery."""
 
 import dataclasses
+import re
 
 import jax
 import jax.numpy as jnp
@@ -239,7 +240,7 @@ def test_cli_fit_takes_the_settings_options(tmp_path, capsys):
     assert "steps must be an integer ≥ 1" in capsys.readouterr().err
 
 
-def test_cli_fit_writes_json_figures_and_progress(tmp_path, capsys):
+def test_cli_fit_writes_json_figures_and_progress(tmp_path, capsys, saved_figures):
     """`jaxad fit` as a user runs it, end to end on a short pipeline run: exit code 0, the report
     on stdout as JSON (the fitted value inside its box and inside its own 68% interval, which
     is exp(ln value ± log_sigma)), the same report in fit.json, both figures written, and one
@@ -259,10 +260,20 @@ def test_cli_fit_writes_json_figures_and_progress(tmp_path, capsys):
     assert 10 <= fitted["value"] <= 1000 and low <= fitted["value"] <= high
     assert np.isclose(high / low, np.exp(2 * fitted["log_sigma"]), rtol=1e-6)
     assert json.loads((out / "fit.json").read_text()) == report
-    assert all((out / name).stat().st_size > 10_000 for name in ("velocities.png", "loss.png"))
-    progress_lines = [line for line in captured.err.splitlines()
-                      if line.startswith("[jaxad fit] start 1/1, step ")]
-    assert len(progress_lines) == 2 and "step 2/2" in progress_lines[-1]
+    assert report["figures"] == [str(out / "velocities.png"), str(out / "loss.png")]
+    # the figures show the report: measured and simulated bars, the loss at each step
+    (bars,) = saved_figures["velocities.png"][1]
+    (group,) = report["groups"]
+    assert bars.bars == pytest.approx([group["rows"][0]["measured_um_per_s"],
+                                       group["simulated_um_per_s"]])
+    (loss,) = saved_figures["loss.png"][1]
+    assert loss.lines[0][1] == pytest.approx(report["loss_history"])
+    assert list(loss.lines[0][0]) == [1, 2]
+    # one progress line per optimiser step, with that step's loss
+    progress = re.findall(r"^\[jaxad fit\] start 1/1, step (\d+)/2: loss (\S+) \(\d+ s\)$",
+                          captured.err, re.MULTILINE)
+    assert progress == [(str(step), f"{value:.4g}")
+                        for step, value in enumerate(report["loss_history"], start=1)]
 
 
 def test_settings_options_replace_only_what_is_given():

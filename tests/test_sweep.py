@@ -171,6 +171,7 @@ def test_grid_matches_individual_runs(uninterrupted):
                   > bonds.sel(selectin_wall_density_per_um2=1.0))
 
 
+@pytest.mark.integration  # the CLI as a process, kill -9
 def test_killed_sweep_resumes_to_the_identical_dataset(uninterrupted, tmp_path):
     reference_store, reference, _ = uninterrupted
     scene_path = tmp_path / "sweep.toml"
@@ -362,6 +363,7 @@ flow.shear_rate_per_s = [50, 75, 100]
 """
 
 
+@pytest.mark.integration  # the CLI as a process
 def test_sharded_equals_unsharded(tmp_path):
     assert jax.device_count() >= 2, "conftest-less runs: set JAXAD_CPU_DEVICES=2"
     path = tmp_path / "sharded.toml"
@@ -380,7 +382,7 @@ def test_sharded_equals_unsharded(tmp_path):
     assert devices == [1, 2]
 
 
-def test_cli_sweep_and_diagram(uninterrupted, tmp_path, capsys):
+def test_cli_sweep_and_diagram(uninterrupted, tmp_path, capsys, saved_figures):
     reference_store, reference, _ = uninterrupted
     path = tmp_path / "sweep.toml"
     path.write_text(SWEEP, encoding="utf-8")
@@ -396,8 +398,11 @@ def test_cli_sweep_and_diagram(uninterrupted, tmp_path, capsys):
             in capsys.readouterr().out)
     diagram = tmp_path / "diagram"
     assert cli.main(["diagram", "--scene", str(path), "--out", str(diagram), "--quiet"]) == 0
-    assert (diagram / "state_diagram.png").stat().st_size > 10_000
-    assert (diagram / "state_diagram.nc").exists()
+    drawn = xr.open_dataset(diagram / "state_diagram.nc", engine="scipy").load()
+    (state_map,) = saved_figures["state_diagram.png"][1]
+    np.testing.assert_array_equal(state_map.meshes[0], drawn["point_state"].transpose(
+        "flow_shear_rate_per_s", "selectin_wall_density_per_um2").values)
+    assert state_map.title.startswith("Adhesive states in shear flow")
     assert cli.main(["sweep", str(tmp_path / "missing.toml"), "--out", str(out)]) == 2
     bad = tmp_path / "bad.toml"
     bad.write_text(BASE + "[sweep]\nflow.shear = [1]\n", encoding="utf-8")
@@ -408,6 +413,7 @@ def test_cli_sweep_and_diagram(uninterrupted, tmp_path, capsys):
 
 
 @pytest.mark.slow  # 25–50 s: two worker processes start JAX and compile (default-suite budget)
+@pytest.mark.integration
 def test_dask_cluster_run_equals_local_run(uninterrupted, tmp_path, monkeypatch):
     distributed = pytest.importorskip("dask.distributed")
     _, reference, _ = uninterrupted
@@ -423,6 +429,7 @@ def test_dask_cluster_run_equals_local_run(uninterrupted, tmp_path, monkeypatch)
 
 
 @pytest.mark.slow
+@pytest.mark.integration
 def test_quick_diagram_shows_the_three_calibration_states(tmp_path):
     """`jaxad diagram --quick` as a user runs it: under 10 minutes on 2 cores, and the three
     calibration points (selectin, ICAM-1) = (1, 0), (10, 0), (10, 4) /µm² are no adhesion,
@@ -437,7 +444,7 @@ def test_quick_diagram_shows_the_three_calibration_states(tmp_path):
         point = state.sel(selectin_wall_density_per_um2=selectin,
                           integrin_wall_density_per_um2=icam)
         assert STATES[int(point)] == expected, (selectin, icam, STATES[int(point)])
-    assert (tmp_path / "state_diagram.png").stat().st_size > 20_000
+    assert (tmp_path / "state_diagram.png").is_file()  # drawn in the subprocess
 
 
 def test_every_chunk_reports_its_progress_over_steps(tmp_path, monkeypatch):
