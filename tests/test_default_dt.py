@@ -174,5 +174,9 @@ def test_fit_scenes_take_the_default_dt():
     scene = fit.genotype_scene("CD18-/-")  # E10's 1000 1/s
     assert scene.static.dt_s == pytest.approx(5e-6, rel=1e-12)
     assert fit.genotype_scene("CD18-/-", shear_rate_per_s=100.0).static.dt_s == 5e-5
-    with pytest.warns(TimeStepWarning, match="above the measured 2% rule"):
+    # QUICK's dt is above the rule, but jaxad chose it: no warning (issue 33); a user's warns
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TimeStepWarning)
         assert fit.genotype_scene("CD18-/-", settings=fit.QUICK).static.dt_s == 1e-5
+    with pytest.warns(TimeStepWarning, match="above the measured 2% rule"):
+        fit.genotype_scene("CD18-/-", settings=fit.Settings(duration_s=0.1, dt_s=1e-5))
