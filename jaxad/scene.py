@@ -99,20 +99,6 @@ DT_LIMIT_S = {"explicit": 1e-6, "implicit": 1e-4}
   which the formation annulus and bond forces change (docs/accuracy.md).
 """
 
-DT_MIN_S = 1e-9
-"""Smallest dt (s) a scene accepts, with either integrator. The smallest dt jaxad chooses
-itself is 5e-8 s (the 2% rule, `default_dt_s`, at the largest allowed shear rate, 1e5 1/s),
-and the finest any of its checks needs is the explicit integrator's ~2e-7 s with many bonds
-(`DT_LIMIT_S`); 1e-9 s is 50× below the former. A smaller dt resolves nothing more of the model
-and only multiplies the steps: at 1e-10 s, 10 s of one cell is 1e11 steps, which the progress
-line estimated at 148 038 s (41 hours) here."""
-
-MAX_TOTAL_STEPS = 2**31 - 1
-"""Most steps one run may take, duration_s / dt_s: the step counter of a cell is an int32
-(`jaxad.state`), and a longer run overflowed in JAX (an uncaught `OverflowError` at dt 1e-15 s)
-instead of running. At the default dt 5e-5 s it allows 1e5 s, the longest duration_s."""
-
-
 DEFAULT_DT_S = 5e-5
 """Default time step (s) at wall shear rates up to 100 1/s: the cheapest dt measured with every
 statistic's bias under 2% with its 95% CI on the three G = 100 1/s reference scenes (rolling,
@@ -148,6 +134,21 @@ def default_dt_s(shear_rate_per_s):
     with its CI (5e-5 s up to G = 100 1/s, 2.5e-5 s at 200, 5e-6 s at 1000 1/s). docs/accuracy.md,
     "Defaults"."""
     return min(DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT / shear_rate_per_s)
+
+
+DT_MIN_S = 1e-9
+"""Smallest dt (s) a scene accepts, with either integrator. The smallest dt jaxad chooses
+itself is 5e-8 s (the 2% rule, `default_dt_s`, at the largest allowed shear rate, 1e5 1/s),
+and the finest the model is known to need is the explicit integrator's ~2e-7 s with many bonds
+(`DT_LIMIT_S`); 1e-9 s is 50× below the former. A smaller dt resolves nothing more and only
+multiplies the steps: at 1e-10 s, 10 s of one cell is 1e11 steps, which the progress line
+estimated at 148 038 s (41 hours) in issue 33."""
+
+MAX_TOTAL_STEPS = 2**31 - 1
+"""Most steps one run may take, duration_s / dt_s: a cell's step counter is an int32
+(`jaxad.state`), and a longer run failed inside JAX instead of running (issue 33: dt 1e-15 s
+ended in an uncaught `OverflowError`). At the default dt 5e-5 s it allows 1e5 s, the longest
+duration_s."""
 
 
 class TimeStepWarning(UserWarning):

@@ -799,7 +799,7 @@ on a terminal the line is rewritten at most every `jaxad.progress.TERMINAL_INTER
 COMPILE_ESTIMATE_S = 15.0
 """Seconds to compile one capacity bucket's chunk program, in the time left until a compile
 has been measured in this process: about 15 s for two species on this project's 2-core CPU
-(docs/sweeps.md, "Capacity buckets"); after that, the median of those measured."""
+(the sweeps page's "capacity buckets"); after that, the median of those measured."""
 
 
 class _Progress:
