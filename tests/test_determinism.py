@@ -1,5 +1,8 @@
 """Reproducibility: same seed, same result; a vmapped element equals its single run; runs in
-one process do not affect each other."""
+one process do not affect each other.
+
+The tests share one scene, so that its compiled programs (per batch size, precision and chunk
+length) serve several of them; the one that clears JAX's caches to count traces runs last."""
 
 import jax
 import numpy as np
@@ -82,27 +85,6 @@ def test_even_chunk_length_divides_the_run(total, longest, stride, expected):
     assert length == expected and length <= longest and length % max(stride, 1) == 0
 
 
-def test_a_run_of_uneven_steps_compiles_one_chunk_program(monkeypatch):
-    """3333 steps (0.1 s at 3e-5 s) with chunk_steps 3000 run as three chunks of 1111: the step
-    is traced once, where the split 3000 + 333 (`even_chunk_steps` replaced by the plain
-    `min`) traces it twice, and gives the same result (module docstring of `jaxad.simulate`)."""
-    scene = parse_scene(SCENE.replace("duration_s = 0.1", "duration_s = 0.1\ndt_s = 3e-5"))
-    assert scene.total_steps == 3333 and scene.static.chunk_steps == 3000
-
-    def run_counting_traces():
-        jax.clear_caches()  # an earlier test may have traced the same program
-        with counting_step_traces() as traces:
-            return simulate(scene, progress=False), len(traces)
-
-    even, even_traces = run_counting_traces()
-    monkeypatch.setattr(simulate_module, "even_chunk_steps",
-                        lambda total, longest, stride: min(total, longest))
-    uneven, uneven_traces = run_counting_traces()
-    assert (even_traces, uneven_traces) == (1, 2)
-    assert fingerprint(even)[0] == fingerprint(uneven)[0]
-    np.testing.assert_allclose(fingerprint(even)[1], fingerprint(uneven)[1], rtol=1e-5, atol=1e-7)
-
-
 def test_two_simulations_in_one_process_do_not_interfere():
     scene = parse_scene(SCENE)
     before = simulate(scene, progress=False)
@@ -133,6 +115,27 @@ def test_float32_and_float64_runs_of_a_seed_share_their_events():
 
 @pytest.mark.parametrize("seeds", [[0, 2**31], [5]])
 def test_seeds_round_trip_in_result(seeds):
-    scene = parse_scene(SCENE.replace("duration_s = 0.1", "duration_s = 0.001"))
-    result = simulate(scene, seeds=seeds, progress=False)
+    # the module's scene, in batches of 2 and 1: the programs the tests above compiled
+    result = simulate(parse_scene(SCENE), seeds=seeds, progress=False)
     np.testing.assert_array_equal(result.seeds, seeds)
+
+
+def test_a_run_of_uneven_steps_compiles_one_chunk_program(monkeypatch):
+    """3333 steps (0.1 s at 3e-5 s) with chunk_steps 3000 run as three chunks of 1111: the step
+    is traced once, where the split 3000 + 333 (`even_chunk_steps` replaced by the plain
+    `min`) traces it twice, and gives the same result (module docstring of `jaxad.simulate`)."""
+    scene = parse_scene(SCENE.replace("duration_s = 0.1", "duration_s = 0.1\ndt_s = 3e-5"))
+    assert scene.total_steps == 3333 and scene.static.chunk_steps == 3000
+
+    def run_counting_traces():
+        jax.clear_caches()  # an earlier test may have traced the same program
+        with counting_step_traces() as traces:
+            return simulate(scene, progress=False), len(traces)
+
+    even, even_traces = run_counting_traces()
+    monkeypatch.setattr(simulate_module, "even_chunk_steps",
+                        lambda total, longest, stride: min(total, longest))
+    uneven, uneven_traces = run_counting_traces()
+    assert (even_traces, uneven_traces) == (1, 2)
+    assert fingerprint(even)[0] == fingerprint(uneven)[0]
+    np.testing.assert_allclose(fingerprint(even)[1], fingerprint(uneven)[1], rtol=1e-5, atol=1e-7)
