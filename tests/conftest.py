@@ -168,3 +168,13 @@ def assert_drew_data(saved_figures, name):
     values = [np.asarray(y, float) for ax in drawn for _, y, _ in ax.lines]
     values += [np.asarray(ax.bars, float) for ax in drawn] + [m for ax in drawn for m in ax.meshes]
     assert any(np.isfinite(v).any() for v in values if v.size), name
+
+
+def pytest_collection_modifyitems(items):
+    """The notebooks that nbmake collects (`--nbmake tests notebooks`) belong to the integration
+    set, with the end-to-end tests: the default `python -m pytest` collects tests/ only, and
+    `-m integration` selects them. (A notebooks/conftest.py would shadow this module for the
+    tests' `from conftest import …` when both folders are collected in one run.)"""
+    for item in items:
+        if item.path.suffix == ".ipynb":
+            item.add_marker(pytest.mark.integration)

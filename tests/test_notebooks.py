@@ -1,8 +1,9 @@
 """The notebooks. CI runs each one top to bottom on a Jupyter kernel with nbmake, on its quick
-settings (`python -m pytest -m integration --nbmake notebooks`; notebooks/conftest.py marks
-them integration); each ends with a "Check" cell of assertions about what it computed, which
-fails the run if they do not hold. Here: that every notebook is set up so (default set), and
-that figures drawn through jaxad.plot show on a real kernel (integration)."""
+settings (`python -m pytest -m integration --nbmake tests notebooks`; tests/conftest.py marks
+them integration; `python -m pytest --nbmake notebooks` runs them alone); each ends with a
+"Check" cell of assertions about what it computed, which fails the run if they do not hold.
+Here: that every notebook is set up so (default set), and that figures drawn through jaxad.plot
+show on a real kernel (integration)."""
 
 import json
 from pathlib import Path
