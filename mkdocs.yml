@@ -86,6 +86,7 @@ nav:
           - jaxad.reference: reference/api/reference.md
           - jaxad.numerics: reference/api/numerics.md
           - jaxad.units: reference/api/units.md
+          - jaxad.published: reference/api/published.md
           - jaxad.physics.hydrodynamics: reference/api/physics.hydrodynamics.md
           - jaxad.physics.kinetics: reference/api/physics.kinetics.md
           - jaxad.physics.forces: reference/api/physics.forces.md

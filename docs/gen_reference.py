@@ -31,6 +31,7 @@ API_MODULES = {
     "reference": "The classic serial algorithm, the oracle and baseline.",
     "numerics": "Compensated sums, the 6×6 solve, safe square roots.",
     "units": "Units and physical constants.",
+    "published": "The source's published states, marked on `jaxad diagram`'s map.",
     "physics.hydrodynamics": "Goldman–Cox–Brenner and Brenner mobility functions.",
     "physics.kinetics": "Bell off rate, Dembo on rate, the slip factor.",
     "physics.forces": "Bond geometry, loads and stiffness; repulsion; gravity; tethers.",
