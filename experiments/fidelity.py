@@ -386,8 +386,9 @@ def _s6(stats, on_rate, seeds):
              for k, column in on_rate.items()}
     spread = max(found.values()) / min(found.values())
     alone, error = value(stats, Point(0.0, 10.0, 10.0))
-    miss = np.sqrt(max(0.0, np.log(spread / BOUNDARY_SPREAD)) ** 2
-                   + max(0.0, np.log(found[1000.0] / found[10.0])) ** 2
+    with np.errstate(divide="ignore"):  # no crossing at k_f0 10 (inf) reads as no lower
+        lower_at_slow = max(0.0, np.log(found[1000.0] / found[10.0]))
+    miss = np.sqrt(max(0.0, np.log(spread / BOUNDARY_SPREAD)) ** 2 + lower_at_slow**2
                    + _log_outside(alone, FIRM_ADHESION_RATIO, np.inf) ** 2)
     entries = [_entry(f"firm boundary, ICAM-1 /µm², k_f0,int {k:g}", found[k], band=bands[k])
                for k in sorted(found)]

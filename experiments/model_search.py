@@ -191,15 +191,16 @@ def landscape_figure(report, path):
         for r in rows:
             j, i = xs.index(r["constants"][a]), ys.index(r["constants"][b])
             grid[i, j] = min(grid[i, j], r["loss"])
-        image = ax.imshow(np.log10(1 + grid), origin="lower", cmap="viridis_r", aspect="auto")
-        ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
-        ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+        image = ax.pcolormesh(np.log10(1 + grid), cmap="viridis_r")
+        ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{x:g}" for x in xs])
+        ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{y:g}" for y in ys])
         ax.set_xlabel(_dimension(a))
         ax.set_ylabel(_dimension(b))
         ax.set_title(f"{family}, {stage}: least loss", fontsize=10)
         for i in range(len(ys)):
             for j in range(len(xs)):
-                ax.text(j, i, f"{grid[i, j]:.2g}", ha="center", va="center", fontsize=7,
+                ax.text(j + 0.5, i + 0.5, f"{grid[i, j]:.2g}", ha="center", va="center",
+                        fontsize=7,
                         color="white" if grid[i, j] > np.median(grid) else "black")
         figure.colorbar(image, ax=ax, label="log10(1 + loss)")
     figure.tight_layout()
