@@ -96,7 +96,9 @@ SELECTIN_TEN = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
 ON_RATE_COLUMN = {1000.0: (1.0, 2.0, 3.0, 4.0, 6.0, 10.0),
                   100.0: (1.0, 2.0, 3.0, 4.0, 6.0, 10.0, 20.0),
                   10.0: (1.0, 2.0, 3.0, 4.0, 6.0, 10.0, 20.0)}
-"""S6: ICAM-1 densities (1/µm²) at selectin 30 per integrin on rate (1/s)."""
+"""S6: ICAM-1 densities (1/µm²) per integrin on rate (1/s), at each of `ON_RATE_SELECTIN`."""
+ON_RATE_SELECTIN = (10.0, 30.0)
+"""S6's selectin densities (1/µm²): where selectin alone rolls fast (10) and slowly (30)."""
 
 
 def points():
@@ -106,7 +108,8 @@ def points():
     chosen += [Point(10.0, i) for i in SELECTIN_TEN]
     chosen += [Point(s, i) for i in (1.0, 3.0) for s in (1.0, 30.0, 60.0)]
     chosen += [Point(30.0, 3.0, 200.0), Point(0.0, 10.0, 10.0)]
-    chosen += [Point(30.0, i, k) for k, column in ON_RATE_COLUMN.items() for i in column]
+    chosen += [Point(s, i, k) for s in ON_RATE_SELECTIN for k, column in ON_RATE_COLUMN.items()
+               for i in column]
     unique = []
     for point in chosen:
         if point not in unique:
@@ -305,8 +308,8 @@ def _increasing(values):
 def _columns():
     alone_selectin = [(s, Point(s, 0.0)) for s in SELECTIN_ALONE]
     alone_icam = [(i, Point(0.0, i)) for i in ICAM_ALONE]
-    on_rate = {k: [(i, Point(30.0, i, k)) for i in column] for k, column in
-               ON_RATE_COLUMN.items()}
+    on_rate = {(s, k): [(i, Point(s, i, k)) for i in column] for s in ON_RATE_SELECTIN
+               for k, column in ON_RATE_COLUMN.items()}
     return alone_selectin, alone_icam, on_rate
 
 
@@ -330,8 +333,8 @@ def _definitions(stats, seeds):
                        for k in (200.0, 1000.0)])),
         ("s5", "above ICAM-1 4 adhesion is firm: 5 and 6 alone",
          lambda: _all([_state_check(stats, P(0, i), "firm_adhesion") for i in (5, 6)])),
-        ("s6", "the firm boundary's ICAM-1 hardly moves with k_f0,int 10–1000 (selectin 30), "
-         "and at k_f0,int 10 integrin alone does not arrest",
+        ("s6", "the firm boundary's ICAM-1 hardly moves with k_f0,int 10–1000 (at selectin 10 "
+         "and 30), and at k_f0,int 10 integrin alone does not arrest",
          lambda: _s6(stats, on_rate, seeds)),
         ("s7", "selectin needs about 10× the density of ICAM-1 for firm adhesion",
          lambda: _s7(stats, alone_selectin, alone_icam, seeds)),
@@ -381,20 +384,26 @@ def _valid(stats):
 
 
 def _s6(stats, on_rate, seeds):
-    found = {k: firm_boundary(stats, column) for k, column in on_rate.items()}
-    bands = {k: _band(lambda s, c=column: firm_boundary(stats, c, s), seeds)
-             for k, column in on_rate.items()}
-    spread = max(found.values()) / min(found.values())
+    """At each selectin density of `ON_RATE_SELECTIN`, the firm boundary's ICAM-1 over the
+    integrin on rates: largest / smallest ≤ `BOUNDARY_SPREAD`, and no lower at 10 1/s than at
+    1000 1/s; and (0, 10) at k_f0,int 10 not firm."""
+    found = {key: firm_boundary(stats, column) for key, column in on_rate.items()}
+    bands = {key: _band(lambda s, c=column: firm_boundary(stats, c, s), seeds)
+             for key, column in on_rate.items()}
+    squares, entries = 0.0, []
+    for selectin in ON_RATE_SELECTIN:
+        boundaries = {k: b for (s, k), b in found.items() if s == selectin}
+        spread = max(boundaries.values()) / min(boundaries.values())
+        with np.errstate(divide="ignore"):  # no crossing at k_f0 10 (inf) reads as no lower
+            lower_at_slow = max(0.0, np.log(boundaries[1000.0] / boundaries[10.0]))
+        squares += max(0.0, np.log(spread / BOUNDARY_SPREAD)) ** 2 + lower_at_slow**2
+        entries += [_entry(f"firm boundary, ICAM-1 /µm², selectin {selectin:g}, k_f0,int {k:g}",
+                           boundaries[k], band=bands[(selectin, k)]) for k in sorted(boundaries)]
+        entries.append(_entry(f"largest / smallest boundary at selectin {selectin:g}", spread))
     alone, error = value(stats, Point(0.0, 10.0, 10.0))
-    with np.errstate(divide="ignore"):  # no crossing at k_f0 10 (inf) reads as no lower
-        lower_at_slow = max(0.0, np.log(found[1000.0] / found[10.0]))
-    miss = np.sqrt(max(0.0, np.log(spread / BOUNDARY_SPREAD)) ** 2 + lower_at_slow**2
-                   + _log_outside(alone, FIRM_ADHESION_RATIO, np.inf) ** 2)
-    entries = [_entry(f"firm boundary, ICAM-1 /µm², k_f0,int {k:g}", found[k], band=bands[k])
-               for k in sorted(found)]
-    entries += [_entry("largest / smallest boundary", spread),
-                _entry("V/V_H at (0, 10, kf0 10)", alone, error)]
-    return Outcome(miss, entries)
+    squares += _log_outside(alone, FIRM_ADHESION_RATIO, np.inf) ** 2
+    entries.append(_entry("V/V_H at (0, 10, kf0 10)", alone, error))
+    return Outcome(np.sqrt(squares), entries)
 
 
 def _s7(stats, alone_selectin, alone_icam, seeds):

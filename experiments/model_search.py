@@ -228,6 +228,18 @@ def search(family, seeds, duration, out):
             "integrin": {"combinations": _summary(second)}, "best": best}
 
 
+def _earlier_families(path, arguments):
+    """The families of an earlier report at `path` with the same seeds and duration, so that
+    families searched one at a time end up in one report."""
+    if not path.exists():
+        return {}
+    saved = json.loads(path.read_text())
+    if (saved.get("seeds"), saved.get("duration_s")) != (arguments.seeds, arguments.duration):
+        return {}
+    return {name: family for name, family in saved["families"].items()
+            if name not in arguments.family}
+
+
 def _quick(family):
     spec = FAMILIES[family]
     return {**spec, **{part: {p: v[:2] for p, v in spec[part].items()}
@@ -248,7 +260,7 @@ def main(argv=None):
             FAMILIES[family] = _quick(family)
     out = Path(arguments.out)
     out.mkdir(parents=True, exist_ok=True)
-    report = {}
+    report = _earlier_families(out / "model_search.json", arguments)
     for family in arguments.family:
         report[family] = search(family, arguments.seeds, arguments.duration, out)
         (out / "model_search.json").write_text(json.dumps(
