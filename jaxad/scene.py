@@ -74,23 +74,28 @@ gradients flow through event timing (`jaxad.step.SmoothedKinetics`, docs/results
 
 PRESETS = {
     "calibrated": dict(depletion="contact_disk", on_rate="per_molecule",
-                       slip_form="saturating", capture_limit="none",
+                       slip_form="in_series", capture_limit="swept_flux",
                        effects=list(DEFAULT_EFFECTS)),
     "literal": dict(depletion="all_bonds", on_rate="per_molecule",
                     slip_form="one_plus_peclet", capture_limit="none",
                     effects=["gravity", "repulsion"]),
 }
-"""Model presets (`[model] preset`): the defaults of the convention keys, the effects, and the
-bond stiffness (`CALIBRATED_BOND_STIFFNESS_DYN_PER_CM` for "calibrated"; the on rate's σ for
-"literal", the source read literally). Keys a scene sets explicitly win."""
+"""Model presets (`[model] preset`): the defaults of the convention keys, the effects, and each
+species' two constants (`CALIBRATED_SPECIES` for "calibrated"; for "literal", the source read
+literally, the on rate's σ as the bond's stiffness). Keys a scene sets explicitly win."""
 
-CALIBRATED_BOND_STIFFNESS_DYN_PER_CM = {"selectin": 0.73, "integrin": 0.73}
-"""Force-law stiffness of each species' bond in the calibrated model (dyn/cm = pN/nm).
+CALIBRATED_SPECIES = {
+    "selectin": {"bond_stiffness_dyn_per_cm": 0.27, "max_enhancement": 15.0},
+    "integrin": {"bond_stiffness_dyn_per_cm": 0.73, "max_enhancement": 1.2},
+}
+"""Each species' two constants in the calibrated model: the force law's stiffness σ_b (dyn/cm
+= pN/nm; plausible 0.04–5) and E, the intrinsic reaction rate of the encounter complex over k_f0
+(in_series; plausible 1–100). Chosen by the model search (`experiments/model_search.py`)
+against the fidelity scorecard (`experiments/fidelity.py`), with the shared slip constants
+D = 0.004 µm²/s and ℓ = 10 nm (docs/design/model.md, "Calibration")."""
 
-Selectin's is fitted by `experiments/calibration.py` to the published (1, 0) and (10, 0) /µm²
-points (8 seeds × 10 s: 0.73, 68% interval 0.68–0.78 dyn/cm). The published (10, 4) point does
-not determine integrin's (V/V_H 0.0014–0.0015 for 0.5–1.26 dyn/cm), so integrin takes the same
-value: one functional form, one reading of the complex's stiffness (docs/design/model.md)."""
+CALIBRATED_BOND_STIFFNESS_DYN_PER_CM = {name: constants["bond_stiffness_dyn_per_cm"]
+                                        for name, constants in CALIBRATED_SPECIES.items()}
 
 DT_LIMIT_S = {"explicit": 1e-6, "implicit": 1e-4}
 """Largest dt (s) each integrator accepts.
@@ -267,7 +272,7 @@ SCHEMA = {
     "slip_on_rate": {
         "encounter_length_nm": Key(10.0, high=1e4, unit="nm", doc="ℓ in Pe = |v| ℓ / D",
                                    **_POSITIVE),
-        "diffusivity_um2_per_s": Key(0.01, high=1e4, unit="µm²/s", doc="D in Pe = |v| ℓ / D",
+        "diffusivity_um2_per_s": Key(0.004, high=1e4, unit="µm²/s", doc="D in Pe = |v| ℓ / D",
                                      **_POSITIVE),
         "max_enhancement": Key(20.0, low=1.0, high=1e6, low_open=True,
                                doc="E of every species that sets none (species.NAME."
@@ -517,7 +522,7 @@ def parse_scene(document, source="<string>"):
     document = _with_preset(document)
     sections = {name: _section(name, document.get(name, {}), schema)
                 for name, schema in SCHEMA.items()}
-    species = _species_sections(document.get("species", {}), sections)
+    species = _species_sections(document.get("species", {}), sections, document)
     run = sections["scene"]
     run["dt_s"] = _time_step(run, sections["flow"]["shear_rate_per_s"])
     values = _physical_values(sections) + (("species", _species_values(species)),)
@@ -525,7 +530,21 @@ def parse_scene(document, source="<string>"):
                  static=_static_config(sections, species), values=values, source=source)
 
 
-def _species_sections(species_tables, sections):
+def _preset_species(name, sections, document):
+    """Species `name`'s two constants from the preset: the calibrated model's
+    (`CALIBRATED_SPECIES`), or for "literal" the on rate's σ as the bond stiffness; a scene that
+    sets `[slip_on_rate] max_enhancement` gives that E to every species that sets none."""
+    if sections["model"]["preset"] == "calibrated":
+        constants = dict(CALIBRATED_SPECIES[name])
+    else:
+        constants = {"bond_stiffness_dyn_per_cm": sections["bonds"]["spring_constant_dyn_per_cm"],
+                     "max_enhancement": sections["slip_on_rate"]["max_enhancement"]}
+    if "max_enhancement" in document.get("slip_on_rate", {}):
+        constants["max_enhancement"] = sections["slip_on_rate"]["max_enhancement"]
+    return constants
+
+
+def _species_sections(species_tables, sections, document):
     """The checked tables of the species a scene names (name → fields), with the defaults of
     `SPECIES_DEFAULTS` and the preset's bond stiffness."""
     if not isinstance(species_tables, dict):
@@ -539,11 +558,7 @@ def _species_sections(species_tables, sections):
             if not isinstance(species_tables[name], dict):
                 raise SceneError(f"[species.{name}] must be a table; allowed keys: "
                                  + ", ".join(SPECIES_SCHEMA))
-            stiffness = (CALIBRATED_BOND_STIFFNESS_DYN_PER_CM[name]
-                         if sections["model"]["preset"] == "calibrated"
-                         else sections["bonds"]["spring_constant_dyn_per_cm"])
-            fields = {**SPECIES_DEFAULTS[name], "bond_stiffness_dyn_per_cm": stiffness,
-                      "max_enhancement": sections["slip_on_rate"]["max_enhancement"],
+            fields = {**SPECIES_DEFAULTS[name], **_preset_species(name, sections, document),
                       **species_tables[name]}
             species[name] = _section(f"species.{name}", fields, SPECIES_SCHEMA)
     return species
@@ -738,9 +753,14 @@ def _species_defaults(name, key):
     if key.default is not None:
         return repr(key.default)
     if name == "bond_stiffness_dyn_per_cm":
-        return (", ".join(f"{species} {CALIBRATED_BOND_STIFFNESS_DYN_PER_CM[species]:g}"
+        return (", ".join(f"{species} {CALIBRATED_SPECIES[species][name]:g}"
                           for species in SPECIES)
                 + " (literal preset: bonds.spring_constant_dyn_per_cm)")
+    if name == "max_enhancement":
+        return (", ".join(f"{species} {CALIBRATED_SPECIES[species][name]:g}"
+                          for species in SPECIES)
+                + " (or slip_on_rate.max_enhancement where a scene sets it; literal preset: "
+                  "slip_on_rate.max_enhancement)")
     return ", ".join(f"{species} {SPECIES_DEFAULTS[species][name]:g}" for species in SPECIES)
 
 

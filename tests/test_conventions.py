@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from jaxad.physics import formation, kinetics
-from jaxad.scene import CALIBRATED_BOND_STIFFNESS_DYN_PER_CM, SceneError, parse_scene
+from jaxad.scene import (
+    CALIBRATED_BOND_STIFFNESS_DYN_PER_CM,
+    CALIBRATED_SPECIES,
+    SceneError,
+    parse_scene,
+)
 from jaxad.simulate import simulate
 from jaxad.units import DYN_PER_CM, NANOMETRE
 
@@ -24,11 +29,13 @@ def test_a_scene_naming_only_the_source_constants_gets_the_calibrated_model():
     scene = parse_scene(DENSITIES_ONLY)
     static = scene.static
     assert static.has("slip_on_rate") and static.has("gravity") and static.has("repulsion")
-    assert (static.depletion, static.on_rate, static.slip_form) == (
-        "contact_disk", "per_molecule", "saturating")
+    assert (static.depletion, static.on_rate, static.slip_form, static.capture_limit) == (
+        "contact_disk", "per_molecule", "in_series", "swept_flux")
     species = scene.parameters().species["selectin"]
     assert float(species.bond_spring_constant) == pytest.approx(
         CALIBRATED_BOND_STIFFNESS_DYN_PER_CM["selectin"] * DYN_PER_CM, rel=1e-6)
+    assert float(species.max_enhancement) == pytest.approx(
+        CALIBRATED_SPECIES["selectin"]["max_enhancement"])
 
 
 def test_literal_preset_reads_the_source_literally_and_keys_override_it():
