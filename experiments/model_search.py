@@ -51,6 +51,16 @@ FAMILIES = {
         "integrin": {"species.integrin.bond_stiffness_dyn_per_cm": [0.5, 0.73, 1.0],
                      "species.integrin.max_enhancement": [1.2, 1.5, 2.0, 3.0]},
     },
+    "in_series_10s": {
+        "doc": "the in-series family again, at 10 s per run, around the 5-s search's best point "
+               "(the 5-s runs read V/V_H high at the adherent points)",
+        "model": {"model": {"slip_form": "in_series", "capture_limit": "swept_flux"}},
+        "shared": {"slip_on_rate.diffusivity_um2_per_s": [0.003, 0.004]},
+        "selectin": {"species.selectin.bond_stiffness_dyn_per_cm": [0.33, 0.4],
+                     "species.selectin.max_enhancement": [12.0, 15.0]},
+        "integrin": {"species.integrin.bond_stiffness_dyn_per_cm": [0.73, 1.0, 1.3],
+                     "species.integrin.max_enhancement": [1.1, 1.3]},
+    },
     "saturating_rest": {
         "doc": "the species-independent saturating slip factor E (ε + Pe)/(E + Pe) with a rest "
                "fraction ε (D 0.01 µm²/s, ℓ 10 nm)",
