@@ -69,60 +69,43 @@ TARGETS = {(1.0, 0.0): 0.60, (10.0, 0.0): 0.04, (10.0, 4.0): 0.003}
 RESPONSE_POINTS = ((30.0, 0.0), (60.0, 0.0))
 """Selectin-only points of the density response: published rolling at 30, firm from ~60."""
 
-POINTS = (*TARGETS, *RESPONSE_POINTS)
+INTEGRIN_POINTS = ((0.0, 3.0), (0.0, 6.0))
+"""ICAM-1 alone: published rolling at 3, firm at 6 /µm² (docs/design/model.md, the scorecard)."""
 
-LITERAL_REPULSION = 'force_scale_pn_um = 5.5e11\ndecay_length_angstrom = 5.0'
-"""The garbled repulsion read literally: F0·τ = 1.1e15 pN (about 10³ N) with 1/τ = 5 Å, which
-rests the tips at 18 nm (docs/design/model.md)."""
+POINTS = (*TARGETS, *RESPONSE_POINTS, *INTEGRIN_POINTS)
 
 TETHERS = '["gravity", "repulsion", "slip_on_rate", "tether_extraction"]'
 """The calibrated effects plus membrane-tether extraction by selectin bonds
 (docs/design/model.md)."""
 
+PREVIOUS = dict(model='slip_form = "saturating"\ncapture_limit = "none"',
+                tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.01\nmax_enhancement = 20.0",
+                species="bond_stiffness_dyn_per_cm = 0.73")
+"""The calibrated model before the diagram-shape search: the saturating slip factor with E 20
+for both species, D 0.01 µm²/s, no capture limit, σ_b 0.73 dyn/cm for both."""
+
 ABLATION = {
     "literal": dict(model='preset = "literal"'),
-    "literal + disk depletion": dict(model='preset = "literal"\ndepletion = "contact_disk"'),
-    "literal + repulsion read literally": dict(model='preset = "literal"',
-                                               tables=f"[repulsion]\n{LITERAL_REPULSION}"),
-    "disk depletion + slip 1+Pe (D 0.1)": dict(
-        model='preset = "literal"\ndepletion = "contact_disk"\nslip_form = "one_plus_peclet"',
-        effects='["gravity", "repulsion", "slip_on_rate"]',
-        tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.1"),
-    "disk depletion + slip Pe only (D 0.001)": dict(
-        model='preset = "literal"\ndepletion = "contact_disk"\nslip_form = "peclet"',
-        effects='["gravity", "repulsion", "slip_on_rate"]',
-        tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.001"),
-    "disk depletion + per-pair on rate (reach 0.1 µm²)": dict(
-        model='preset = "literal"\ndepletion = "contact_disk"\non_rate = "per_pair"',
-        species="reach_area_nm2 = 1e5"),
-    "per-pair (reach 0.1 µm²) + slip 1+Pe (D 0.1)": dict(
-        model='preset = "literal"\ndepletion = "contact_disk"\non_rate = "per_pair"\n'
-              'slip_form = "one_plus_peclet"',
-        effects='["gravity", "repulsion", "slip_on_rate"]',
-        tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.1", species="reach_area_nm2 = 1e5"),
-    "bonds 10 dyn/cm + per-pair (reach 0.03 µm²)": dict(
-        model='on_rate = "per_pair"', species="bond_stiffness_dyn_per_cm = 10.0\n"
-                                               "reach_area_nm2 = 3e4"),
-    "soft bonds 1 dyn/cm + slip 1+Pe (D 0.1)": dict(
-        model='depletion = "contact_disk"\nslip_form = "one_plus_peclet"',
-        tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.1",
-        species="bond_stiffness_dyn_per_cm = 1.0"),
-    "microvillus in series 0.043 dyn/cm": dict(species="bond_stiffness_dyn_per_cm = 0.043"),
+    "previous calibrated (saturating, D 0.01, E 20, σ_b 0.73 both)": PREVIOUS,
+    "previous + selectin tethers (f_c 45 pN, η 11 pN·s/µm)": dict(PREVIOUS, effects=TETHERS),
+    "previous + selectin cell side 5 /µm²": dict(
+        PREVIOUS, model=PREVIOUS["model"] + '\ndepletion = "both_sides"',
+        selectin="cell_density_per_um2 = 5.0"),
+    "saturating with rest fraction 0.3 (the issue's probe: selectin 0.6, integrin 12 dyn/cm)":
+        dict(model='slip_form = "saturating"\ncapture_limit = "none"',
+             tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.01\nmax_enhancement = 20.0\n"
+                    "rest_fraction = 0.3",
+             selectin="bond_stiffness_dyn_per_cm = 0.6", integrin="bond_stiffness_dyn_per_cm = 12"),
+    "calibrated without the capture limit": dict(model='capture_limit = "none"'),
+    "calibrated with the saturating form (same constants)": dict(model='slip_form = "saturating"'),
+    "calibrated, integrin E = selectin's (15)": dict(integrin="max_enhancement = 15.0"),
+    "calibrated, integrin σ_b = selectin's (0.27 dyn/cm)": dict(
+        integrin="bond_stiffness_dyn_per_cm = 0.27"),
+    "calibrated, selectin σ_b = integrin's (0.73 dyn/cm)": dict(
+        selectin="bond_stiffness_dyn_per_cm = 0.73"),
+    "calibrated, D 0.01 µm²/s": dict(tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.01"),
+    "calibrated, D 0.001 µm²/s": dict(tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.001"),
     "calibrated + selectin tethers (f_c 45 pN, η 11 pN·s/µm)": dict(effects=TETHERS),
-    "calibrated + selectin tethers (f_c 90 pN, η 3 pN·s/µm)": dict(
-        effects=TETHERS, tables="[tether_extraction]\ncrossover_force_pn = 90.0\n"
-                                "effective_viscosity_pn_s_per_um = 3.0"),
-    "microvillus 0.043 dyn/cm + selectin tethers (Shao 1998 alone)": dict(
-        effects=TETHERS, selectin="bond_stiffness_dyn_per_cm = 0.043"),
-    "calibrated, cell side limits (30 /µm²)": dict(
-        model='depletion = "both_sides"', species="cell_density_per_um2 = 30.0"),
-    "calibrated, selectin cell side limits (10 /µm²)": dict(
-        model='depletion = "both_sides"', selectin="cell_density_per_um2 = 10.0"),
-    "calibrated, selectin cell side limits (5 /µm²)": dict(
-        model='depletion = "both_sides"', selectin="cell_density_per_um2 = 5.0"),
-    "selectin cell side 5 /µm² and selectin bonds 0.66 dyn/cm": dict(
-        model='depletion = "both_sides"',
-        selectin="cell_density_per_um2 = 5.0\nbond_stiffness_dyn_per_cm = 0.66"),
     "calibrated without slip": dict(effects='["gravity", "repulsion"]'),
     "calibrated": dict(),
 }

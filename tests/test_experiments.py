@@ -401,7 +401,7 @@ def test_calibration_validation_over_an_ablation_row_combines_both():
     from jaxad.scene import parse_scene
 
     calibration = load("calibration")
-    base = calibration.ABLATION[calibration._one_row("selectin cell side limits (5")]
+    base = calibration.ABLATION[calibration._one_row("selectin cell side 5")]
     row = calibration.VALIDATION["E8 β2 1 /µm², selectin 15"]
     scene = parse_scene(calibration.scene_text(*row["point"], 1.0,
                                                calibration._combined(base, row)))
@@ -410,7 +410,7 @@ def test_calibration_validation_over_an_ablation_row_combines_both():
     assert float(species["selectin"].cell_density_per_um2) == 5.0
     assert float(species["integrin"].cell_density_per_um2) == 1.0
     with pytest.raises(SystemExit, match="matches several ablation rows"):
-        calibration._one_row("cell side limits")
+        calibration._one_row("selectin tethers")
 
 
 def test_calibration_point_statistics_lifetimes_skip_runs_without_breakage():
