@@ -111,13 +111,19 @@ def test_bonds_in_contact_disk_counts_by_wall_anchor_position():
 
 def _translating_scene(depletion):
     """A sphere that keeps moving: bonds so soft that they hold nothing, and that never break
-    in the run, at a fast on rate (raised ~18× by slip at the free sphere's speed)."""
+    in the run, at a fast on rate (raised ~18× by the saturating slip factor at the free
+    sphere's speed, with no capture limit: the test is of depletion by position alone)."""
     return parse_scene(f"""
 [scene]
 duration_s = 0.02
 capacity = 8
 [model]
 depletion = "{depletion}"
+slip_form = "saturating"
+capture_limit = "none"
+[slip_on_rate]
+diffusivity_um2_per_s = 0.01
+max_enhancement = 20.0
 [species.selectin]
 wall_density_per_um2 = 3.0
 kr0_per_s = 1e-4

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import run_steps, tethered
+from conftest import previous_model, run_steps, tethered
 
 from jaxad import simulate as simulate_module
 from jaxad.physics import forces, hydrodynamics, kinetics
@@ -268,7 +268,7 @@ def test_each_species_is_sized_and_grown_on_its_own():
     Its events depend on the seed only, so with both species at the integrin's slots it forms
     and breaks the same bonds (counts equal exactly; velocities to float rounding of sums over
     slots of other lengths, 1e-5 relative)."""
-    scene = parse_scene("""
+    scene = parse_scene(previous_model("""
 [scene]
 duration_s = 0.03
 dt_s = 3e-5
@@ -278,7 +278,7 @@ wall_density_per_um2 = 10.0
 wall_density_per_um2 = 30.0
 gamma_angstrom = 4.0
 kf0_per_s = 1000.0
-""")
+"""))
     seeds = [0, 1, 2]
     sized = simulate_module.sized_static(scene, scene.parameters())
     assert sized.capacities == {"selectin": 30, "integrin": 58}
@@ -424,7 +424,7 @@ def test_creeping_firm_cell_grows_near_its_bonds():
     for 7 bonds (in E2's 10-s runs, 1024 slots for 18–23 bonds). Grown in place by one chunk's
     missing slots, capped at twice its disk's molecules, it ends within 2× its peak bonds, with
     nothing lost."""
-    scene = parse_scene("""
+    scene = parse_scene(previous_model("""
 [scene]
 duration_s = 0.3
 capacity = 4
@@ -432,7 +432,7 @@ capacity = 4
 wall_density_per_um2 = 1.0
 [species.integrin]
 wall_density_per_um2 = 4.0
-""")
+"""))
     result = simulate(scene, seeds=[0, 1])
     assert np.any(result.reruns >= 1) and not np.any(result.overflow)
     assert np.all(result.capacity >= result.max_bonds["integrin"])
@@ -447,7 +447,7 @@ def test_fast_turnover_overflow_grows_to_a_capacity_near_its_bonds():
     20 ms), 6–16× the bonds it held, at as many times the cost per step of every cell of its
     batch. Grown in place by one chunk's missing bonds (Little's law over the chunk), it ends
     within 2× its peak bonds, with nothing lost."""
-    scene = parse_scene("""
+    scene = parse_scene(previous_model("""
 [scene]
 duration_s = 0.002
 dt_s = 1e-5
@@ -461,7 +461,7 @@ limiting = "cell"
 cell_density_per_um2 = 100.0
 kf0_per_s = 1000.0
 gamma_angstrom = 4.0
-""")
+"""))
     result = simulate(scene, seeds=[0, 1])
     assert np.any(result.reruns >= 1) and not np.any(result.overflow)
     assert np.all(result.capacity >= result.max_bonds["integrin"])

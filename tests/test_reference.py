@@ -470,11 +470,15 @@ def test_same_seed_same_result():
 
 def test_reference_raises_the_on_rate_by_slip():
     """With "slip_on_rate" the reference multiplies each on rate by the slip factor of the
-    step's contact-point speed: a sliding sphere (G = 20 1/s, contact slip ~30 µm/s, Pe ~30,
-    saturating factor ~12) forms several times more bonds in the same time than without."""
-    with_slip = parse_scene(SHORT_SCENE.replace(
-        'integrator = "explicit"',
-        'integrator = "explicit"\neffects = ["gravity", "repulsion", "slip_on_rate"]'))
+    step's contact-point speed: a sliding sphere (G = 20 1/s, contact slip ~30 µm/s, Pe ~30 at
+    D 0.01 µm²/s, saturating factor ~12) forms several times more bonds in the same time than
+    without."""
+    with_slip = parse_scene('[model]\nslip_form = "saturating"\n[slip_on_rate]\n'
+                            'diffusivity_um2_per_s = 0.01\nmax_enhancement = 20.0\n'
+                            + SHORT_SCENE.replace(
+                                'integrator = "explicit"',
+                                'integrator = "explicit"\n'
+                                'effects = ["gravity", "repulsion", "slip_on_rate"]'))
     without = parse_scene(SHORT_SCENE.replace(
         'integrator = "explicit"', 'integrator = "explicit"\neffects = ["gravity", "repulsion"]'))
     slipping = reference.run_reference(with_slip, seed=3).formations["selectin"]

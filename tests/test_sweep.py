@@ -295,12 +295,47 @@ min(3e-5 s, 3e-3 / G), E6 the rule after it. A store records the dt it ran, so a
 refuses it, by design."""
 
 
+MODEL_PATHS = ("resolved.static.slip_form", "resolved.static.capture_limit",
+               "resolved.values.slip_diffusivity_um2_per_s", "resolved.values.slip_max_enhancement",
+               "resolved.values.slip_rest_fraction", ".bond_spring_constant", ".max_enhancement")
+"""Where a store that ran the previous calibrated model (the saturating slip factor, docs/design/
+model.md, "The previous model") may differ from today's parse of its scene: the model's
+conventions and constants, nothing of the grid or of the other values."""
+
+
+def _as_tree(value):
+    """A scene's values, (name, value) pairs nested in lists, as nested dicts."""
+    if isinstance(value, list) and value and all(
+            isinstance(item, list) and len(item) == 2 and isinstance(item[0], str)
+            for item in value):
+        return {name: _as_tree(item) for name, item in value}
+    if isinstance(value, dict):
+        return {key: _as_tree(item) for key, item in value.items()}
+    return value
+
+
+def _leaf_differences(old, new, prefix=""):
+    """Dotted paths of the leaves that differ between two nested dicts (a scene's values read
+    as dicts, `_as_tree`)."""
+    old, new = _as_tree(json.loads(sweep._canonical(old))), _as_tree(
+        json.loads(sweep._canonical(new)))
+    paths = []
+    for key in set(old) | set(new):
+        a, b = old.get(key, "<absent>"), new.get(key, "<absent>")
+        if isinstance(a, dict) and isinstance(b, dict):
+            paths += _leaf_differences(a, b, f"{prefix}{key}.")
+        elif json.loads(sweep._canonical(a)) != json.loads(sweep._canonical(b)):
+            paths.append(f"{prefix}{key}")
+    return paths
+
+
 @pytest.mark.parametrize("manifest", COMMITTED_STORES, ids=lambda path: path.parent.name)
 def test_committed_study_stores_still_match_their_sweeps(manifest, monkeypatch):
     """The sweep hash covers the resolved scene, every `StaticConfig` field included: a field
     added to it must not change the hash of scenes that leave it at its default (a
     per-species capacity, set only by sizing, once made E7's store refuse to resume). Under the
-    rule the store ran it hashes the same; under today's, if another, it differs in dt alone."""
+    rule the store ran it hashes the same, or, for a store of the previous model, differs in
+    the model's conventions and constants alone; under today's rule, if another, also in dt."""
     record = json.loads(manifest.read_text())
 
     def parsed_under(rule):
@@ -314,17 +349,24 @@ def test_committed_study_stores_still_match_their_sweeps(manifest, monkeypatch):
 
     today = max(DT_RULES)
     assert (DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT) == DT_RULES[today]
-    parsed, time_steps = {}, {}
+    parsed, time_steps, differences = {}, {}, {}
     for date, rule in DT_RULES.items():
         parsed[date], time_steps[date] = parsed_under(rule)
-    matching = [date for date, each in parsed.items() if each.digest() == record["sweep_hash"]]
-    assert matching, {date: sweep._differences(record["identity"], each.identity())
-                      for date, each in parsed.items()}
+        differences[date] = [path for path in _leaf_differences(record["identity"],
+                                                                parsed[date].identity())
+                             if not any(model in path for model in MODEL_PATHS)]
+    previous_model = any(any(model in path for model in MODEL_PATHS)
+                         for path in _leaf_differences(record["identity"],
+                                                       parsed[today].identity()))
+    matching = [date for date, rest in differences.items() if not rest]
+    assert matching, differences
+    if not previous_model:  # a store of today's model hashes the same under its rule
+        assert parsed[matching[0]].digest() == record["sweep_hash"]
     if matching != [today]:
-        differences = sweep._differences(record["identity"], parsed[today].identity())
         # dt and what follows from it (the pause window in steps), not the grid or the values
-        assert "static.dt_s" in differences, differences
-        assert "document.sweep" not in differences and "values" not in differences, differences
+        rest = differences[today]
+        assert any(path.endswith("static.dt_s") for path in rest), rest
+        assert not any(path.startswith(("document.sweep", "resolved.values")) for path in rest)
     store = manifest.parent
     chunks = len(record["plan"]["chunks"])
     if all(sweep.chunk_done(store, i, delete_incomplete=False) for i in range(chunks)):
@@ -399,10 +441,15 @@ def test_cli_sweep_and_diagram(uninterrupted, tmp_path, capsys, saved_figures):
     diagram = tmp_path / "diagram"
     assert cli.main(["diagram", "--scene", str(path), "--out", str(diagram), "--quiet"]) == 0
     drawn = xr.open_dataset(diagram / "state_diagram.nc", engine="scipy").load()
-    (state_map,) = saved_figures["state_diagram.png"][1]
+    title, (state_map, velocity_map) = saved_figures["state_diagram.png"]
     np.testing.assert_array_equal(state_map.meshes[0], drawn["point_state"].transpose(
         "flow_shear_rate_per_s", "selectin_wall_density_per_um2").values)
-    assert state_map.title.startswith("Adhesive states in shear flow")
+    # the second panel: the mean velocity, the geometric mean over seeds, µm/s
+    free = float(drawn["hydrodynamic_velocity_um_per_s"].mean())
+    np.testing.assert_allclose(velocity_map.meshes[0], free * 10.0 ** drawn[
+        "log_velocity_ratio_mean"].transpose("flow_shear_rate_per_s",
+                                             "selectin_wall_density_per_um2").values, rtol=1e-6)
+    assert title.startswith("Adhesive states in shear flow")
     assert cli.main(["sweep", str(tmp_path / "missing.toml"), "--out", str(out)]) == 2
     bad = tmp_path / "bad.toml"
     bad.write_text(BASE + "[sweep]\nflow.shear = [1]\n", encoding="utf-8")
