@@ -186,7 +186,7 @@ def axis_positions(values, log):
                     positive.min() - step)
 
 
-def _crossings(field, positions, level):
+def crossings(field, positions, level):
     """First crossing of `level` along the last axis of `field` (…, n), linear in `positions`;
     NaN where the field does not cross. A NaN point (no valid seed) is a gap: no crossing is
     placed next to it, since on which side it lies is unknown."""
@@ -221,10 +221,10 @@ def boundary(dataset, level, x, y, resamples=400, seed=0):
     log_axis = dataset[y].attrs.get("spacing") == "log"
     positions = axis_positions(dataset[y].values, log_axis)
     target = np.log10(level)
-    estimate = _crossings(_seed_mean(logs), positions, target)
+    estimate = crossings(_seed_mean(logs), positions, target)
     generator = np.random.default_rng(seed)
     picks = generator.integers(0, logs.shape[-1], size=(resamples, logs.shape[-1]))
-    resampled = _crossings(_seed_mean(logs[..., picks]).transpose(2, 0, 1), positions, target)
+    resampled = crossings(_seed_mean(logs[..., picks]).transpose(2, 0, 1), positions, target)
     crossed = np.isfinite(resampled).mean(axis=0)
     with np.errstate(all="ignore"):
         band = np.nanpercentile(np.where(crossed >= 0.5, resampled, 0.0), BAND_PERCENTILES,
