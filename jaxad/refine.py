@@ -46,7 +46,7 @@ import math
 
 import numpy as np
 
-from .analysis import FIRM_ADHESION_RATIO, NO_ADHESION_RATIO, INVALID_CODE, crossings
+from .analysis import FIRM_ADHESION_RATIO, INVALID_CODE, NO_ADHESION_RATIO, crossings
 
 LEVELS = (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO)
 LOG_LEVELS = tuple(math.log10(level) for level in LEVELS)
