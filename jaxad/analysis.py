@@ -128,7 +128,17 @@ def log_velocity_ratio(dataset):
 
 
 def label_states(dataset):
-    """A sweep dataset (`jaxad.sweep.assemble`) with states and seed statistics added.
+    """A sweep dataset (`jaxad.sweep.assemble`) with states and seed statistics added
+    (`label_grid`; an adaptive sweep's, attr `sweep_mode` "adaptive": `jaxad.adaptive.label`)."""
+    if dataset.attrs.get("sweep_mode") == "adaptive":
+        from .adaptive import label
+
+        return label(dataset)
+    return label_grid(dataset)
+
+
+def label_grid(dataset):
+    """A grid sweep's dataset with states and seed statistics added.
 
     - `state` per cell (int8 codes, `flag_meanings` names them; `INVALID_CODE` for an invalid
       cell);
@@ -206,7 +216,8 @@ def boundary(dataset, level, x, y, resamples=400, seed=0):
     """A state boundary: where the seed-mean log10(V/V_H) crosses log10(`level`) along axis `y`,
     for each value of axis `x`, with a bootstrap band over seeds.
 
-    `dataset` has exactly the dimensions `x`, `y`, `seed` (select the others first). The field
+    `dataset` has exactly the dimensions `x`, `y`, `seed` (select the others first); an
+    adaptive sweep's (attr `sweep_mode` "adaptive") goes to `jaxad.adaptive.boundary`. The field
     is interpolated linearly in axis positions (`axis_positions`: log10 on log axes, a 0 at the
     left edge). Seeds are resampled jointly at all points (they are common random numbers).
     Means over seeds leave invalid (NaN) cells out, as `label_states` does.
@@ -215,8 +226,10 @@ def boundary(dataset, level, x, y, resamples=400, seed=0):
     first positive value lands below that value), `lower`/`upper` (the band, as values, at
     `BAND_PERCENTILES`; NaN where under half the resamples cross) and `crossing_fraction`.
     """
-    import xarray as xr
+    if dataset.attrs.get("sweep_mode") == "adaptive":
+        from .adaptive import boundary as adaptive_boundary
 
+        return adaptive_boundary(dataset, level, x, y, resamples, seed)
     logs = log_velocity_ratio(dataset).transpose(x, y, "seed").values
     log_axis = dataset[y].attrs.get("spacing") == "log"
     positions = axis_positions(dataset[y].values, log_axis)
@@ -230,6 +243,15 @@ def boundary(dataset, level, x, y, resamples=400, seed=0):
         band = np.nanpercentile(np.where(crossed >= 0.5, resampled, 0.0), BAND_PERCENTILES,
                                 axis=0) if resamples else np.full((2, len(estimate)), np.nan)
     band = np.where(crossed >= 0.5, band, np.nan)
+    return boundary_dataset(dataset, level, x, y, estimate, band, crossed)
+
+
+def boundary_dataset(dataset, level, x, y, estimate, band, crossed):
+    """`boundary`'s result from the crossings' axis positions `estimate` (over `x`), the band
+    (lower, upper positions) and the fraction of resamples that cross."""
+    import xarray as xr
+
+    log_axis = dataset[y].attrs.get("spacing") == "log"
     to_value = (lambda p: 10.0**p) if log_axis else (lambda p: p)  # noqa: E731
     attrs = {"units": dataset[y].attrs.get("units", ""), "level_velocity_ratio": level}
     return xr.Dataset(

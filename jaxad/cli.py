@@ -7,7 +7,8 @@ statistics; fit its rates to measured rolling velocities.
     jaxad fit DATA.csv [--quick] [--out DIR] [--estimator pathwise|spsa|differences]
         [--duration S] [--seeds N] [--steps N] [--restarts N] [--learning-rate LR] …
     jaxad sweep SCENE.toml --out DIR [--scheduler ADDRESS]   (a [sweep] grid, resumable)
-    jaxad diagram [--quick] [--out DIR]  (the two-receptor state diagram: PNG + netCDF)
+    jaxad diagram [--quick] [--adaptive] [--out DIR]  (the two-receptor state diagram: PNG +
+        netCDF; --adaptive maps its boundaries in rounds, running a fraction of the grid)
 
 Exit codes: 0 success, 2 bad input (the message names the key and the allowed range, or the
 output option whose path cannot be written: outputs are checked before anything runs), 1 an
@@ -211,6 +212,8 @@ def _fit(arguments):
 
 def _sweep_outcome(dataset, out, name):
     """Label states, write `out/name.nc` atomically, print a summary; returns (data, code)."""
+    import numpy as np
+
     from .analysis import label_states, state_counts
     from .step import FLAG_NONFINITE
     from .sweep import write_netcdf
@@ -220,9 +223,17 @@ def _sweep_outcome(dataset, out, name):
     write_netcdf(data, path)
     states = data["point_state"].values.ravel()
     counts = ", ".join(f"{count} {state}" for state, count in state_counts(states).items())
-    overflow = int(data["overflow"].values.sum())
-    nonfinite = int(((data["flags"].values & FLAG_NONFINITE) != 0).sum())
+    overflow = int(np.nansum(data["overflow"].values))
+    flags = np.nan_to_num(data["flags"].values).astype(np.int64)  # NaN: a cell not run
+    nonfinite = int(((flags & FLAG_NONFINITE) != 0).sum())
     print(f"points                 {states.size} ({counts})")
+    if data.attrs.get("sweep_mode") == "adaptive":
+        run = int((data["seeds_run"].values > 0).sum())
+        print(f"adaptive               {run} points run ({data.attrs['cells_run']} cells, "
+              f"{data.attrs['simulated_cell_seconds']:g} cell-s: "
+              f"{data.attrs['simulated_cell_seconds'] / data.attrs['grid_cell_seconds']:.1%} "
+              f"of the full grid's) in {data.attrs['rounds']} rounds; the other points' "
+              "states are interpolated")
     print(f"cells with overflow    {overflow}; with non-finite values {nonfinite}")
     print(f"dataset                {path}")
     return data, (1 if overflow or nonfinite else 0)
@@ -247,18 +258,28 @@ def _diagram(arguments):
     default = "state_diagram_quick" if arguments.quick else "state_diagram"
     path = Path(arguments.scene) if arguments.scene else example_scene_path(default)
     sweep = load_sweep(path)
+    if arguments.adaptive:
+        from .adaptive import with_adaptive_mode
+        from .sweep import parse_sweep
+
+        sweep = parse_sweep(with_adaptive_mode(sweep.text), source=str(path))
     if len(sweep.axes) != 2:
         raise SceneError(f"{path}: a state diagram needs exactly two [sweep] axes, "
                          f"found {len(sweep.axes)}")
     out = _output_folder("--out", arguments.out)
     # one store per version of the scene, so that an edited grid starts afresh
-    store = out / "store" / f"{path.stem}-{sweep.digest()[:12]}"
+    kind = "-adaptive" if sweep.mode == "adaptive" else ""
+    store = out / "store" / f"{path.stem}{kind}-{sweep.digest()[:12]}"
     dataset = run(sweep, store, progress=not arguments.quiet)
     data, code = _sweep_outcome(dataset, out, "state_diagram")
     x, y = (axis.name for axis in sweep.axes)
+    if sweep.mode == "adaptive":
+        x, y = data.attrs["adaptive_x"], data.attrs["adaptive_y"]
     scene = sweep.scene
+    seeds = (f"up to {sweep.seeds} seeds per point, adaptive" if sweep.mode == "adaptive"
+             else f"{sweep.seeds} seeds per point")
     title = (f"Adhesive states in shear flow at {dict(scene.values)['shear_rate_per_s']:g} 1/s"
-             f" ({scene.duration_s:g} s per run, {sweep.seeds} seeds per point)")
+             f" ({scene.duration_s:g} s per run, {seeds})")
     points = _published_points(sweep)
     figure = plot.diagram_figure(data, x, y, title, points)
     figure.savefig(out / "state_diagram.png", dpi=130)
@@ -333,6 +354,10 @@ def build_parser():
                                                   "ICAM-1): state_diagram.png and .nc")
     diagram.add_argument("--quick", action="store_true",
                          help="a coarse grid, 4 seeds × 1.5 s (a few minutes on 2 cores)")
+    diagram.add_argument("--adaptive", action="store_true",
+                         help="map the boundaries adaptively: a coarse start, refined where "
+                              "states differ, seeds added where a state is undecided "
+                              "([sweep.adaptive], docs/guide/sweeps.md)")
     diagram.add_argument("--out", default=str(DIAGRAM_OUT), metavar="DIR",
                          help=f"output folder (default {DIAGRAM_OUT})")
     diagram.add_argument("--scene", metavar="FILE",

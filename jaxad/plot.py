@@ -139,7 +139,9 @@ def state_map(dataset, x, y, ax=None, levels=(FIRM_ADHESION_RATIO, NO_ADHESION_R
     log10(V/V_H), interpolated linearly in axis positions) and their bootstrap bands along `y`
     (`jaxad.analysis.boundary`).
 
-    `dataset`: `jaxad.analysis.label_states` output with dimensions `x`, `y`, `seed`.
+    `dataset`: `jaxad.analysis.label_states` output with dimensions `x`, `y`, `seed`. Of an
+    adaptive sweep (`jaxad.adaptive`), the points that ran are marked (dots, larger with more
+    seeds) and the others show the state of their interpolated field.
     """
     ax = ax or plt.subplots(figsize=(6.4, 6.2))[1]
     x_positions, y_positions = _position_axes(ax, dataset, x, y)
@@ -152,7 +154,7 @@ def state_map(dataset, x, y, ax=None, levels=(FIRM_ADHESION_RATIO, NO_ADHESION_R
                                                                        strict=True)]
     if invalid.any():
         handles.append(Patch(color=INVALID_COLOUR, label="no valid run (flagged or not run)"))
-    field = dataset["log_velocity_ratio_mean"].transpose(y, x).values
+    field = _field(dataset).transpose(y, x).values
     for number, level in enumerate(levels):
         style = dict(colors="black", linewidths=1.6, linestyles=("-", "--")[number % 2])
         if (np.nanmin(field) < np.log10(level) < np.nanmax(field)
@@ -165,10 +167,32 @@ def state_map(dataset, x, y, ax=None, levels=(FIRM_ADHESION_RATIO, NO_ADHESION_R
             [], [], color="black", lw=1.6, ls=style["linestyles"],
             label=f"{BOUNDARY_NAMES.get(level, '')} boundary (V/V_H = {level:g})"))
     handles.append(Patch(color="black", alpha=0.15, label="68% bootstrap band over seeds"))
+    handles += _run_points(ax, dataset, x, y, x_positions, y_positions)
     ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13),
               ncol=2, frameon=False)
     ax.set_title(title)
     return ax
+
+
+def _field(dataset):
+    """The seed-mean log10(V/V_H) to draw: an adaptive sweep's interpolated field, else the
+    mean."""
+    name = ("log_velocity_ratio_field" if "log_velocity_ratio_field" in dataset
+            else "log_velocity_ratio_mean")
+    return dataset[name]
+
+
+def _run_points(ax, dataset, x, y, x_positions, y_positions):
+    """Mark the points an adaptive sweep ran (a dot, its area by seeds run); returns the legend
+    handles (none for a grid)."""
+    if "seeds_run" not in dataset:
+        return []
+    seeds = dataset["seeds_run"].transpose(y, x).values
+    rows, columns = np.nonzero(seeds > 0)
+    ax.scatter(x_positions[columns], y_positions[rows], s=6 * seeds[rows, columns], c="black",
+               lw=0, zorder=4)
+    return [matplotlib.lines.Line2D([], [], ls="", marker="o", ms=3, color="black",
+                                    label="point run (dot area: seeds)")]
 
 
 def velocity_map(dataset, x, y, velocities_um_per_s, ax=None, title="Rolling velocity"):
@@ -182,7 +206,7 @@ def velocity_map(dataset, x, y, velocities_um_per_s, ax=None, title="Rolling vel
     ax = ax or plt.subplots(figsize=(6.4, 6.2))[1]
     x_positions, y_positions = _position_axes(ax, dataset, x, y)
     free = float(dataset["hydrodynamic_velocity_um_per_s"].mean())
-    velocity = free * 10.0 ** dataset["log_velocity_ratio_mean"].transpose(y, x).values
+    velocity = free * 10.0 ** _field(dataset).transpose(y, x).values
     mesh = ax.pcolormesh(_edges(x_positions), _edges(y_positions), velocity, cmap="viridis",
                          norm=matplotlib.colors.LogNorm(), shading="flat")
     bar = ax.figure.colorbar(mesh, ax=ax)

@@ -48,8 +48,9 @@ within a chunk is handled by the engine's growth in place (`jaxad.simulate`, "Ov
 Store (`run`). `DIR/manifest.json` holds the scene text, a hash of the parsed scene with its
 resolved values and the jaxad version, and the plan. Each finished chunk is written at once as
 `DIR/chunks/chunk-NNNNN.nc` (temporary file + rename) followed by `chunk-NNNNN.json`, which
-holds the netCDF file's SHA-256 and size (and the chunk's wall and compile seconds and device
-count). A chunk counts as done only when both exist and the hash matches; anything else (a kill
+holds the netCDF file's SHA-256 and size (and the chunk's simulated cell-seconds, wall and
+compile seconds and device count; the dataset's attr `simulated_cell_seconds` adds them
+up). A chunk counts as done only when both exist and the hash matches; anything else (a kill
 between the two writes, a truncated or altered file) is deleted and rerun, never merged.
 Rerunning the same sweep into the same folder skips finished chunks and gives the identical
 dataset; a changed scene is refused with the keys that differ.
@@ -111,7 +112,12 @@ OPTIONS = {
                             doc="groups of cells of similar bond need (0: automatic)"),
     "memory_limit_gb": Key(0.0, low=0.0, high=1e5, unit="GB",
                            doc="memory a sweep may use (0: a quarter of this machine's)"),
+    "mode": Key("grid", choices=("grid", "adaptive"),
+                doc="run every point (grid), or map the boundaries adaptively on the grid's "
+                    "lattice (jaxad.adaptive; seeds is then the cap per point)"),
 }
+ADAPTIVE_TABLE = "adaptive"
+"""`[sweep.adaptive]`: the options of an adaptive sweep (`jaxad.adaptive.OPTIONS`)."""
 RANGE_KEYS = {"log_from", "from", "to", "points", "with_zero"}
 STATIC_SECTIONS = ("scene", "analysis")
 SHEAR_RATE_PATH = "flow.shear_rate_per_s"
@@ -121,6 +127,10 @@ def options_table():
     """The `[sweep]` keys as Markdown table rows (the format of `jaxad.scene.schema_table`)."""
     rows = [f"| sweep.{name} | {key.default!r} | {_describe(key)} | {key.doc} |"
             for name, key in OPTIONS.items()]
+    from .adaptive import OPTIONS as ADAPTIVE_OPTIONS
+
+    rows += [f"| sweep.adaptive.{name} | {key.default!r} | {_describe(key)} | {key.doc} |"
+             for name, key in ADAPTIVE_OPTIONS.items()]
     rows.append("| sweep.SECTION.KEY | — | a strictly increasing list, or {log_from, to, points}"
                 " or {from, to, points}, optional with_zero | an axis: any numeric key outside "
                 "[scene] and [analysis] |")
@@ -182,6 +192,9 @@ class Sweep:
     capacity_buckets: int
     memory_limit_gb: float
     time_step_by_shear_rate: bool = False
+    mode: str = "grid"
+    adaptive: tuple = ()
+    """The `[sweep.adaptive]` table as (key, value) pairs (`jaxad.adaptive.options`)."""
 
     @property
     def shape(self):
@@ -284,7 +297,8 @@ def parse_sweep(text, source="<string>"):
     if not isinstance(table, dict):
         raise SceneError(f"{source}: a sweep needs a [sweep] table naming at least one axis, "
                          "e.g. species.selectin.wall_density_per_um2 = [1, 10]")
-    entries = [(path, value) for path, value in _flatten(table) if path not in OPTIONS]
+    entries = [(path, value) for path, value in _flatten(table) if path not in OPTIONS
+               and path.split(".")[0] != ADAPTIVE_TABLE]
     cases = [value for path, value in entries if path == CASES_KEY]
     shear_rates = [value for path, value in entries if path == SHEAR_RATE_PATH]
     shear_rates += [case["flow"]["shear_rate_per_s"] for case in
@@ -298,6 +312,9 @@ def parse_sweep(text, source="<string>"):
     document = filled
     options = {name: _check(f"sweep.{name}", key, table.get(name, key.default))
                for name, key in OPTIONS.items()}
+    adaptive = table.get(ADAPTIVE_TABLE, {})
+    if not isinstance(adaptive, dict):
+        raise SceneError("[sweep] adaptive must be a table of options ([sweep.adaptive])")
     if not entries:
         raise SceneError("[sweep] names no axis; add one such as "
                          "species.integrin.wall_density_per_um2 = [0, 1, 2, 4]")
@@ -308,8 +325,14 @@ def parse_sweep(text, source="<string>"):
              for path, value in _point_settings(axes, point).items() if path == SHEAR_RATE_PATH]
     dt_above_rule(scene.static.dt_s, max(rates or [scene.value_dict()["shear_rate_per_s"]]),
                   stacklevel=2)
-    return Sweep(scene=scene, document=document, text=text, axes=axes,
-                 time_step_by_shear_rate=by_shear_rate, **options)
+    parsed = Sweep(scene=scene, document=document, text=text, axes=axes,
+                   time_step_by_shear_rate=by_shear_rate, adaptive=tuple(adaptive.items()),
+                   **options)
+    if parsed.mode == "adaptive" or adaptive:
+        from .adaptive import options as adaptive_options
+
+        adaptive_options(parsed)  # refuses bad options before anything runs
+    return parsed
 
 
 def _with_sweep_time_step(document, shear_rates):
@@ -579,33 +602,40 @@ class SweepTooLarge(SceneError):
     """The sweep's estimated memory exceeds the limit (`[sweep] memory_limit_gb`)."""
 
 
-def make_plan(sweep):
+def make_plan(sweep, cells=None):
     """Per time-step group, buckets of similar bond need, their fixed sizes (and dt), and equal
-    chunks (module docstring).
+    chunks (module docstring), of every cell or of the cell numbers `cells` (point · seeds + s:
+    an adaptive round's, `jaxad.adaptive`).
 
     Refuses (`SweepTooLarge`) before anything runs when even a chunk of `MIN_CHUNK_CELLS`
     cells, the requested `chunk_cells`, or the assembled dataset would exceed the memory limit.
     """
     scene, seeds = sweep.scene, sweep.seeds
-    parameters = point_parameters(sweep, range(sweep.points))
+    cells = np.arange(sweep.cells) if cells is None else np.unique(np.asarray(cells, np.int64))
+    points = np.unique(cells // seeds)
+    parameters = point_parameters(sweep, points)
     overall = sized_static(scene, parameters)
     limit, steps = memory_limit_bytes(sweep), scene.total_steps
     per_cell = cell_bytes(overall, steps)
     _refuse_if_too_large(sweep, per_cell, result_bytes(overall, steps), limit)
     chunk_cells = sweep.chunk_cells or min(DEFAULT_CHUNK_CELLS, int(limit // per_cell))
     need = bond_need(scene.static, parameters)
-    time_steps = sweep.point_time_steps()
+    time_steps = sweep.point_time_steps()[points]
     buckets, chunks = [], []
     for dt in sorted(set(time_steps.tolist()), reverse=True):
         group_scene = sweep.scene_at(dt)
-        group = np.flatnonzero(time_steps == dt)
-        order = group[np.argsort(need[group], kind="stable")]
-        cells = (order[:, None] * seeds + np.arange(seeds)).ravel()
-        wanted = sweep.capacity_buckets or _automatic_buckets(len(cells)
+        group = np.flatnonzero(time_steps == dt)  # positions in `points`
+        order = points[group[np.argsort(need[group], kind="stable")]]
+        rank = np.full(sweep.points, len(order))
+        rank[order] = np.arange(len(order))
+        group_cells = cells[rank[cells // seeds] < len(order)]
+        group_cells = group_cells[np.lexsort((group_cells % seeds, rank[group_cells // seeds]))]
+        wanted = sweep.capacity_buckets or _automatic_buckets(len(group_cells)
                                                               * group_scene.total_steps)
-        for bucket_cells in np.array_split(cells, min(wanted, -(-len(cells) // chunk_cells))):
-            points = np.unique(bucket_cells // seeds)
-            sized = sized_static(group_scene, _take(parameters, points))
+        for bucket_cells in np.array_split(group_cells,
+                                           min(wanted, -(-len(group_cells) // chunk_cells))):
+            rows = np.searchsorted(points, np.unique(bucket_cells // seeds))
+            sized = sized_static(group_scene, _take(parameters, rows))
             pieces = np.array_split(bucket_cells, -(-len(bucket_cells) // chunk_cells))
             chunks += [{"bucket": len(buckets), "cells": [int(c) for c in piece]}
                        for piece in pieces]
@@ -786,7 +816,8 @@ class StoreMismatch(SceneError):
     """A store folder holds another sweep's results."""
 
 
-def _chunk_paths(out, index):
+def chunk_paths(out, index):
+    """(netCDF file, JSON record) of chunk `index` in the store `out`."""
     base = Path(out) / "chunks" / f"chunk-{index:05d}"
     return base.with_suffix(".nc"), base.with_suffix(".json")
 
@@ -794,7 +825,7 @@ def _chunk_paths(out, index):
 def _checkpoint_path(out, index):
     """Where chunk `index` of the store `out` saves its state while it runs
     (`jaxad.checkpoint`): an interrupted chunk resumes from it instead of from its start."""
-    return _chunk_paths(out, index)[0].with_suffix(".checkpoint")
+    return chunk_paths(out, index)[0].with_suffix(".checkpoint")
 
 
 def _sha256(path):
@@ -819,7 +850,7 @@ def chunk_done(out, index, delete_incomplete=True):
     size and SHA-256 match it. A chunk that is not complete is deleted (rerun, never merged),
     unless `delete_incomplete` is false: a reader (`assemble`) leaves alone a chunk that a
     running sweep may be writing."""
-    data, record = _chunk_paths(out, index)
+    data, record = chunk_paths(out, index)
     try:
         expected = json.loads(record.read_text())
         complete = (data.stat().st_size == expected["bytes"]
@@ -848,8 +879,11 @@ def open_store(sweep, out):
         return manifest
     (out / "chunks").mkdir(parents=True, exist_ok=True)
     manifest = {"format": STORE_FORMAT, "sweep_hash": sweep.digest(), "scene_text": sweep.text,
-                "identity": json.loads(_canonical(sweep.identity())),
-                "plan": make_plan(sweep)}
+                "identity": json.loads(_canonical(sweep.identity()))}
+    if sweep.mode == "adaptive":  # each round has a plan of its own (jaxad.adaptive)
+        manifest["mode"] = "adaptive"
+    else:
+        manifest["plan"] = make_plan(sweep)
     _write_json(manifest_path, manifest)
     return manifest
 
@@ -869,7 +903,7 @@ def _differences(old, new, prefix=""):
     return "; ".join(changes[:6]) + ("; …" if len(changes) > 6 else "")
 
 
-def _stored_sweep(out):
+def stored_sweep(out):
     """(manifest, `Sweep`) of the store `out`, re-parsed without the `TimeStepWarning` that
     parsing it first gave."""
     manifest = json.loads((Path(out) / "manifest.json").read_text())
@@ -883,16 +917,17 @@ def run_stored_chunk(out, index, progress=False):
     the wall and compile seconds). The unit of work of a Dask task. `progress`: the chunk's
     progress over steps (`run_chunk`)."""
     _listen_for_compiles()
-    data, record = _chunk_paths(out, index)
+    data, record = chunk_paths(out, index)
     if chunk_done(out, index):
         return json.loads(record.read_text())
-    manifest, sweep = _stored_sweep(out)
+    manifest, sweep = stored_sweep(out)
     started, compiled = time.perf_counter(), _COMPILE_SECONDS[0]
     checkpoint = Checkpoint(_checkpoint_path(out, index))
     dataset = run_chunk(sweep, manifest["plan"], index, progress, checkpoint)
     write_netcdf(dataset, data)
     info = {"bytes": data.stat().st_size, "sha256": _sha256(data),
             "cells": int(dataset.sizes["cell"]), "devices": jax.device_count(),
+            "cell_seconds": int(dataset.sizes["cell"]) * sweep.scene.duration_s,
             "wall_time_s": time.perf_counter() - started,
             "compile_time_s": _COMPILE_SECONDS[0] - compiled,
             "resumed_share": checkpoint.resumed_share}
@@ -1024,10 +1059,28 @@ def run(sweep, out, progress=True, scheduler=None, stream=None):
 
     `scheduler`: a Dask scheduler address, `dask.distributed.Client` or cluster object (such as
     dask-jobqueue's `SLURMCluster`) to run one chunk per task; default: here, one chunk after
-    another. Returns `assemble(out)`.
+    another. Returns `assemble(out)`. An adaptive sweep (`[sweep] mode = "adaptive"`) runs
+    its rounds instead and returns their dataset (`jaxad.adaptive.run`).
     """
+    if sweep.mode == "adaptive":
+        from . import adaptive
+
+        return adaptive.run(sweep, out, progress=progress, scheduler=scheduler, stream=stream)
     stream = sys.stderr if stream is None else stream
     manifest = open_store(sweep, out)
+    header = (f"[jaxad sweep] {sweep.cells} cells ({sweep.points} points × {sweep.seeds} "
+              "seeds)")
+    run_chunks(sweep, out, manifest["plan"], progress, scheduler, stream, header)
+    return assemble(out)
+
+
+def run_chunks(sweep, out, plan, progress=True, scheduler=None, stream=None,
+               header="[jaxad sweep]"):
+    """Run every chunk of `plan` not yet done in the store `out` (whose manifest holds `plan`
+    and the text of `sweep`), with progress on `stream` after the line's start `header`;
+    `scheduler` as `run`'s."""
+    stream = sys.stderr if stream is None else stream
+    manifest = {"plan": plan}
     chunks = manifest["plan"]["chunks"]
     pending = [i for i in range(len(chunks)) if not chunk_done(out, i)]
     work = dict(zip(pending, chunk_work(sweep, manifest["plan"], pending), strict=True))
@@ -1036,8 +1089,7 @@ def run(sweep, out, progress=True, scheduler=None, stream=None):
                     sum(work.values()), stream, progress, done_chunks=len(chunks) - len(pending),
                     done_cells=done_cells, buckets=[chunks[i]["bucket"] for i in pending])
     if progress:
-        stream.write(f"[jaxad sweep] {sweep.cells} cells ({sweep.points} points × "
-                     f"{sweep.seeds} seeds) in {len(chunks)} chunks of "
+        stream.write(f"{header} in {len(chunks)} chunks of "
                      f"{len(manifest['plan']['buckets'])} capacity bucket(s); "
                      f"{len(chunks) - len(pending)} already done\n")
     if scheduler is None:
@@ -1049,7 +1101,6 @@ def run(sweep, out, progress=True, scheduler=None, stream=None):
     else:
         _run_on_dask(scheduler, out, work, bar,
                      {index: chunks[index]["bucket"] for index in pending})
-    return assemble(out)
 
 
 def _run_on_dask(scheduler, out, work, bar, buckets):
@@ -1085,7 +1136,7 @@ def _stored_time_steps(manifest, sweep):
     return time_steps
 
 
-def _axis_coordinates(axis):
+def axis_coordinates(axis):
     """The dataset coordinates of one axis: its values along its dimension; for the cases, the
     case number along `case`, each key's values along it (named as an axis of that key would
     be) and the cases' names."""
@@ -1112,8 +1163,9 @@ def assemble(out, partial=False):
 
     It reads the store as it was run and does not check it against today's code, so it also
     assembles a store that `run` would refuse to resume (one an earlier default dt rule ran:
-    `time_step_s` and `dt_s` are the dt it ran). It never writes to the store, so it may read
-    one that a sweep is still running.
+    `time_step_s` and `dt_s` are the dt it ran). The attr `simulated_cell_seconds` is the
+    simulated time of the cells read (cells × `duration_s`). It never writes to the store, so
+    it may read one that a sweep is still running.
 
     `partial`: read the chunks finished so far, for a look at a long sweep before it ends.
     The cells of the others are NaN in every per-cell variable (integer ones become float64),
@@ -1124,11 +1176,15 @@ def assemble(out, partial=False):
 
     if not (Path(out) / "manifest.json").is_file():
         raise SceneError(f"{out} holds no sweep store (no manifest.json); run the sweep first")
-    manifest, sweep = _stored_sweep(out)
+    manifest, sweep = stored_sweep(out)
+    if manifest.get("mode") == "adaptive":
+        from . import adaptive
+
+        return adaptive.assemble(out)
     parts = []
     for index in range(len(manifest["plan"]["chunks"])):
         if chunk_done(out, index, delete_incomplete=False):
-            with xr.open_dataset(_chunk_paths(out, index)[0], engine="scipy") as part:
+            with xr.open_dataset(chunk_paths(out, index)[0], engine="scipy") as part:
                 parts.append(part.load())
         elif not partial:
             raise SceneError(f"{out}: chunk {index} is missing or damaged; rerun the sweep "
@@ -1136,6 +1192,7 @@ def assemble(out, partial=False):
     if not parts:
         raise SceneError(f"{out}: no chunk has finished yet")
     cells = xr.concat(parts, dim="cell").sortby("cell")
+    cells_run = len(cells["cell"])
     if partial:
         cells_finished = len(cells["cell"])
         cells = cells.assign(finished=("cell", np.ones(cells_finished, np.int8)))
@@ -1143,6 +1200,20 @@ def assemble(out, partial=False):
         cells["finished"].attrs.update(units="1", long_name="the cell's chunk has finished")
     if not np.array_equal(cells["cell"].values, np.arange(sweep.cells)):
         raise SceneError(f"{out}: the chunks do not cover every cell once; delete the store")
+    dataset = grid_dataset(sweep, manifest, cells, _stored_time_steps(manifest, sweep),
+                           cells_run)
+    if partial:
+        dataset.attrs.update(cells_finished=cells_finished, cells_total=sweep.cells)
+    return dataset
+
+
+def grid_dataset(sweep, manifest, cells, time_steps, cells_run):
+    """The per-cell dataset `cells` (over `cell`, every cell of the grid in order) laid out
+    over the axes and `seed`, with coordinates, `time_step_s` (`time_steps`, s, per point)
+    and the attrs of `assemble` (`cells_run`: how many cells ran, for
+    `simulated_cell_seconds`)."""
+    import xarray as xr
+
     names = [axis.name for axis in sweep.axes] + ["seed"]
     grid = (*sweep.shape, sweep.seeds)
     variables = {
@@ -1152,7 +1223,7 @@ def assemble(out, partial=False):
     }
     coords = {}
     for axis in sweep.axes:
-        coords.update(_axis_coordinates(axis))
+        coords.update(axis_coordinates(axis))
     coords["seed"] = ("seed", sweep.seed_values().astype(np.int32))
     coords.update({name: cells[name] for name in cells.coords if name != "cell"})
     dataset = xr.Dataset(variables, coords=coords)
@@ -1162,19 +1233,18 @@ def assemble(out, partial=False):
                                             scene_key=axis.path,
                                             spacing="log" if axis.log else "linear")
     dataset["seed"].attrs.update(long_name="random seed (jaxad.simulate)", units="1")
-    time_steps = _stored_time_steps(manifest, sweep)
     dataset["time_step_s"] = (names[:-1], time_steps.reshape(sweep.shape),
                               {"units": "s", "long_name": "time step the point ran"})
     dataset.attrs.update(
         title="jaxad sweep", scene_text=sweep.text, sweep_hash=manifest["sweep_hash"],
         jaxad_version=manifest["identity"].get("jaxad_version", __version__),
         duration_s=sweep.scene.duration_s,
-        axes=" ".join(names[:-1]), scene_keys=" ".join(axis.path for axis in sweep.axes))
-    if np.all(time_steps == time_steps[0]):
-        dataset.attrs["dt_s"] = float(time_steps[0])
+        axes=" ".join(names[:-1]), scene_keys=" ".join(axis.path for axis in sweep.axes),
+        simulated_cell_seconds=cells_run * sweep.scene.duration_s)
+    ran = time_steps[np.isfinite(time_steps)]
+    if len(ran) and np.all(ran == ran[0]):
+        dataset.attrs["dt_s"] = float(ran[0])
     dataset.attrs["pause_window_s"] = float(sweep.scene.static.pause_window_steps
                                             * sweep.scene.static.dt_s)
-    if partial:
-        dataset.attrs.update(cells_finished=cells_finished, cells_total=sweep.cells)
     return dataset
 
