@@ -153,6 +153,6 @@ def test_a_sweep_killed_inside_a_chunk_resumes_it_from_its_checkpoint(tmp_path, 
     assert "resuming" in message and "step 5000 of 10000" in message
     xr.testing.assert_identical(resumed, reference)
     assert not list(out.glob("chunks/*.checkpoint*")), "a finished chunk keeps no checkpoint"
-    records = [json.loads(sweep._chunk_paths(out, index)[1].read_text())
+    records = [json.loads(sweep.chunk_paths(out, index)[1].read_text())
                for index in range(len(list(out.glob("chunks/*.json"))))]
     assert [record["resumed_share"] for record in records] == [0.5] + [0.0] * (len(records) - 1)

@@ -194,8 +194,8 @@ def test_killed_sweep_resumes_to_the_identical_dataset(uninterrupted, tmp_path):
     assert f"{len(done)} already done" in stream.text
     xr.testing.assert_identical(resumed, reference)
     for index in done:  # the killed process wrote exactly the uninterrupted run's bytes
-        assert (sweep._chunk_paths(out, index)[0].read_bytes()
-                == sweep._chunk_paths(reference_store, index)[0].read_bytes())
+        assert (sweep.chunk_paths(out, index)[0].read_bytes()
+                == sweep.chunk_paths(reference_store, index)[0].read_bytes())
 
 
 class _Stream:
@@ -217,7 +217,7 @@ def test_partial_assembly_reads_the_finished_chunks_only(uninterrupted, tmp_path
     out = tmp_path / "store"
     shutil.copytree(reference_store, out)
     missing = json.loads((out / "manifest.json").read_text())["plan"]["chunks"][1]["cells"]
-    sweep._chunk_paths(out, 1)[1].unlink()  # a chunk not yet recorded (still running)
+    sweep.chunk_paths(out, 1)[1].unlink()  # a chunk not yet recorded (still running)
     with pytest.raises(SceneError, match="chunk 1 is missing.*partial=True"):
         sweep.assemble(out)
     seen = sweep.assemble(out, partial=True)
@@ -238,7 +238,7 @@ def test_partial_assembly_reads_the_finished_chunks_only(uninterrupted, tmp_path
         assert np.all(np.isnan(values[unfinished])), name
     xr.testing.assert_identical(seen["time_step_s"], reference["time_step_s"])
     for index in range(4):
-        sweep._chunk_paths(out, index)[1].unlink(missing_ok=True)
+        sweep.chunk_paths(out, index)[1].unlink(missing_ok=True)
     with pytest.raises(SceneError, match="no chunk has finished yet"):
         sweep.assemble(out, partial=True)
 
@@ -247,19 +247,19 @@ def test_damaged_chunks_are_rerun_never_merged(uninterrupted, tmp_path):
     reference_store, reference, _ = uninterrupted
     out = tmp_path / "store"
     shutil.copytree(reference_store, out)
-    truncated, _ = sweep._chunk_paths(out, 1)
+    truncated, _ = sweep.chunk_paths(out, 1)
     truncated.write_bytes(truncated.read_bytes()[:200])
-    altered, _ = sweep._chunk_paths(out, 2)
+    altered, _ = sweep.chunk_paths(out, 2)
     content = bytearray(altered.read_bytes())
     content[-3] ^= 0xFF
     altered.write_bytes(bytes(content))
-    sweep._chunk_paths(out, 3)[1].unlink()  # killed between the data and its record
+    sweep.chunk_paths(out, 3)[1].unlink()  # killed between the data and its record
     with pytest.raises(SceneError, match="chunk 1 is missing or damaged"):
         sweep.assemble(out)
     # a reader deletes nothing: a running sweep may be between writing a chunk and its record
-    assert all(sweep._chunk_paths(out, i)[0].exists() for i in range(4))
+    assert all(sweep.chunk_paths(out, i)[0].exists() for i in range(4))
     assert [sweep.chunk_done(out, i) for i in range(4)] == [True, False, False, False]
-    assert not any(sweep._chunk_paths(out, i)[0].exists() for i in (1, 2, 3))
+    assert not any(sweep.chunk_paths(out, i)[0].exists() for i in (1, 2, 3))
     stream = _Stream()
     xr.testing.assert_identical(sweep.run(sweep.parse_sweep(SWEEP), out, stream=stream),
                                 reference)
