@@ -111,8 +111,13 @@ def _time_steps(data):
 
 def runs_described(data):
     """'10 s per run, 4 seeds per point': what the store's cells ran, for a figure's title;
-    of a partial store (`run`'s `partial`), also how many cells have finished."""
+    of a partial store (`run`'s `partial`), also how many cells have finished; of an adaptive
+    one, its share of the full grid's cell-seconds."""
     text = f"{data.attrs['duration_s']:g} s per run, {data.sizes['seed']} seeds per point"
+    if data.attrs.get("sweep_mode") == "adaptive":
+        share = data.attrs["simulated_cell_seconds"] / data.attrs["grid_cell_seconds"]
+        text = (f"{data.attrs['duration_s']:g} s per run, adaptive: up to {data.sizes['seed']} "
+                f"seeds per point, {share:.0%} of the grid's cell-seconds")
     if "cells_finished" in data.attrs:
         text += f"; {data.attrs['cells_finished']} of {data.attrs['cells_total']} cells so far"
     return text
@@ -212,8 +217,11 @@ def _point_states(member):
     by_state = state_counts(member["point_state"].values)
     invalid = by_state.pop(INVALID)
     counts = ", ".join(f"{count} {state.replace('_', ' ')}" for state, count in by_state.items())
-    flags, overflow = member["flags"].values, member["overflow"].values
-    return (f"{counts} points; of {flags.size} cells {np.sum(flags != 0)} flagged, "
+    ran = member["ran"].values == 1 if "ran" in member else np.ones(member["flags"].shape, bool)
+    flags, overflow = member["flags"].values[ran], member["overflow"].values[ran]
+    run = (f" ({int((member['seeds_run'].values > 0).sum())} run, the others interpolated)"
+           if "seeds_run" in member else "")
+    return (f"{counts} points{run}; of {flags.size} cells {np.sum(flags != 0)} flagged, "
             f"{np.sum(overflow != 0)} overflowed"
             + (f"; {invalid} points with no valid seed" if invalid else ""))
 
@@ -265,3 +273,73 @@ def boundary_main(argv, doc, study, body, families, x, y, title):
                       (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO), panels)
     save(figure, out, study, f"{title} ({runs_described(data)})")
     return data
+
+
+def compare_with_grid(data, grid_store, families, x, y, levels, path):
+    """An adaptive study's boundaries against the full grid's in the store `grid_store`, when
+    it holds the same lattice, seeds and duration: for every family, level and `x` value,
+    both crossings, the grid's 68% band and whether the adaptive one lies in it (or both find
+    none); and the two runs' simulated cell-seconds. Prints a Markdown table, writes the rows
+    as JSON to `path` and returns them (None without a comparable grid)."""
+    import json
+
+    try:
+        full = label_states(sweep.assemble(grid_store))
+    except SceneError as error:
+        print(f"no full grid to compare with ({error})")
+        return None
+    same = (full.attrs.get("sweep_mode") != "adaptive"
+            and full.attrs["duration_s"] == data.attrs["duration_s"]
+            and full.sizes["seed"] == data.sizes["seed"]
+            and all(np.array_equal(full[d].values, data[d].values) for d in [*families, x, y]))
+    if not same:
+        print(f"{grid_store} holds another sweep (lattice, seeds or duration): no comparison")
+        return None
+    rows = []
+    for number in range(int(np.prod([data.sizes[f] for f in families]))):
+        where = dict(zip(families, np.unravel_index(number, [data.sizes[f] for f in families]),
+                         strict=True))
+        member, reference = (d.isel(where) for d in (data, full))
+        label = ", ".join(plot.value_label(data[f], float(member[f])) for f in families)
+        for level in levels:
+            found, expected = boundary(member, level, x, y), boundary(reference, level, x, y)
+            for index, value in enumerate(data[x].values):
+                rows.append(_comparison_row(label, level, float(value), found, expected, index))
+    cost = {"adaptive_cell_seconds": data.attrs["simulated_cell_seconds"],
+            "grid_cell_seconds": full.attrs["simulated_cell_seconds"]}
+    cost["ratio"] = cost["adaptive_cell_seconds"] / cost["grid_cell_seconds"]
+    inside = sum(row["agrees"] for row in rows)
+    print(f"adaptive against the full grid: {cost['adaptive_cell_seconds']:g} against "
+          f"{cost['grid_cell_seconds']:g} simulated cell-s ({cost['ratio']:.1%}); "
+          f"{inside} of {len(rows)} boundary values agree (in the grid's 68% band, or both "
+          "without a crossing)")
+    print(f"| family | V/V_H | {plot.axis_label(data[x])} | grid [68% band] | adaptive | agrees |")
+    print("|---|---|---|---|---|---|")
+    for row in rows:
+        if row["grid"] is not None or row["adaptive"] is not None:
+            print(f"| {row['family']} | {row['level']:g} | {row['x']:g} | {row['grid_text']} | "
+                  f"{row['adaptive_text']} | {'yes' if row['agrees'] else 'NO'} |")
+    Path(path).write_text(json.dumps({"cost": cost, "rows": rows}, indent=1))
+    print(f"wrote {path}")
+    return rows
+
+
+def _comparison_row(label, level, x_value, found, expected, index):
+    """One row of `compare_with_grid`: the grid's and the adaptive crossing at x index
+    `index`; it agrees when both find none, or the adaptive value lies in the grid's band
+    (equal to the grid's value where the band is undefined)."""
+    value = lambda d, name: float(d[name][index])  # noqa: E731
+    grid_value, adaptive_value = value(expected, "value"), value(found, "value")
+    lower, upper = value(expected, "lower"), value(expected, "upper")
+    if not np.isfinite(grid_value) or not np.isfinite(adaptive_value):
+        agrees = not np.isfinite(grid_value) and not np.isfinite(adaptive_value)
+    elif np.isfinite(lower):
+        agrees = lower * (1 - 1e-12) <= adaptive_value <= upper * (1 + 1e-12)
+    else:
+        agrees = bool(np.isclose(adaptive_value, grid_value, rtol=1e-9))
+    number = lambda v: v if np.isfinite(v) else None  # noqa: E731
+    return {"family": label, "level": level, "x": x_value, "grid": number(grid_value),
+            "grid_lower": number(lower), "grid_upper": number(upper),
+            "adaptive": number(adaptive_value), "agrees": bool(agrees),
+            "grid_text": crossing_text(expected, index),
+            "adaptive_text": crossing_text(found, index)}

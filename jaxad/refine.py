@@ -42,6 +42,7 @@ from its corners: a convex combination, which never crosses a level that its cor
 """
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -271,9 +272,9 @@ def _refinement(cell, run, settled, state, uncertain):
     doubtful = bool(((uncertain[i0:i1 + 1, j0:j1 + 1] | (states == INVALID_CODE))
                      & here).any())
     columns = [set(states[k][here[k]].tolist()) for k in range(here.shape[0])]
-    mixed_y = any(len(c) > 1 for c in columns)
+    mixed_y = doubtful or any(len(c) > 1 for c in columns)
     along_x = mixed_y or len(set().union(*columns)) > 1
-    if (mixed_y or doubtful) and _y_split(cell) is not None:
+    if mixed_y and _y_split(cell) is not None:
         return _y_split(cell)
     if along_x and _x_split(cell) is not None:
         return _x_split(cell)
@@ -377,3 +378,20 @@ def boundary_along_y(design, logs, seeds_run, level, resamples=400, seed=0):
     if enough.any():
         band[:, enough] = np.nanpercentile(resampled[:, enough], BAND_PERCENTILES, axis=0)
     return estimate, band[0], band[1], crossed
+
+
+def replay(design, logs):
+    """The seeds each point would run (points,) and the number of rounds, if the map were
+    run on a lattice whose every cell's result is known: `logs` (points, seeds), the floored
+    log10 V/V_H of a full grid of the same seeds. Since a cell's result depends only on its
+    parameters and seed, this is what the adaptive sweep runs on that grid's lattice; it
+    costs no simulation (`benchmarks/adaptive_replay.py`)."""
+    logs = np.asarray(logs, np.float64)
+    seeds_run = np.zeros(len(logs), np.int64)
+    seed_index = np.arange(design.seeds)
+    for rounds in itertools.count():
+        known = np.where(seed_index < seeds_run[:, None], logs, np.nan)
+        cells = next_cells(design, known, seeds_run)
+        if not len(cells):
+            return seeds_run, rounds
+        np.maximum.at(seeds_run, cells // design.seeds, cells % design.seeds + 1)
