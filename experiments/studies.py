@@ -277,11 +277,13 @@ def boundary_main(argv, doc, study, body, families, x, y, title):
 
 def compare_with_grid(data, grid_store, families, x, y, levels, path):
     """An adaptive study's boundaries against the full grid's in the store `grid_store`, when
-    it holds the same lattice, seeds and duration: for every family, level and `x` value,
-    both crossings, the grid's 68% band and whether the adaptive one lies in it (or both find
-    none); and the two runs' simulated cell-seconds. Prints a Markdown table, writes the rows
-    as JSON to `path` and returns them (None without a comparable grid)."""
+    it holds the same lattice, seeds and duration (`jaxad.adaptive.compare`: every family,
+    level and `x` value, the grid's crossing and 68% band, the adaptive crossing and whether
+    it agrees), and the two runs' simulated cell-seconds. Prints a Markdown table, writes it
+    as JSON to `path` and returns it (None without a comparable grid)."""
     import json
+
+    from jaxad.adaptive import compare
 
     try:
         full = label_states(sweep.assemble(grid_store))
@@ -295,51 +297,28 @@ def compare_with_grid(data, grid_store, families, x, y, levels, path):
     if not same:
         print(f"{grid_store} holds another sweep (lattice, seeds or duration): no comparison")
         return None
-    rows = []
-    for number in range(int(np.prod([data.sizes[f] for f in families]))):
-        where = dict(zip(families, np.unravel_index(number, [data.sizes[f] for f in families]),
-                         strict=True))
-        member, reference = (d.isel(where) for d in (data, full))
-        label = ", ".join(plot.value_label(data[f], float(member[f])) for f in families)
-        for level in levels:
-            found, expected = boundary(member, level, x, y), boundary(reference, level, x, y)
-            for index, value in enumerate(data[x].values):
-                rows.append(_comparison_row(label, level, float(value), found, expected, index))
+    rows = compare(data, full, x, y, levels)
     cost = {"adaptive_cell_seconds": data.attrs["simulated_cell_seconds"],
             "grid_cell_seconds": full.attrs["simulated_cell_seconds"]}
     cost["ratio"] = cost["adaptive_cell_seconds"] / cost["grid_cell_seconds"]
-    inside = sum(row["agrees"] for row in rows)
     print(f"adaptive against the full grid: {cost['adaptive_cell_seconds']:g} against "
           f"{cost['grid_cell_seconds']:g} simulated cell-s ({cost['ratio']:.1%}); "
-          f"{inside} of {len(rows)} boundary values agree (in the grid's 68% band, or both "
-          "without a crossing)")
-    print(f"| family | V/V_H | {plot.axis_label(data[x])} | grid [68% band] | adaptive | agrees |")
-    print("|---|---|---|---|---|---|")
+          f"{sum(row['agrees'] for row in rows)} of {len(rows)} boundary values agree (in the "
+          "grid's 68% band, or both without a crossing)")
+    print(f"| {' | '.join(families)} | V/V_H | {plot.axis_label(data[x])} | grid [68% band] | "
+          "adaptive [68% band] | agrees |")
+    print("|---" * (len(families) + 5) + "|")
+    def text(value, lower, upper):
+        if value is None:
+            return "none"
+        return f"{value:.3g}" + ("" if lower is None else f" [{lower:.3g}, {upper:.3g}]")
+
     for row in rows:
         if row["grid"] is not None or row["adaptive"] is not None:
-            print(f"| {row['family']} | {row['level']:g} | {row['x']:g} | {row['grid_text']} | "
-                  f"{row['adaptive_text']} | {'yes' if row['agrees'] else 'NO'} |")
+            print(f"| {' | '.join(f'{row[f]:g}' for f in families)} | {row['level']:g} | "
+                  f"{row['x']:g} | {text(row['grid'], row['grid_lower'], row['grid_upper'])} | "
+                  f"{text(row['adaptive'], row['adaptive_lower'], row['adaptive_upper'])} | "
+                  f"{'yes' if row['agrees'] else 'NO'} |")
     Path(path).write_text(json.dumps({"cost": cost, "rows": rows}, indent=1))
     print(f"wrote {path}")
-    return rows
-
-
-def _comparison_row(label, level, x_value, found, expected, index):
-    """One row of `compare_with_grid`: the grid's and the adaptive crossing at x index
-    `index`; it agrees when both find none, or the adaptive value lies in the grid's band
-    (equal to the grid's value where the band is undefined)."""
-    value = lambda d, name: float(d[name][index])  # noqa: E731
-    grid_value, adaptive_value = value(expected, "value"), value(found, "value")
-    lower, upper = value(expected, "lower"), value(expected, "upper")
-    if not np.isfinite(grid_value) or not np.isfinite(adaptive_value):
-        agrees = not np.isfinite(grid_value) and not np.isfinite(adaptive_value)
-    elif np.isfinite(lower):
-        agrees = lower * (1 - 1e-12) <= adaptive_value <= upper * (1 + 1e-12)
-    else:
-        agrees = bool(np.isclose(adaptive_value, grid_value, rtol=1e-9))
-    number = lambda v: v if np.isfinite(v) else None  # noqa: E731
-    return {"family": label, "level": level, "x": x_value, "grid": number(grid_value),
-            "grid_lower": number(lower), "grid_upper": number(upper),
-            "adaptive": number(adaptive_value), "agrees": bool(agrees),
-            "grid_text": crossing_text(expected, index),
-            "adaptive_text": crossing_text(found, index)}
+    return {"cost": cost, "rows": rows}

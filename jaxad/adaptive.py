@@ -403,3 +403,75 @@ def boundary(dataset, level, x, y, resamples=400, seed=0):
     return boundary_dataset(dataset, level, x, y, estimate[0], (lower[0], upper[0]), crossed[0])
 
 
+
+
+def replayed(full, x, y, **chosen):
+    """The adaptive dataset that a sweep over the lattice of the full grid `full` (a
+    `jaxad.sweep.assemble` dataset) would give, from the grid's own cells (a cell's result
+    depends only on its parameters and seed): `jaxad.refine.replay` with the options `chosen`
+    (`OPTIONS`' names but x and y), the cells it would not run set to NaN. It runs nothing."""
+    dims = [d for d in full["velocity_ratio"].dims if d != "seed"]
+    seeds = full.sizes["seed"]
+    values = {**{name: key.default for name, key in OPTIONS.items()},
+              "start_seeds": min(3, seeds), **chosen}
+    data = full.copy()
+    data.attrs.update(sweep_mode="adaptive", adaptive_x=x, adaptive_y=y,
+                      **{f"adaptive_{k}": (int(v) if isinstance(v, bool) else v)
+                         for k, v in values.items() if k not in ("x", "y")})
+    shape = tuple(full.sizes[d] for d in dims)
+    data["ran"] = ((*dims, "seed"), np.ones((*shape, seeds), np.int8))
+    data["seeds_run"] = (dims, np.full(shape, seeds, np.int32))
+    layout = _data_design(data, dims)
+    seeds_run, rounds = refine.replay(layout, _run_logs(data, dims)[0])
+    ran = (np.arange(seeds) < seeds_run[:, None]).reshape(*shape, seeds)
+    data["ran"] = ((*dims, "seed"), ran.astype(np.int8))
+    data["seeds_run"] = (dims, seeds_run.reshape(shape).astype(np.int32))
+    for name, variable in full.data_vars.items():
+        if set((*dims, "seed")) <= set(variable.dims):
+            data[name] = variable.where(data["ran"] == 1)
+    data.attrs.update(rounds=rounds, complete=1, cells_run=int(ran.sum()),
+                      grid_cell_seconds=ran.size * full.attrs["duration_s"],
+                      simulated_cell_seconds=int(ran.sum()) * full.attrs["duration_s"])
+    return data
+
+
+def compare(data, full, x, y, levels=(0.02, 0.5)):
+    """An adaptive dataset's boundaries against the full grid `full` of the same lattice and
+    seeds, every family (the dimensions other than `x`, `y` and the per-cell ones) and `x`
+    value: a list of dicts with the family's coordinates, `level`, `x`, the grid's crossing
+    `grid` and band (`grid_lower`, `grid_upper`), the `adaptive` crossing and `agrees`: both
+    find none, or the adaptive one lies in the grid's 68% band (where the band is undefined,
+    under half of the resamples crossing, it equals the grid's crossing)."""
+    from .analysis import boundary as find
+
+    families = [d for d in data["velocity_ratio"].dims if d not in (x, y, "seed")]
+    sizes = [data.sizes[f] for f in families]
+    rows = []
+    for number in range(int(np.prod(sizes))):
+        where = dict(zip(families, (int(i) for i in np.unravel_index(number, sizes)),
+                         strict=True))
+        member, reference = (d.isel(where) for d in (data, full))
+        family = {f: float(member[f]) for f in families}
+        for level in levels:
+            found, expected = find(member, level, x, y), find(reference, level, x, y)
+            for index, value in enumerate(data[x].values):
+                rows.append({**family, "level": level, "x": float(value),
+                             **_agreement(found, expected, index)})
+    return rows
+
+
+def _agreement(found, expected, index):
+    number = lambda d, name: float(d[name][index])  # noqa: E731
+    grid_value, adaptive_value = number(expected, "value"), number(found, "value")
+    lower, upper = number(expected, "lower"), number(expected, "upper")
+    if not np.isfinite(grid_value) or not np.isfinite(adaptive_value):
+        agrees = not np.isfinite(grid_value) and not np.isfinite(adaptive_value)
+    elif np.isfinite(lower):
+        agrees = lower * (1 - 1e-12) <= adaptive_value <= upper * (1 + 1e-12)
+    else:
+        agrees = bool(np.isclose(adaptive_value, grid_value, rtol=1e-9))
+    finite = lambda v: v if np.isfinite(v) else None  # noqa: E731
+    return {"grid": finite(grid_value), "grid_lower": finite(lower),
+            "grid_upper": finite(upper), "adaptive": finite(adaptive_value),
+            "adaptive_lower": finite(number(found, "lower")),
+            "adaptive_upper": finite(number(found, "upper")), "agrees": bool(agrees)}
