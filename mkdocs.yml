@@ -75,6 +75,8 @@ nav:
           - jaxad.scene: reference/api/scene.md
           - jaxad.simulate: reference/api/simulate.md
           - jaxad.sweep: reference/api/sweep.md
+          - jaxad.adaptive: reference/api/adaptive.md
+          - jaxad.refine: reference/api/refine.md
           - jaxad.analysis: reference/api/analysis.md
           - jaxad.plot: reference/api/plot.md
           - jaxad.fit: reference/api/fit.md

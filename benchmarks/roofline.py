@@ -9,10 +9,16 @@ bandwidth from small probes, all measured in one run (JSON).
 - **Rate.** The scanned chunk program of `jaxad.simulate` (`--steps` steps, the batch cut into
   one slice per device, all dispatched before waiting, as `simulate` does), best of
   `--repeats`, without the host loop and reducers' transfer.
-- **Peaks.** Flops: a float32 matmul (`--matmul` square) on every device at once; bandwidth:
-  an axpy y ← a·x + y over float32 arrays of `--array` elements on every device at once (12
-  bytes per element). Both best of `--repeats`, interleaved with the step, so that all see the
-  same machine load; compare the fractions, measured in one run, not absolute rates.
+- **Peaks.** Flops: a float32 matmul (`--matmul` square) on every device at once; memory
+  bandwidth: an axpy y ← a·x + y over float32 arrays of `--array` elements on every device at
+  once (12 bytes per element). A second bandwidth, in cache: 200 axpys in one compiled loop
+  over arrays sized so that a pass moves one step's bytes of a device's cells. All best of
+  `--repeats`,
+  interleaved with the step, so that all see the same machine load; compare the fractions,
+  measured in one run, not absolute rates.
+- **Kernels.** The compiled step's kernel call sites (fusions, copies, custom calls, sorts,
+  dots, reductions), and the step's time per kernel: where that is a microsecond or two, the
+  step pays for launches, not for its arithmetic or its bytes.
 - **Elementwise probe.** `step_roofline.roofline`, the fused bond-slot-like update, at the same
   batch and slots: a second reference.
 
@@ -33,6 +39,7 @@ import dataclasses
 import json
 import os
 import platform
+import re
 import sys
 import time
 
@@ -96,6 +103,33 @@ def bandwidth_probe(elements):
     return timed
 
 
+def cached_bandwidth_probe(elements, repeats=200):
+    """A timer of `repeats` axpys y ← a·x + y inside one compiled loop, over float32 arrays of
+    `elements` per device (sized so that one pass moves the bytes of one step of a device's
+    cells, which stay in cache), on every device at once: returns bytes per s."""
+    devices = jax.devices()
+
+    def loop(x, y):
+        return jax.lax.fori_loop(0, repeats, lambda _, y: 1.0001 * x + y, y)
+
+    run = jax.jit(loop)
+    arrays = [jax.device_put((jnp.ones(elements, jnp.float32), jnp.zeros(elements, jnp.float32)),
+                             d) for d in devices]
+    jax.block_until_ready([run(*a) for a in arrays])
+
+    def timed():
+        started = time.perf_counter()
+        jax.block_until_ready([run(*a) for a in arrays])
+        return 12.0 * elements * repeats * len(devices) / (time.perf_counter() - started)
+    return timed
+
+
+KERNEL = re.compile(r"^\s*(?:ROOT )?%[\w.\-]+ = \S+?(?:\{[^}]*\})? (fusion|copy|custom-call)\(",
+                    re.MULTILINE)
+"""A kernel call site in compiled HLO: a fusion, a copy or a custom call (as
+`step_profile.py` attributes the traced kernels)."""
+
+
 def step_program(capacity, batch, steps):
     """(static, batched arguments) of the selectin scene at `capacity` slots."""
     scene = parse_scene(SCENE.format(duration=steps * 1e-7, steps=steps, capacity=capacity))
@@ -118,7 +152,8 @@ def step_counts(static, state, parameters, seeds, velocity):
     batch = len(seeds)
     return {"flops": cost["flops"] / batch,
             "transcendentals": cost.get("transcendentals", 0.0) / batch,
-            "bytes": cost["bytes accessed"] / batch}
+            "bytes": cost["bytes accessed"] / batch,
+            "kernels": len(KERNEL.findall(program.as_text()))}
 
 
 def step_timer(static, steps, state, parameters, seeds, velocity):
@@ -144,8 +179,11 @@ def measure(capacity, arguments, peaks):
     timers, run interleaved with the step)."""
     static, *batch = step_program(capacity, arguments.batch, arguments.steps)
     counts = step_counts(static, *batch)
+    per_device = max(1, arguments.batch // len(jax.devices()))
     timers = {"step": step_timer(static, arguments.steps, *batch),
               "elementwise": elementwise_probe(arguments.batch, capacity, arguments.steps),
+              "cached_bandwidth": cached_bandwidth_probe(
+                  max(1024, int(counts["bytes"] * per_device / 12))),
               **peaks}
     best = {name: 0.0 for name in timers}
     for _ in range(arguments.repeats):
@@ -171,6 +209,10 @@ def measure(capacity, arguments, peaks):
         "roof": "bandwidth" if intensity < ridge else "flops",
         "fraction_of_roof": rate / (min(best["flops"], intensity * best["bandwidth"])
                                     / counts["flops"]),
+        "cached_bytes_per_s": best["cached_bandwidth"],
+        "fraction_of_cached_bandwidth": byte_rate / best["cached_bandwidth"],
+        "kernels_per_step": counts["kernels"],
+        "microseconds_per_kernel": 1e6 * arguments.batch / rate / counts["kernels"],
         "elementwise_probe_cell_steps_per_s": best["elementwise"],
         "fraction_of_elementwise_probe": rate / best["elementwise"],
     }

@@ -20,6 +20,8 @@ API_MODULES = {
     "scene": "Scenes: the TOML description of one experiment, validated.",
     "simulate": "Running a batch of cells: `simulate`, `SimulationResult`, sizing and growth.",
     "sweep": "Grids of scenes, the resumable store, Dask.",
+    "adaptive": "Adaptive boundary mapping: rounds on a grid's lattice, into a store.",
+    "refine": "The adaptive map's decisions: seeds, refinement, brackets, boundaries.",
     "analysis": "States, seed statistics, boundaries and bands.",
     "plot": "Figures: state maps, boundaries, trajectories, distributions, pause curves.",
     "fit": "Fitting rates and densities to measured velocities.",

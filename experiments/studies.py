@@ -39,15 +39,16 @@ def parse(description, study, argv, quick_seeds=2, quick_duration=0.2, duration=
           add_options=None):
     """Parse --quick, --seeds, --duration (default `duration` s), --out, --from-store from
     `argv`, and a study's own options (`add_options(parser)`); quick mode sets seeds and
-    duration. Returns (arguments, out folder), creating the folder."""
+    duration unless they are given. Returns (arguments, out folder), creating the folder."""
     parser = argparse.ArgumentParser(description=description)
     if add_options is not None:
         add_options(parser)
     parser.add_argument("--quick", action="store_true",
-                        help=f"CI settings: {quick_seeds} seeds × {quick_duration} s, coarse grid")
-    parser.add_argument("--seeds", type=int, default=4, help="seeds per point (full mode)")
-    parser.add_argument("--duration", type=float, default=duration,
-                        help="simulated s per run (full mode)")
+                        help=f"CI settings: {quick_seeds} seeds × {quick_duration} s, coarse grid"
+                             " (--seeds and --duration, when given, override them)")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds per point (default 4)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help=f"simulated s per run (default {duration:g})")
     parser.add_argument("--out", default=str(Path("jaxad-output") / study),
                         help="output folder (default jaxad-output/STUDY)")
     parser.add_argument("--from-store", action="store_true",
@@ -55,8 +56,9 @@ def parse(description, study, argv, quick_seeds=2, quick_duration=0.2, duration=
                              "in OUT/store as it was run, even one an earlier default dt rule "
                              "ran (which a rerun would refuse to resume)")
     arguments = parser.parse_args(argv)
-    if arguments.quick:
-        arguments.seeds, arguments.duration = quick_seeds, quick_duration
+    seeds, run_s = (quick_seeds, quick_duration) if arguments.quick else (4, duration)
+    arguments.seeds = seeds if arguments.seeds is None else arguments.seeds
+    arguments.duration = run_s if arguments.duration is None else arguments.duration
     out = Path(arguments.out)
     out.mkdir(parents=True, exist_ok=True)
     return arguments, out

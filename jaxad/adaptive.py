@@ -45,7 +45,7 @@ import numpy as np
 from . import refine
 from . import sweep as grid
 from .analysis import STATES, axis_positions, log_velocity_ratio
-from .scene import Key, SceneError, _check, _describe
+from .scene import Key, SceneError, _check
 
 OPTIONS = {
     "x": Key("", doc="scene key of the map's x axis (default: the second-to-last axis)"),
@@ -91,26 +91,28 @@ def options(sweep) -> Options:
                          f"point, for a confidence interval), got {sweep.seeds}")
     paths = [axis.path for axis in sweep.axes]
     indices = {}
-    for name, default in (("y", len(paths) - 1), ("x", len(paths) - 2)):
+    for name in ("y", "x"):
         value = given.get(name, "")
         if not isinstance(value, str) or (value and value not in paths):
             raise SceneError(f"sweep.adaptive.{name} = {value!r} must be one of the sweep's "
                              "axes: " + ", ".join(paths))
-        indices[name] = paths.index(value) if value else (default if default >= 0 else None)
+        others = [i for i in range(len(paths)) if i not in indices.values()]
+        indices[name] = paths.index(value) if value else (others[-1] if others else None)
     if indices["x"] == indices["y"]:
         raise SceneError(f"sweep.adaptive.x and y name the same axis {paths[indices['y']]}; "
                          "give two different axes")
     numbers = {}
-    for name in ("start_stride", "start_seeds", "error_rate", "refine_uncertain"):
+    for name in ("start_stride", "start_seeds", "error_rate"):
         key = OPTIONS[name]
         default = min(3, sweep.seeds) if name == "start_seeds" else key.default
         numbers[name] = _check(f"sweep.adaptive.{name}", key, given.get(name, default))
-    if isinstance(numbers["refine_uncertain"], int) and not isinstance(
-            given.get("refine_uncertain", False), bool):
-        raise SceneError(f"sweep.adaptive.refine_uncertain must be {_describe(OPTIONS[name])}")
     if numbers["start_seeds"] > sweep.seeds:
         raise SceneError(f"sweep.adaptive.start_seeds = {numbers['start_seeds']} is out of "
                          f"range; allowed [2, {sweep.seeds}] (sweep.seeds, the cap)")
+    numbers["refine_uncertain"] = given.get("refine_uncertain", False)
+    if not isinstance(numbers["refine_uncertain"], bool):
+        raise SceneError("sweep.adaptive.refine_uncertain must be true or false, got "
+                         f"{numbers['refine_uncertain']!r}")
     return Options(x=indices["x"], y=indices["y"], **numbers)
 
 

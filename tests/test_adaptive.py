@@ -315,3 +315,37 @@ def test_round_progress_lines_count_cells_against_the_grid(stand_in, tmp_path, c
     assert lines[0].startswith("[jaxad adaptive] round 0: 27 cells (9 new points")
     assert "of the grid's 1024" in lines[0]
     assert lines[-1].startswith("[jaxad adaptive] done after")
+
+
+REAL = """
+[scene]
+duration_s = 0.1
+[species.selectin]
+[species.integrin]
+kf0_per_s = 1000.0
+[sweep]
+seeds = 2
+chunk_cells = 64
+species.selectin.wall_density_per_um2 = [0, 1, 2, 3, 5, 7, 10, 20, 30]
+species.integrin.wall_density_per_um2 = [0, 0.1, 0.2, 0.3, 0.5, 0.7, 1, 2, 4]
+"""
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_on_the_engine_the_adaptive_map_is_a_cheaper_subset_of_the_grid(tmp_path):
+    """The engine's own cells (0.1-s runs): every cell the adaptive sweep ran is the grid's
+    same cell bit for bit, whatever round and batch it ran in; the adhesion boundary agrees
+    with the grid's at every selectin value; it runs fewer cell-seconds."""
+    full = analysis.label_states(sweep.run(sweep.parse_sweep(REAL), tmp_path / "grid",
+                                           progress=False))
+    text = adaptive.with_adaptive_mode(REAL) + "[sweep.adaptive]\nstart_stride = 4\n"
+    data = analysis.label_states(sweep.run(sweep.parse_sweep(text), tmp_path / "adaptive",
+                                           progress=False))
+    ran = data["ran"].values == 1
+    for name in ("velocity_ratio", "paused_fraction", "formations_integrin"):
+        np.testing.assert_array_equal(data[name].values[ran], full[name].values[ran])
+    assert data.attrs["simulated_cell_seconds"] < full.attrs["simulated_cell_seconds"]
+    rows = adaptive.compare(data, full, X, Y, levels=(0.5,))
+    assert any(row["grid"] is not None for row in rows), "the lattice crosses V/V_H = 0.5"
+    assert all(row["agrees"] for row in rows), [row for row in rows if not row["agrees"]]

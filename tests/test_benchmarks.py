@@ -249,3 +249,41 @@ def test_gap_guard_corner_limit_leaves_the_flagged_cells_results():
     assert line["largest_log_gap_change_asked"] > 5.0
     assert line["unlimited_invalid_cells"] == 0
     assert line["flagged_cells_distance_max_relative_change"] < 1e-5
+
+
+def test_roofline_probes_count_what_they_do():
+    """The probes' rates are positive and finite, and XLA's cost analysis, as the roofline reads
+    it, counts an axpy as 2 flops and 12 bytes per element (an independent count)."""
+    import jax
+    import jax.numpy as jnp
+    import roofline
+
+    for timer in (roofline.matmul_probe(64), roofline.bandwidth_probe(1 << 12),
+                  roofline.cached_bandwidth_probe(1 << 10, repeats=4)):
+        assert 0 < timer() < 1e15
+    x = jnp.ones(1 << 12, jnp.float32)
+    cost = jax.jit(lambda x, y: 1.0001 * x + y).lower(x, x).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    assert cost["flops"] == 2 * (1 << 12)
+    assert cost["bytes accessed"] == 12 * (1 << 12)
+
+
+@pytest.mark.integration
+def test_roofline_tiny_reports_fractions_of_each_peak(capsys):
+    """`benchmarks/roofline.py --tiny` (a check of its fields, compiling the step twice)."""
+    import roofline
+
+    roofline.main(["--tiny"])
+    report = json.loads(capsys.readouterr().out)
+    (row,) = report["rows"]
+    assert row["capacity"] == 16 and row["batch"] == 16
+    for name in ("fraction_of_peak_flops", "fraction_of_peak_bandwidth", "fraction_of_roof",
+                 "fraction_of_cached_bandwidth", "fraction_of_elementwise_probe"):
+        assert 0 < row[name] <= 1, (name, row[name])
+    assert row["flops_per_cell_step"] > 1000 and row["bytes_per_cell_step"] > 1000
+    assert row["transcendentals_per_cell_step"] >= 16, "Bell's exponential per slot at least"
+    assert row["roof"] in ("bandwidth", "flops")
+    assert (row["roof"] == "bandwidth") == (row["arithmetic_intensity_flops_per_byte"]
+                                            < row["ridge_flops_per_byte"])
+    assert row["kernels_per_step"] > 10 and row["microseconds_per_kernel"] > 0
+    assert report["machine"]["cpu_count"] >= 1
