@@ -1,4 +1,4 @@
-"""Adaptive boundary mapping (layer 6): a sweep that runs only the points and seeds that its
+"""Adaptive boundary mapping: a sweep that runs only the points and seeds that its
 boundaries need, in rounds, into a resumable store, on the lattice of the grid it replaces.
 
     [sweep]

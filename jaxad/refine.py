@@ -1,12 +1,12 @@
-"""Adaptive boundary mapping, the decisions (layer 7): which cells of a sweep's lattice to run
-next, given the results so far, and the boundaries of a partly run lattice with bootstrap bands.
+"""Adaptive boundary mapping, the decisions: which cells of a sweep's lattice to run next,
+given the results so far, and the boundaries of a partly run lattice with bootstrap bands.
 Pure NumPy on arrays; `jaxad.adaptive` runs the rounds into a store.
 
 The lattice is a grid sweep's grid (`jaxad.sweep.Sweep`: every axis's values, `seeds` the cap
-on seeds per point). Its last two axes are the map, x (second to last) and y (last): the
-boundaries are crossings along y, one per x value, as `jaxad.analysis.boundary` finds them on a
-full grid. Every earlier axis is a family: each of its values is mapped on its own. A sweep of
-one axis is a map with one x value.
+on seeds per point). Two of its axes are the map (`Design.order`: by default the last two), x
+and y: the boundaries are crossings along y, one per x value, as `jaxad.analysis.boundary`
+finds them on a full grid. Every other axis is a family: each of its values is mapped on its
+own. A sweep of one axis is a map with one x value.
 
 Points (C order over the axes, as `Sweep.point_values`) run a prefix of the seeds, seed index s
 running seed `scene.seed + s` as in a grid, so a cell's result is the grid's same cell.
@@ -23,19 +23,23 @@ A round's cells follow from the results of the rounds before it only (`next_cell
    decided into a state that its true geometric-mean V/V_H is not in with probability at most
    α (seeds independent, log V/V_H normal per point). An undecided point gets the seeds of
    the next look; one still undecided at the cap is *uncertain*.
-3. **Refinement (a quadtree).** The start points cut the map into cells; a cell is split in
-   two along each axis where it is wider than one lattice step, at the middle index, once all
-   its split points are run. A leaf is *mixed* when the points run in it (corners, and any on
-   its edges) are not all in one state, or one is uncertain or invalid; only points whose
-   state is decided or at the cap count, so a leaf waits for its undecided corners' seeds. The
-   split points of every mixed leaf wider than one step are run next, at `start_seeds`.
+3. **Refinement (a tree, y first).** The start points cut each map into cells. A cell is
+   halved at its middle row once its two y-split points are run, else at its middle column
+   once its two x-split points are run (`leaves`). Only points whose state is decided or at
+   the cap count; a leaf with an undecided point waits for its seeds. A leaf with two states
+   in one column (or an invalid point; or an uncertain one, with `refine_uncertain`) is
+   halved along y, or along x once it is one step high, so that every column between gets
+   its bracket; one whose columns each hold one state, but not the same, is halved along x.
+   The new points run `start_seeds` seeds.
 4. **Brackets at the cap.** Where the seed-mean field crosses a level between two lattice
    neighbours along y that are both run, both run every seed (the cap), so that the crossing
    is the full grid's own: the same points, the same seeds.
 
-It stops when a round would add no cell. Where the field is monotone in x and y (more adhesion
-molecules, more adhesion), a leaf whose corners share a state lies in that state throughout,
-so the refinement finds every crossing a full grid would find, at the same lattice neighbours.
+It stops when a round would add no cell: the lattice is finite and every round adds a cell.
+Where the field is monotone in x and y (more adhesion molecules, more adhesion), a leaf whose
+corners share a state lies in that state throughout, so the refinement finds every crossing a
+full grid would find, at the same lattice neighbours; a crossing that no run point shows (a
+field that turns back, or noise above the field's change over a leaf) is missed.
 A leaf not split is interpolated (bilinear in axis positions, `jaxad.analysis.axis_positions`)
 from its corners: a convex combination, which never crosses a level that its corners do not
 (`lattice_field`).
