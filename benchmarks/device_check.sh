@@ -79,10 +79,11 @@ if throughput.exists() and throughput.read_text().strip():
     summary["throughput"] = json.loads(throughput.read_text().strip().splitlines()[-1])
 adaptive = out / "e2_adaptive" / "e2_state_diagram_adaptive.nc"
 if adaptive.exists():
+    import numpy as np
     import xarray as xr
 
     with xr.open_dataset(adaptive, engine="scipy") as data:
-        summary["e2_adaptive"] = {key: data.attrs[key] for key in (
+        summary["e2_adaptive"] = {key: np.asarray(data.attrs[key]).item() for key in (
             "rounds", "complete", "cells_run", "simulated_cell_seconds", "grid_cell_seconds")}
 (out / "summary.json").write_text(json.dumps(summary, indent=1))
 print(json.dumps(summary, indent=1))

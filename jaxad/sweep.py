@@ -912,6 +912,15 @@ def stored_sweep(out):
         return manifest, parse_sweep(manifest["scene_text"])
 
 
+_PROGRAMS_RUN = set()
+"""`_program_key`s of the buckets whose chunk program this process has run (and compiled)."""
+
+
+def _program_key(sweep, bucket):
+    """What a bucket's compiled program depends on: the sweep, its dt, sizes and chunk size."""
+    return _canonical([sweep.digest(), bucket])
+
+
 def run_stored_chunk(out, index, progress=False):
     """Run chunk `index` of the store `out` unless it is done; returns its record (a dict with
     the wall and compile seconds). The unit of work of a Dask task. `progress`: the chunk's
@@ -933,6 +942,8 @@ def run_stored_chunk(out, index, progress=False):
             "resumed_share": checkpoint.resumed_share}
     _write_json(record, info)
     checkpoint.discard()
+    plan = manifest["plan"]
+    _PROGRAMS_RUN.add(_program_key(sweep, plan["buckets"][plan["chunks"][index]["bucket"]]))
     return info
 
 
@@ -1087,7 +1098,9 @@ def run_chunks(sweep, out, plan, progress=True, scheduler=None, stream=None,
     done_cells = sum(len(chunks[i]["cells"]) for i in range(len(chunks)) if i not in work)
     bar = _Progress(len(chunks), sum(len(chunk["cells"]) for chunk in chunks),
                     sum(work.values()), stream, progress, done_chunks=len(chunks) - len(pending),
-                    done_cells=done_cells, buckets=[chunks[i]["bucket"] for i in pending])
+                    done_cells=done_cells,
+                    buckets=[chunks[i]["bucket"] for i in pending if _program_key(
+                        sweep, plan["buckets"][chunks[i]["bucket"]]) not in _PROGRAMS_RUN])
     if progress:
         stream.write(f"{header} in {len(chunks)} chunks of "
                      f"{len(manifest['plan']['buckets'])} capacity bucket(s); "

@@ -135,8 +135,8 @@ def test_the_interpolated_field_is_exact_where_run_and_never_crosses_inside_a_le
     logs = lattice_logs(design, values, design.seeds)
     seeds_run, _ = refine.replay(design, logs)
     run = (seeds_run > 0).reshape(16, 16)
-    mean = np.where(run.ravel(), np.nanmean(np.where(
-        np.arange(4) < seeds_run[:, None], logs, np.nan), axis=1), np.nan)
+    mean = refine.point_statistics(np.where(np.arange(4) < seeds_run[:, None], logs, np.nan),
+                                   design)["mean"]
     filled = refine.lattice_field(mean, run, design)
     np.testing.assert_array_equal(filled[run], mean.reshape(16, 16)[run])
     assert np.isfinite(filled).all()
@@ -269,6 +269,11 @@ def test_the_adaptive_store_runs_rounds_of_grid_cells_at_a_fraction_of_the_cost(
     np.testing.assert_array_equal(data["point_state"].values[decided],
                                   full["point_state"].values[decided])
     assert set(np.unique(data["seeds_run"])) <= {0, 3, 4}
+    # replaying the rules on the grid's store reads exactly the cells the run ran
+    replay = adaptive.replayed(sweep.assemble(tmp_path / "grid"), X, Y)
+    np.testing.assert_array_equal(replay["seeds_run"].values, data["seeds_run"].values)
+    assert replay.attrs["rounds"] == data.attrs["rounds"]
+    assert replay.attrs["simulated_cell_seconds"] == data.attrs["simulated_cell_seconds"]
 
 
 def test_an_interrupted_adaptive_sweep_resumes_to_the_identical_dataset(stand_in, tmp_path):
@@ -349,3 +354,26 @@ def test_on_the_engine_the_adaptive_map_is_a_cheaper_subset_of_the_grid(tmp_path
     rows = adaptive.compare(data, full, X, Y, levels=(0.5,))
     assert any(row["grid"] is not None for row in rows), "the lattice crosses V/V_H = 0.5"
     assert all(row["agrees"] for row in rows), [row for row in rows if not row["agrees"]]
+
+
+def test_jaxad_diagram_adaptive_maps_a_two_axis_scene(stand_in, tmp_path, capsys, saved_figures):
+    from jaxad import cli
+
+    scene = tmp_path / "diagram.toml"
+    scene.write_text(BASE, encoding="utf-8")
+    out = tmp_path / "out"
+    assert cli.main(["diagram", "--adaptive", "--scene", str(scene), "--out", str(out),
+                     "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "points run" in printed and "of the full grid's" in printed
+    written = xr.open_dataset(out / "state_diagram.nc", engine="scipy").load()
+    assert written.attrs["sweep_mode"] == "adaptive" and written.attrs["complete"] == 1
+    (store,) = (out / "store").iterdir()
+    assert store.name.startswith("diagram-adaptive-")
+    left = saved_figures["state_diagram.png"][1][0]
+    assert "point run (dot area: seeds)" in left.legend
+    assert np.isfinite(left.meshes[0]).all(), "every lattice point has a state"
+    scene.write_text(BASE.replace("seeds = 4", 'seeds = 4\nmode = "grid"'), encoding="utf-8")
+    assert cli.main(["diagram", "--adaptive", "--scene", str(scene), "--out", str(out),
+                     "--quiet"]) == 2
+    assert "conflicts with --adaptive" in capsys.readouterr().err
