@@ -39,6 +39,7 @@ import json
 import re
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -46,6 +47,9 @@ from . import refine
 from . import sweep as grid
 from .analysis import STATES, axis_positions, log_velocity_ratio
 from .scene import Key, SceneError, _check
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 OPTIONS = {
     "x": Key("", doc="scene key of the map's x axis (default: the second-to-last axis)"),
@@ -73,7 +77,7 @@ class Options:
     refine_uncertain: bool
 
 
-def options(sweep) -> Options:
+def options(sweep: "grid.Sweep") -> Options:
     """The adaptive options of `sweep` (`jaxad.sweep.Sweep`), checked; raises `SceneError`
     naming the key and its allowed values, before anything runs."""
     given = dict(sweep.adaptive)
@@ -116,7 +120,7 @@ def options(sweep) -> Options:
     return Options(x=indices["x"], y=indices["y"], **numbers)
 
 
-def design(sweep) -> refine.Design:
+def design(sweep: "grid.Sweep") -> refine.Design:
     """The `jaxad.refine.Design` of an adaptive `sweep`: its lattice, map axes and rules."""
     chosen = options(sweep)
     axes = sweep.axes
@@ -149,7 +153,7 @@ def with_adaptive_mode(text: str) -> str:
 # --- the store ---------------------------------------------------------------------------------
 
 
-def round_path(out, number):
+def round_path(out: str | Path, number: int) -> Path:
     """The folder of round `number` of the adaptive store `out`."""
     return Path(out) / "rounds" / f"round-{number:03d}"
 
@@ -228,7 +232,8 @@ def _replay(sweep, out, plan_of):
         results.add(ran)
 
 
-def run(sweep, out, progress=True, scheduler=None, stream=None):
+def run(sweep: "grid.Sweep", out: str | Path, progress: bool = True, scheduler=None,
+        stream=None) -> "xr.Dataset":
     """Run the adaptive sweep `sweep` into the store `out` round by round until a round would
     add no cell, resuming a store that holds its finished rounds; returns `assemble(out)`.
     `progress`, `scheduler` (a Dask address, client or cluster: one chunk per task) and
@@ -259,7 +264,7 @@ def _round_header(sweep, number, cells, results):
             f"{total / sweep.cells:.1%} of the grid's {sweep.cells})")
 
 
-def assemble(out):
+def assemble(out: str | Path) -> "xr.Dataset":
     """The adaptive store `out` as a dataset laid out as the grid's (module docstring), from
     its finished rounds as they were run. Attrs: `sweep_mode` "adaptive" (not `mode`, which
     scipy's netCDF writer takes for its own), the options (`adaptive_*`), `rounds` (finished),
@@ -339,7 +344,7 @@ def _run_logs(data, dims):
             data["seeds_run"].transpose(*dims).values.ravel().astype(np.int64))
 
 
-def label(data):
+def label(data: "xr.Dataset") -> "xr.Dataset":
     """`jaxad.analysis.label_states` of an adaptive dataset: the grid's labels over the seeds
     that ran, and per point `seeds_run`, `decided` and `uncertain` (int8: the t interval of
     `jaxad.refine.point_statistics` inside one state; undecided at the cap),
@@ -388,7 +393,8 @@ def label(data):
     return labelled
 
 
-def boundary(dataset, level, x, y, resamples=400, seed=0):
+def boundary(dataset: "xr.Dataset", level: float, x: str, y: str, resamples: int = 400,
+             seed: int = 0) -> "xr.Dataset":
     """`jaxad.analysis.boundary` of an adaptive dataset with exactly the dimensions `x`, `y`,
     `seed` (one family selected): the first crossing of log10(`level`) along `y` per `x`
     value on the lattice (`jaxad.refine.boundary_along_y`), with its 68% band over seeds.
@@ -407,7 +413,7 @@ def boundary(dataset, level, x, y, resamples=400, seed=0):
 
 
 
-def replayed(full, x, y, **chosen):
+def replayed(full: "xr.Dataset", x: str, y: str, **chosen) -> "xr.Dataset":
     """The adaptive dataset that a sweep over the lattice of the full grid `full` (a
     `jaxad.sweep.assemble` dataset) would give, from the grid's own cells (a cell's result
     depends only on its parameters and seed): `jaxad.refine.replay` with the options `chosen`
@@ -437,7 +443,8 @@ def replayed(full, x, y, **chosen):
     return data
 
 
-def compare(data, full, x, y, levels=(0.02, 0.5)):
+def compare(data: "xr.Dataset", full: "xr.Dataset", x: str, y: str,
+            levels: tuple = (0.02, 0.5)) -> list[dict]:
     """An adaptive dataset's boundaries against the full grid `full` of the same lattice and
     seeds, every family (the dimensions other than `x`, `y` and the per-cell ones) and `x`
     value: a list of dicts with the family's coordinates, `level`, `x`, the grid's crossing

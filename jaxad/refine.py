@@ -133,14 +133,14 @@ class Design:
         return next((n for n in self.looks() if n > seeds_run), self.seeds)
 
 
-def state_of_log(mean):
+def state_of_log(mean: np.ndarray) -> np.ndarray:
     """State codes of seed-mean log10(V/V_H): 0 no adhesion, 1 rolling, 2 firm, -1 NaN."""
     mean = np.asarray(mean, np.float64)
     codes = np.where(mean > LOG_LEVELS[1], 0, np.where(mean > LOG_LEVELS[0], 1, 2))
     return np.where(np.isfinite(mean), codes, INVALID_CODE).astype(np.int8)
 
 
-def point_statistics(logs, design):
+def point_statistics(logs: np.ndarray, design: Design) -> dict:
     """Per point of `logs` (points, seeds; NaN where not run or invalid): valid seeds, seed mean
     and standard deviation, the half-width of the t interval at 1 − α/L (NaN for fewer than 2
     valid seeds), `decided` and the state code. Returns a dict of arrays."""
@@ -204,7 +204,7 @@ def _start_cells(design):
             for c, d in zip(ys[:-1], ys[1:], strict=True)]
 
 
-def leaves(run, design):
+def leaves(run: np.ndarray, design: Design) -> list[tuple]:
     """The leaf cells (i0, i1, j0, j1) of one family's tree, given `run` (x, y) booleans: the
     start cells, each halved along y where its y-split points are run, else along x where its
     x-split points are run (module docstring)."""
@@ -220,7 +220,7 @@ def leaves(run, design):
     return sorted(found)
 
 
-def start_points(design):
+def start_points(design: Design) -> np.ndarray:
     """Flat indices (C order) of the start points of every family."""
     nx, ny = design.map_shape
     marked = np.zeros((design.families, nx, ny), bool)
@@ -252,7 +252,7 @@ def _fill_rule(run, cells, positions):
     return index.reshape(-1, 4), weight.reshape(-1, 4)
 
 
-def lattice_field(values, run, design):
+def lattice_field(values: np.ndarray, run: np.ndarray, design: Design) -> np.ndarray:
     """One family's field on its whole lattice (…, x, y) from `values` (…, x·y) known at the
     run points (`run`, (x, y)): run points as they are, the others interpolated in their leaf
     (`_fill_rule`); NaN where a corner with weight is NaN."""
@@ -299,7 +299,7 @@ def _brackets(mean, run, design):
     return marked
 
 
-def next_cells(design, logs, seeds_run):
+def next_cells(design: Design, logs: np.ndarray, seeds_run: np.ndarray) -> np.ndarray:
     """The next round's cells (sorted flat cell numbers point · seeds + s), from `logs`
     (points, seeds: floored log10 V/V_H, NaN where not run or invalid) and `seeds_run`
     (points: the prefix of seeds each point has run). Empty when the map is done. Round 0
@@ -336,7 +336,8 @@ def _cells(design, seeds_run, target):
         np.zeros(0, np.int64)
 
 
-def resampled_means(design, logs, seeds_run, resamples, seed=0):
+def resampled_means(design: Design, logs: np.ndarray, seeds_run: np.ndarray, resamples: int,
+                    seed: int = 0) -> np.ndarray:
     """Seed means of `logs` (points, seeds) at every point, first as run (row 0), then in
     `resamples` bootstrap resamples (rows 1…), as (1 + resamples, points).
 
@@ -359,7 +360,8 @@ def resampled_means(design, logs, seeds_run, resamples, seed=0):
     return means
 
 
-def boundary_along_y(design, logs, seeds_run, level, resamples=400, seed=0):
+def boundary_along_y(design: Design, logs: np.ndarray, seeds_run: np.ndarray, level: float,
+                     resamples: int = 400, seed: int = 0) -> tuple:
     """The first crossing of log10(`level`) along y per x value of every family, from a partly
     run lattice (`lattice_field`, `jaxad.analysis.crossings`), with a bootstrap band over seeds
     (`resampled_means`). Returns (estimate, lower, upper, crossed), each (families, x): axis
@@ -384,7 +386,7 @@ def boundary_along_y(design, logs, seeds_run, level, resamples=400, seed=0):
     return estimate, band[0], band[1], crossed
 
 
-def replay(design, logs):
+def replay(design: Design, logs: np.ndarray) -> tuple[np.ndarray, int]:
     """The seeds each point would run (points,) and the number of rounds, if the map were
     run on a lattice whose every cell's result is known: `logs` (points, seeds), the floored
     log10 V/V_H of a full grid of the same seeds. Since a cell's result depends only on its

@@ -816,7 +816,7 @@ class StoreMismatch(SceneError):
     """A store folder holds another sweep's results."""
 
 
-def chunk_paths(out, index):
+def chunk_paths(out, index: int) -> tuple[Path, Path]:
     """(netCDF file, JSON record) of chunk `index` in the store `out`."""
     base = Path(out) / "chunks" / f"chunk-{index:05d}"
     return base.with_suffix(".nc"), base.with_suffix(".json")
@@ -903,7 +903,7 @@ def _differences(old, new, prefix=""):
     return "; ".join(changes[:6]) + ("; …" if len(changes) > 6 else "")
 
 
-def stored_sweep(out):
+def stored_sweep(out) -> tuple[dict, Sweep]:
     """(manifest, `Sweep`) of the store `out`, re-parsed without the `TimeStepWarning` that
     parsing it first gave."""
     manifest = json.loads((Path(out) / "manifest.json").read_text())
@@ -1085,8 +1085,8 @@ def run(sweep, out, progress=True, scheduler=None, stream=None):
     return assemble(out)
 
 
-def run_chunks(sweep, out, plan, progress=True, scheduler=None, stream=None,
-               header="[jaxad sweep]"):
+def run_chunks(sweep: Sweep, out, plan: dict, progress=True, scheduler=None, stream=None,
+               header: str = "[jaxad sweep]") -> None:
     """Run every chunk of `plan` not yet done in the store `out` (whose manifest holds `plan`
     and the text of `sweep`), with progress on `stream` after the line's start `header`;
     `scheduler` as `run`'s."""
