@@ -39,15 +39,16 @@ def parse(description, study, argv, quick_seeds=2, quick_duration=0.2, duration=
           add_options=None):
     """Parse --quick, --seeds, --duration (default `duration` s), --out, --from-store from
     `argv`, and a study's own options (`add_options(parser)`); quick mode sets seeds and
-    duration. Returns (arguments, out folder), creating the folder."""
+    duration unless they are given. Returns (arguments, out folder), creating the folder."""
     parser = argparse.ArgumentParser(description=description)
     if add_options is not None:
         add_options(parser)
     parser.add_argument("--quick", action="store_true",
-                        help=f"CI settings: {quick_seeds} seeds × {quick_duration} s, coarse grid")
-    parser.add_argument("--seeds", type=int, default=4, help="seeds per point (full mode)")
-    parser.add_argument("--duration", type=float, default=duration,
-                        help="simulated s per run (full mode)")
+                        help=f"CI settings: {quick_seeds} seeds × {quick_duration} s, coarse grid"
+                             " (--seeds and --duration, when given, override them)")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds per point (default 4)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help=f"simulated s per run (default {duration:g})")
     parser.add_argument("--out", default=str(Path("jaxad-output") / study),
                         help="output folder (default jaxad-output/STUDY)")
     parser.add_argument("--from-store", action="store_true",
@@ -55,8 +56,9 @@ def parse(description, study, argv, quick_seeds=2, quick_duration=0.2, duration=
                              "in OUT/store as it was run, even one an earlier default dt rule "
                              "ran (which a rerun would refuse to resume)")
     arguments = parser.parse_args(argv)
-    if arguments.quick:
-        arguments.seeds, arguments.duration = quick_seeds, quick_duration
+    seeds, run_s = (quick_seeds, quick_duration) if arguments.quick else (4, duration)
+    arguments.seeds = seeds if arguments.seeds is None else arguments.seeds
+    arguments.duration = run_s if arguments.duration is None else arguments.duration
     out = Path(arguments.out)
     out.mkdir(parents=True, exist_ok=True)
     return arguments, out
@@ -111,8 +113,13 @@ def _time_steps(data):
 
 def runs_described(data):
     """'10 s per run, 4 seeds per point': what the store's cells ran, for a figure's title;
-    of a partial store (`run`'s `partial`), also how many cells have finished."""
+    of a partial store (`run`'s `partial`), also how many cells have finished; of an adaptive
+    one, its share of the full grid's cell-seconds."""
     text = f"{data.attrs['duration_s']:g} s per run, {data.sizes['seed']} seeds per point"
+    if data.attrs.get("sweep_mode") == "adaptive":
+        share = data.attrs["simulated_cell_seconds"] / data.attrs["grid_cell_seconds"]
+        text = (f"{data.attrs['duration_s']:g} s per run, adaptive: up to {data.sizes['seed']} "
+                f"seeds per point, {share:.0%} of the grid's cell-seconds")
     if "cells_finished" in data.attrs:
         text += f"; {data.attrs['cells_finished']} of {data.attrs['cells_total']} cells so far"
     return text
@@ -212,8 +219,11 @@ def _point_states(member):
     by_state = state_counts(member["point_state"].values)
     invalid = by_state.pop(INVALID)
     counts = ", ".join(f"{count} {state.replace('_', ' ')}" for state, count in by_state.items())
-    flags, overflow = member["flags"].values, member["overflow"].values
-    return (f"{counts} points; of {flags.size} cells {np.sum(flags != 0)} flagged, "
+    ran = member["ran"].values == 1 if "ran" in member else np.ones(member["flags"].shape, bool)
+    flags, overflow = member["flags"].values[ran], member["overflow"].values[ran]
+    run = (f" ({int((member['seeds_run'].values > 0).sum())} run, the others interpolated)"
+           if "seeds_run" in member else "")
+    return (f"{counts} points{run}; of {flags.size} cells {np.sum(flags != 0)} flagged, "
             f"{np.sum(overflow != 0)} overflowed"
             + (f"; {invalid} points with no valid seed" if invalid else ""))
 
@@ -265,3 +275,52 @@ def boundary_main(argv, doc, study, body, families, x, y, title):
                       (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO), panels)
     save(figure, out, study, f"{title} ({runs_described(data)})")
     return data
+
+
+def compare_with_grid(data, grid_store, families, x, y, levels, path):
+    """An adaptive study's boundaries against the full grid's in the store `grid_store`, when
+    it holds the same lattice, seeds and duration (`jaxad.adaptive.compare`: every family,
+    level and `x` value, the grid's crossing and 68% band, the adaptive crossing and whether
+    it agrees), and the two runs' simulated cell-seconds. Prints a Markdown table, writes it
+    as JSON to `path` and returns it (None without a comparable grid)."""
+    import json
+
+    from jaxad.adaptive import compare
+
+    try:
+        full = label_states(sweep.assemble(grid_store))
+    except SceneError as error:
+        print(f"no full grid to compare with ({error})")
+        return None
+    same = (full.attrs.get("sweep_mode") != "adaptive"
+            and full.attrs["duration_s"] == data.attrs["duration_s"]
+            and full.sizes["seed"] == data.sizes["seed"]
+            and all(np.array_equal(full[d].values, data[d].values) for d in [*families, x, y]))
+    if not same:
+        print(f"{grid_store} holds another sweep (lattice, seeds or duration): no comparison")
+        return None
+    rows = compare(data, full, x, y, levels)
+    cost = {"adaptive_cell_seconds": data.attrs["simulated_cell_seconds"],
+            "grid_cell_seconds": full.attrs["simulated_cell_seconds"]}
+    cost["ratio"] = cost["adaptive_cell_seconds"] / cost["grid_cell_seconds"]
+    print(f"adaptive against the full grid: {cost['adaptive_cell_seconds']:g} against "
+          f"{cost['grid_cell_seconds']:g} simulated cell-s ({cost['ratio']:.1%}); "
+          f"{sum(row['agrees'] for row in rows)} of {len(rows)} boundary values agree (in the "
+          "grid's 68% band, or both without a crossing)")
+    print(f"| {' | '.join(families)} | V/V_H | {plot.axis_label(data[x])} | grid [68% band] | "
+          "adaptive [68% band] | agrees |")
+    print("|---" * (len(families) + 5) + "|")
+    def text(value, lower, upper):
+        if value is None:
+            return "none"
+        return f"{value:.3g}" + ("" if lower is None else f" [{lower:.3g}, {upper:.3g}]")
+
+    for row in rows:
+        if row["grid"] is not None or row["adaptive"] is not None:
+            print(f"| {' | '.join(f'{row[f]:g}' for f in families)} | {row['level']:g} | "
+                  f"{row['x']:g} | {text(row['grid'], row['grid_lower'], row['grid_upper'])} | "
+                  f"{text(row['adaptive'], row['adaptive_lower'], row['adaptive_upper'])} | "
+                  f"{'yes' if row['agrees'] else 'NO'} |")
+    Path(path).write_text(json.dumps({"cost": cost, "rows": rows}, indent=1))
+    print(f"wrote {path}")
+    return {"cost": cost, "rows": rows}
