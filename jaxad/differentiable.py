@@ -67,12 +67,15 @@ def plan(scene, parameters=None, kinetics="smoothed", headroom=2.0):
     """Sizes for differentiating `scene` at (concrete) `parameters` (default the scene's).
 
     `kinetics` "smoothed" or "exact"; `headroom` multiplies the capacity and the event supply
-    that `jaxad.simulate` would choose, so that parameters moved by a fit still fit."""
+    that `jaxad.simulate` would choose, so that parameters moved by a fit still fit.
+    `parameters` may be batched (leaves of shape (R,), as `run_rows` takes them): the sizes
+    are then those of the most demanding of them."""
     if kinetics not in ("smoothed", "exact"):
         raise ValueError(f"kinetics = {kinetics!r} is not 'smoothed' or 'exact'")
     parameters = scene.parameters() if parameters is None else parameters
     total = scene.total_steps
-    batched = simulate_module.batch_parameters(parameters, 1)
+    batched = (parameters if any(jnp.ndim(leaf) > 0 for leaf in jax.tree_util.tree_leaves(
+        parameters)) else simulate_module.batch_parameters(parameters, 1))
     static = dataclasses.replace(scene.static, chunk_steps=total, events_per_chunk=0,
                                  trajectory_stride_steps=0,
                                  effects=scene.static.effects - {"trajectory"})
@@ -193,6 +196,24 @@ def run_cells(run_plan, parameters, seeds, temperature=DEFAULT_TEMPERATURE,
     seeds = jnp.asarray(np.asarray(seeds, np.uint32))
     return DifferentiableRun(*_cells(run_plan, kinetics_rule(run_plan, temperature), parameters,
                                      seeds, pause_smoothing_um_per_s))
+
+
+@eqx.filter_jit
+def _row_cells(run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s):
+    per_row = jax.vmap(_cell, in_axes=(None, None, None, 0, None))
+    return jax.vmap(per_row, in_axes=(None, None, 0, None, None))(
+        run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s)
+
+
+def run_rows(run_plan, parameters, seeds, temperature=DEFAULT_TEMPERATURE,
+             pause_smoothing_um_per_s=DEFAULT_PAUSE_SMOOTHING_UM_PER_S):
+    """`run_cells` for R parameter sets at once: `parameters` batched (every leaf of shape
+    (R,)), one cell per (set, seed); a `DifferentiableRun` whose fields are (R, len(seeds)).
+    The same seed gives the same random numbers in every set (common random numbers); `seeds`
+    may be a (traced) uint32 array."""
+    seeds = seeds if isinstance(seeds, jax.Array) else jnp.asarray(np.asarray(seeds, np.uint32))
+    return DifferentiableRun(*_row_cells(run_plan, kinetics_rule(run_plan, temperature),
+                                         parameters, seeds, pause_smoothing_um_per_s))
 
 
 FORWARD_MODE_MAX_PARAMETERS = 2
