@@ -4,8 +4,9 @@ statistics; fit its rates to measured rolling velocities.
     jaxad simulate SCENE.toml [--json] [--trajectory OUT.csv] [--seed N] [--quiet]
     jaxad simulate two_receptor          (a shipped scene, by name)
     jaxad scene-keys                     (every scene key, its default and allowed range)
-    jaxad fit DATA.csv [--quick] [--out DIR] [--estimator pathwise|spsa|differences]
-        [--duration S] [--seeds N] [--steps N] [--restarts N] [--learning-rate LR] …
+    jaxad fit DATA.csv --scene SCENE.toml --parameter KEY:LOW:HIGH[:START] … [--out DIR]
+        [--estimator differences|spsa|pathwise|annealed|straight-through|control-variate]
+        [--quick] [--duration S] [--seeds N] [--steps N] [--restarts N] …
     jaxad sweep SCENE.toml --out DIR [--scheduler ADDRESS]   (a [sweep] grid, resumable)
     jaxad diagram [--quick] [--out DIR]  (the two-receptor state diagram: PNG + netCDF)
 
@@ -115,22 +116,59 @@ def _fit_parameter(text):
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
+def _fit_out(path):
+    """The output folder, created and checked writable before anything runs."""
+    import os
+
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise OSError(f"--out {out}: exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    if not os.access(out, os.W_OK):
+        raise OSError(f"--out {out}: the folder is not writable")
+    return out
+
+
+def _fit_data(arguments):
+    """(FitData, parameters) from the command line: a general CSV on --scene, or E10 rows."""
+    from . import fit
+    from .fitdata import is_rolling_data
+
+    parameters = tuple(arguments.parameter or ())
+    if is_rolling_data(arguments.data):
+        if arguments.scene:
+            raise fit.DataError(f"{arguments.data}: E10 genotype rows carry E10's scene; drop "
+                                "--scene, or write the data in the general format (scene-key "
+                                "columns, docs/guide/fitting.md)")
+        rows = fit.load_rolling_data(arguments.data)
+        skipped = fit.map_rows(rows)[1]
+        if skipped:
+            print("jaxad fit: rows not used: " + "; ".join(
+                f"line {line}: {reason}" for line, reason in skipped.items()), file=sys.stderr)
+        return (fit.from_genotype_rows(rows, source=str(arguments.data)),
+                parameters or fit.E10_PARAMETERS)
+    if not arguments.scene:
+        raise fit.DataError(f"{arguments.data}: a general data file needs --scene SCENE.toml, "
+                            "the scene each row sets its keys in")
+    if not parameters:
+        raise fit.FitError("name at least one --parameter KEY:LOW:HIGH[:START], e.g. "
+                           "species.integrin.kf0_per_s:10:1000:100")
+    return fit.load_data(arguments.data, arguments.scene), parameters
+
+
 def _fit(arguments):
     from . import fit, plot
 
-    rows = fit.load_rolling_data(arguments.data)
     settings = fit.settings_from_options(arguments, fit.QUICK if arguments.quick
                                          else fit.Settings())
-    parameters = tuple(arguments.parameter) if arguments.parameter else fit.E10_PARAMETERS
-
+    data, parameters = _fit_data(arguments)
+    out = _fit_out(arguments.out)
     progress = (None if arguments.quiet
                 else fit.progress_printer("jaxad fit", settings, time.perf_counter()))
-    report = fit.fit(rows, parameters, settings, progress=progress)
-    out = Path(arguments.out)
-    out.mkdir(parents=True, exist_ok=True)
-    plot.save(plot.fit_bars(report), out / "velocities.png")
+    report = fit.fit(data, parameters, settings, progress=progress)
+    plot.save(plot.fit_figure(report), out / "fit.png")
     plot.save(plot.loss_curve(report), out / "loss.png")
-    report["figures"] = [str(out / "velocities.png"), str(out / "loss.png")]
+    report["figures"] = [str(out / "fit.png"), str(out / "loss.png")]
     (out / "fit.json").write_text(json.dumps(report, indent=1))
     print(json.dumps(report))
     return 0
@@ -230,18 +268,26 @@ def build_parser():
                               "state_diagram[_quick].toml)")
     diagram.add_argument("--quiet", action="store_true", help="no progress on stderr")
     fitting = commands.add_parser(
-        "fit", help="fit rates/densities to measured mean rolling velocities (JSON on stdout)")
-    fitting.add_argument("data", help="CSV in the format of jaxad/data/in_vivo_rolling.csv")
+        "fit", help="fit scene keys to measured mean rolling velocities (JSON on stdout)")
+    fitting.add_argument("data", help="CSV: scene-key columns, mean_velocity_um_per_s, "
+                                      "sem_um_per_s (optional paused_fraction, "
+                                      "paused_fraction_sem, weight, label); or E10's genotype "
+                                      "rows (the format of jaxad/data/in_vivo_rolling.csv)")
+    fitting.add_argument("--scene", metavar="SCENE.toml",
+                         help="the scene each row sets its keys in (a file or a shipped "
+                              "scene's name); required for the general format")
     fitting.add_argument("--quick", action="store_true", help="short runs, few steps (minutes)")
     fitting.add_argument("--out", default="jaxad-output/fit",
-                         help="folder for fit.json, velocities.png, loss.png")
+                         help="folder for fit.json, fit.png (data against fit), loss.png")
     from . import fit
 
     fit.add_settings_options(fitting, fit.Settings())
     fitting.add_argument("--parameter", action="append", type=_fit_parameter,
-                         metavar="NAME:LOW:HIGH[:START]",
-                         help="a parameter to fit, e.g. selectin.density_per_um2:0.1:1000 "
-                              "(repeatable; default E10's three)")
+                         metavar="KEY:LOW:HIGH[:START]",
+                         help="a scene key to fit in the box [LOW, HIGH], from START (default "
+                              "the geometric mean), e.g. species.integrin.kf0_per_s:10:1000:100 "
+                              "(repeatable; required for general data; E10 rows default to "
+                              "E10's three)")
     fitting.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return parser
 

@@ -3,6 +3,7 @@
 dt), and the fit's scenes. Parse-only, except short sweeps that check the dataset records the dt
 each point ran and that a time-step group gives what its points give run alone."""
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -171,8 +172,14 @@ def test_time_step_groups_match_points_run_alone(tmp_path):
 
 
 def test_fit_scenes_take_the_default_dt():
-    scene = fit.genotype_scene("CD18-/-")  # E10's 1000 1/s
-    assert scene.static.dt_s == pytest.approx(5e-6, rel=1e-12)
-    assert fit.genotype_scene("CD18-/-", shear_rate_per_s=100.0).static.dt_s == 5e-5
+    """A fit's rows run at the rule's dt at their own shear rate (E10's rows at 1000 1/s and one
+    at 100 1/s: two groups), and a fit whose dt is above the rule warns once."""
+    rows = [fit.Row(1, "a", "CD18-/-", 20.0, 2.0, None, ""),
+            fit.Row(2, "b", "CD18-/-", 20.0, 2.0, 100.0, "")]
+    problem = fit.Problem(fit.from_genotype_rows(rows), (), fit.Settings(duration_s=0.01))
+    time_steps = sorted(group["scene"].static.dt_s for group in problem.groups)
+    assert time_steps == [pytest.approx(5e-6, rel=1e-12), 5e-5]
     with pytest.warns(TimeStepWarning, match="above the measured 2% rule"):
-        assert fit.genotype_scene("CD18-/-", settings=fit.QUICK).static.dt_s == 1e-5
+        quick = fit.Problem(fit.from_genotype_rows(rows[:1]), (),
+                            dataclasses.replace(fit.QUICK, duration_s=0.01))
+    assert quick.groups[0]["scene"].static.dt_s == 1e-5

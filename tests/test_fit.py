@@ -1,200 +1,220 @@
-"""Fitting (`jaxad.fit`, `jaxad fit`): data validation, genotype mapping, parameter recovery."""
+"""Fitting (`jaxad.fit`, `jaxad fit`): the estimators, the optimiser, the command line on a
+hand-written CSV, the uncertainty, and parameter recovery from exact-model targets."""
 
 import dataclasses
+import importlib.util
+import json
+import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxad import fit
+from jaxad import estimators, fit, uncertainty
 from jaxad.cli import main
+from jaxad.fitproblem import statistics
 
-HEADER = "source,genotype,mean_um_per_s,sem_um_per_s,wall_shear_rate_per_s,note\n"
+SCENE = "selectin_rolling"
+DENSITY = "species.selectin.wall_density_per_um2"
 
 
-def _write(tmp_path, text):
+def _data(rows, document=None, source="<test>"):
+    """FitData on a selectin-only scene at G = 100 1/s (dt 5e-5 s) from (settings, V, sem)."""
+    document = document or {"scene": {"dt_s": 5e-5}, "species": {"selectin": {}}}
+    return fit.FitData(document, tuple(
+        fit.Measurement(settings=settings, velocity_um_per_s=v, velocity_sem_um_per_s=sem,
+                        row=number)
+        for number, (settings, v, sem) in enumerate(rows, start=1)), source)
+
+
+def test_cli_fits_a_hand_written_general_csv(tmp_path, capsys):
+    """`jaxad fit` as a user runs it, on a CSV written by hand (velocities against the selectin
+    density at two shear rates) and a shipped scene: exit code 0, the report on stdout as JSON
+    (the fitted value inside its box and inside its own 68% and 95% intervals, which are
+    exp(ln value ± z log_sigma) within the box), the same report in fit.json, the data-against-
+    fit figure and the loss curve written, and one progress line per optimiser step."""
+    path = tmp_path / "chamber.csv"
+    path.write_text("# selectin density series, two shear rates\n"
+                    "species.selectin.wall_density_per_um2,flow.shear_rate_per_s,"
+                    "mean_velocity_um_per_s,sem_um_per_s\n"
+                    "5,100,40,4\n20,100,12,2\n5,200,70,7\n20,200,25,3\n")
+    out = tmp_path / "fit"
+    code = main(["fit", str(path), "--scene", SCENE, "--parameter",
+                 "species.selectin.kf0_per_s:8.4:840:84", "--duration", "0.005", "--seeds", "2",
+                 "--steps", "2", "--bootstrap", "20", "--out", str(out)])
+    assert code == 0
+    captured = capsys.readouterr()
+    report = json.loads(captured.out)
+    fitted = report["fitted"]["species.selectin.kf0_per_s"]
+    assert 8.4 <= fitted["value"] <= 840
+    for level, z in (("68", 1.0), ("95", uncertainty.Z_95)):
+        low, high = fitted[f"interval_{level}"]
+        assert low <= fitted["value"] <= high
+        assert high == pytest.approx(min(840, fitted["value"] * math.exp(z * fitted["log_sigma"])),
+                                     rel=1e-6)
+    assert report["estimator"] == fit.DEFAULT_ESTIMATOR and report["model"] == "exact"
+    assert [m["row"] for m in report["measurements"]] == [1, 2, 3, 4]
+    assert json.loads((out / "fit.json").read_text()) == report
+    assert all((out / name).stat().st_size > 10_000 for name in ("fit.png", "loss.png"))
+    progress = [line for line in captured.err.splitlines() if line.startswith("[jaxad fit] ")]
+    assert len(progress) == 2 and "step 2/2" in progress[-1]
+
+
+def test_cli_fit_takes_the_settings_options(tmp_path, capsys):
+    """A bad settings option is refused by name (exit code 2) before anything runs."""
     path = tmp_path / "data.csv"
-    path.write_text(text)
-    return path
+    path.write_text("source,genotype,mean_um_per_s,sem_um_per_s,wall_shear_rate_per_s,note\n"
+                    "a,CD18-/-,20,,,\n")
+    assert main(["fit", str(path), "--quick", "--steps", "0"]) == 2
+    assert "steps must be an integer ≥ 1" in capsys.readouterr().err
 
 
-def test_shipped_data_maps_wild_type_and_cd18_rows():
-    rows = fit.load_rolling_data()
-    used, skipped = fit.map_rows(rows)
-    assert {row.genotype for row in used} == {"wild-type", "CD18-/-"}
-    assert all("maps to no scene" in reason for reason in skipped.values())
-    assert len(used) + len(skipped) == len(rows)
+def test_default_estimator_moves_towards_the_truth_from_ten_times_off():
+    """Recovery at small size with the default estimator: exact-model targets at the selectin
+    k_f0 of 84 1/s (two densities, seeds 100–103, which the fit never uses), a start 10× too
+    low. Within 10 Adam steps (0.1-s runs, 4 seeds) the loss falls at every step's best and the
+    estimate moves more than half of the way to the truth in ln k_f0. (The fit is not asked to
+    converge: 10 steps of 0.3 cover ln 10 = 2.3 only roughly.)"""
+    settings = fit.Settings(duration_s=0.1, seeds=(0, 1, 2, 3), steps=10, learning_rate=0.3,
+                            final_learning_rate=0.05, bootstrap=0)
+    name, truth, start = "species.selectin.kf0_per_s", 84.0, 8.4
+    rows = [(((DENSITY, density),), 1.0, 1.0) for density in (3.0, 10.0)]
+    parameter = fit.FitParameter(name, start, 1.0, 1000.0)
+    problem = fit.Problem(_data(rows), (parameter,), settings)
+    # the targets: the same compiled batch, at the truth, on other seeds
+    targets = problem.compiled_cells("exact", 2, seeds=(100, 101, 102, 103))(
+        jnp.log(jnp.full((2, 1), truth)), jnp.float32(0.1))
+    simulated = statistics(targets[0][0], targets[1][0])
+    measured = [(((DENSITY, density),), float(v), float(s)) for density, v, s in zip(
+        (3.0, 10.0), simulated.velocity, simulated.velocity_sem, strict=True)]
+    report = fit.fit(_data(measured), (parameter,), settings)
+    history = report["loss_history"]
+    assert min(history[1:]) < history[0]
+    estimate = report["fitted"][name]["value"]
+    assert abs(math.log(estimate / truth)) < 0.5 * math.log(truth / start)
 
 
-@pytest.mark.parametrize("body, line, column", [
-    ("a,wild-type,fast,,,\n", 3, "mean_um_per_s"),
-    ("a,wild-type,5,-1,,\n", 3, "sem_um_per_s"),
-    ("a,wild-type,5,,0,\n", 3, "wall_shear_rate_per_s"),
-    ("a,wild-type,5,1,,\na,,4,1,,\n", 4, "genotype"),
-    ("a,wild-type,5,1\n", 3, "wall_shear_rate_per_s"),
-])
-def test_malformed_csv_names_line_and_column(tmp_path, body, line, column):
-    path = _write(tmp_path, "# comment\n" + HEADER + body)
-    with pytest.raises(fit.DataError, match=f"line {line}.*column {column}"):
-        fit.load_rolling_data(path)
+def test_exact_estimators_agree_where_one_parameter_matters_and_differences_do_not_leak():
+    """Facts of the exact-model estimators (`jaxad.estimators`), on the same seeds, for two
+    parameters of which the loss depends on one only (the integrin k_f0 where ICAM-1 is 0, so
+    the runs at ± ln k_f0 are identical):
+
+    - the central differences give exactly 0 for k_f0;
+    - SPSA's one random direction Δ gives Δ_0² × the density's difference, the differences'
+      estimate for the density up to the noise term (SPSA averages the sems of its 2 points,
+      the differences of their 4, two of them at the centre's density: 1%), and carries it
+      into k_f0: |∂L/∂ ln k_f0| = |∂L/∂ ln density| ≠ 0 exactly."""
+    settings = fit.Settings(duration_s=0.02, seeds=(0, 1, 2), perturbation=0.2)
+    parameters = (fit.FitParameter(DENSITY, 30.0, 1.0, 100.0),
+                  fit.FitParameter("species.integrin.kf0_per_s", 100.0, 10.0, 1000.0))
+    document = {"scene": {"dt_s": 5e-5},
+                "species": {"selectin": {}, "integrin": {"wall_density_per_um2": 0.0}}}
+    problem = fit.Problem(_data([((), 60.0, 6.0)], document), parameters, settings)
+    gradients = {}
+    for name in ("spsa", "differences"):
+        problem.settings = dataclasses.replace(settings, estimator=name)
+        function = estimators.gradient_function(problem)
+        gradients[name] = np.asarray(function(jnp.log(jnp.array([30.0, 100.0])),
+                                              jax.random.key(3), jnp.float32(0.1))[1])
+    assert gradients["differences"][1] == 0.0 and gradients["differences"][0] != 0.0
+    assert gradients["spsa"][0] == pytest.approx(gradients["differences"][0], rel=1e-2)
+    assert abs(gradients["spsa"][1]) == pytest.approx(abs(gradients["spsa"][0]), rel=1e-6)
 
 
-def test_missing_header_column_is_named(tmp_path):
-    path = _write(tmp_path, "source,genotype,sem_um_per_s\na,wild-type,1\n")
-    with pytest.raises(fit.DataError, match="line 1, column mean_um_per_s"):
-        fit.load_rolling_data(path)
-
-
-def test_cli_exit_code_2_on_malformed_csv(tmp_path, capsys):
-    path = _write(tmp_path, HEADER + "a,CD18-/-,nan-ish,,,\n")
-    assert main(["fit", str(path), "--quick"]) == 2
-    assert "line 2, column mean_um_per_s" in capsys.readouterr().err
-
-
-def test_genotype_scenes_simulate_their_species():
-    assert fit.genotype_scene("CD18-/-").static.species_names == ("selectin",)
-    assert fit.genotype_scene("E-selectin-/-").static.species_names == ("integrin",)
-    assert fit.genotype_scene("wild-type").static.species_names == ("selectin", "integrin")
-    with pytest.raises(fit.FitError, match="maps to no scene"):
-        fit.genotype_scene("LFA-1-/-")
-
-
-def test_fit_parameter_names_and_boxes_are_checked():
-    with pytest.raises(fit.FitError, match="SPECIES.KEY"):
-        fit.FitParameter("selectin.speed", 1.0, 0.1, 10.0)
-    with pytest.raises(fit.FitError, match="low ≤ start ≤ high"):
-        fit.FitParameter("selectin.kf0_per_s", 100.0, 1.0, 10.0)
-
-
-@pytest.mark.slow
-def test_parameter_recovery_with_fixed_seeds():
-    """Velocities simulated at a known selectin density (10 /µm², G = 100 1/s, the fit's own
-    seeds and smoothed model) are recovered within 15 % from a start 2.5× too high."""
-    settings = fit.Settings(duration_s=0.03, seeds=(0, 1, 2, 3), steps=15, restarts=1,
-                            learning_rate=0.15)
-    parameter = fit.FitParameter("selectin.density_per_um2", 25.0, 1.0, 100.0)
-    truth = 10.0
-    probe = fit.Row(0, "simulated", "CD18-/-", 1.0, 0.1, 100.0, "")
-    problem = fit.Problem([probe], (parameter,), settings)
-    means, _, _ = problem.simulate(jnp.log(jnp.array([truth])))
-    target = float(means[0])
-    rows = [dataclasses.replace(probe, mean_um_per_s=target, sem_um_per_s=0.05 * target)]
-    report = fit.fit(rows, (parameter,), settings)
-    recovered = report["fitted"]["selectin.density_per_um2"]["value"]
-    assert abs(recovered - truth) / truth < 0.15
-    assert np.isfinite(report["fitted"]["selectin.density_per_um2"]["log_sigma"])
-
-
-@pytest.mark.slow
-def test_spsa_estimator_agrees_in_sign_with_pathwise():
-    """CRN-SPSA of the exact model and the pathwise gradient of the smoothed model point the
-    same way for a density far too high (both must lower it)."""
-    settings = fit.Settings(duration_s=0.03, seeds=(0, 1, 2, 3), steps=1, restarts=1,
-                            estimator="spsa", perturbation=0.2)
-    parameter = fit.FitParameter("selectin.density_per_um2", 30.0, 1.0, 100.0)
-    row = fit.Row(0, "target", "CD18-/-", 1.0, 0.1, 100.0, "")
-    problem = fit.Problem([row], (parameter,), settings)
-    start = jnp.log(jnp.array([30.0]))
-    target = float(problem.simulate(start)[0][0])  # the velocity at 30 /µm²
-    rows = [dataclasses.replace(row, mean_um_per_s=3.0 * target, sem_um_per_s=0.1 * target)]
-    problem = fit.Problem(rows, (parameter,), settings)
-    _, spsa, _ = fit._gradient_function(problem)(start, jax.random.key(0))
-    pathwise_problem = fit.Problem(rows, (parameter,),
-                                   dataclasses.replace(settings, estimator="pathwise"))
-    _, pathwise, _ = fit._gradient_function(pathwise_problem)(start, jax.random.key(0))
-    assert float(spsa[0]) > 0 and float(pathwise[0]) > 0
-
-
-@pytest.mark.slow
-def test_spsa_fit_reports_the_exact_models_velocities():
-    """An SPSA fit fits the exact model, so its report's simulated velocities are the exact
-    model's at the fitted value: `fit.predict` there, on the same seeds, gives them again (to
-    float32 rounding), and its curvature interval is finite."""
-    settings = fit.Settings(duration_s=0.03, seeds=(0, 1, 2, 3), steps=1, restarts=1,
-                            estimator="spsa", perturbation=0.2)
-    parameter = fit.FitParameter("selectin.density_per_um2", 30.0, 1.0, 100.0)
-    rows = [fit.Row(0, "target", "CD18-/-", 60.0, 6.0, 100.0, "")]
-    report = fit.fit(rows, (parameter,), settings)
-    fitted = report["fitted"]["selectin.density_per_um2"]
-    assert np.isfinite(fitted["log_sigma"])
-    species = {name: dict(values) for name, values in fit.E10_SPECIES.items()}
-    species["selectin"]["wall_density_per_um2"] = fitted["value"]
-    predicted = fit.predict(rows, settings, species)
-    assert report["groups"][0]["simulated_um_per_s"] == pytest.approx(
-        predicted[0]["simulated_um_per_s"], rel=1e-4)
-    group = report["groups"][0]  # the loss is the reported point's, from its own velocities
-    residual = group["simulated_um_per_s"] - group["rows"][0]["measured_um_per_s"]
-    variance = group["rows"][0]["sigma_um_per_s"] ** 2 + group["simulated_sem_um_per_s"] ** 2
-    assert report["loss"] == pytest.approx(residual**2 / variance, rel=1e-4)
-
-
-@pytest.mark.parametrize("key, field, unit", [
-    ("kf0_per_s", "unstressed_on_rate_per_s", 1.0),
-    ("kr0_per_s", "unstressed_off_rate_per_s", 1.0),
-    ("gamma_angstrom", "reactive_compliance_um", 1e-4),
-    ("bond_stiffness_dyn_per_cm", "bond_spring_constant", 1e3),
-    ("density_per_um2", "wall_density_per_um2", 1.0),
-])
-def test_set_parameter_converts_scene_units(key, field, unit):
-    scene = fit.genotype_scene("wild-type")
-    parameters = fit.set_parameter(scene, scene.parameters(), f"integrin.{key}", 2.5)
-    assert float(getattr(parameters.species["integrin"], field)) == pytest.approx(2.5 * unit)
-    untouched = jax.tree_util.tree_leaves(scene.parameters().species["selectin"])
-    after = jax.tree_util.tree_leaves(parameters.species["selectin"])
-    assert all(float(a) == float(b) for a, b in zip(untouched, after, strict=True))
-
-
-def test_exact_estimators_agree_for_one_parameter_and_differences_do_not_leak():
-    """Two facts of the exact-model estimators (module doc of `jaxad.fit`), on the same seeds:
-
-    - for one parameter, SPSA's estimate is the central difference whatever its ± sign, so the
-      two estimators agree to float32 rounding;
-    - for a parameter the loss does not depend on (the integrin k_f0 of a selectin-only
-      CD18-/- row), the central differences give exactly 0, while SPSA's estimate carries the
-      selectin slope into it, |∂L/∂ ln k_f0| = |∂L/∂ ln selectin density| ≠ 0."""
-    settings = fit.Settings(duration_s=0.02, seeds=(0, 1, 2), steps=1, restarts=1,
-                            perturbation=0.2)
-    selectin = fit.FitParameter("selectin.density_per_um2", 30.0, 1.0, 100.0)
-    kf0 = fit.FitParameter("integrin.kf0_per_s", 100.0, 10.0, 1000.0)
-    rows = [fit.Row(0, "target", "CD18-/-", 60.0, 6.0, 100.0, "")]
-    key = jax.random.key(3)
-
-    def gradient(estimator, parameters, values):
-        problem = fit.Problem(rows, parameters, dataclasses.replace(settings, estimator=estimator))
-        return np.asarray(fit._gradient_function(problem)(jnp.log(jnp.array(values)), key)[1])
-
-    one = {name: gradient(name, (selectin,), [30.0]) for name in ("spsa", "differences")}
-    assert one["spsa"][0] != 0
-    assert one["spsa"] == pytest.approx(one["differences"], rel=1e-5)
-    two = {name: gradient(name, (selectin, kf0), [30.0, 100.0])
-           for name in ("spsa", "differences")}
-    assert two["differences"][1] == 0.0
-    # the same selectin slope, up to the noise term's mean over 4 points instead of 2
-    assert two["differences"][0] == pytest.approx(one["differences"][0], rel=1e-2)
-    assert abs(two["spsa"][1]) == pytest.approx(abs(two["spsa"][0]), rel=1e-6)
-    assert abs(two["spsa"][1]) > 0
-
-
-def test_exact_losses_share_one_noise_term():
+def test_exact_losses_share_one_noise_term_and_repeat_exactly():
     """The exact estimators' losses at their perturbed points all weigh residuals by the same
-    simulated sem (the points' mean), computed here by hand from each point's runs; with each
-    point's own sem the losses differ, so the check can fail."""
-    settings = fit.Settings(duration_s=0.02, seeds=(0, 1, 2), estimator="differences")
-    parameter = fit.FitParameter("selectin.density_per_um2", 30.0, 1.0, 100.0)
-    rows = [fit.Row(0, "target", "CD18-/-", 60.0, 0.3, 100.0, "")]
-    problem = fit.Problem(rows, (parameter,), settings)
+    simulated sem (the points' mean), computed here by hand from each point's cells; with each
+    point's own sem the losses differ, so the check can fail. The same call again gives the
+    same numbers bit for bit (the same seeds, the same result)."""
+    settings = fit.Settings(duration_s=0.02, seeds=(0, 1, 2))
+    parameter = fit.FitParameter(DENSITY, 30.0, 1.0, 100.0)
+    problem = fit.Problem(_data([((), 60.0, 0.3)]), (parameter,), settings)
     points = jnp.log(jnp.array([[20.0], [45.0]]))
-    losses, _ = fit._exact_losses(problem, points)
-    runs = [problem.simulate(point, "exact") for point in points]
-    sems = [float(errors[0]) for _, errors, _ in runs]
+    losses, _ = estimators._exact_losses(problem, points)
+    again, _ = estimators._exact_losses(problem, points)
+    assert np.array_equal(np.asarray(losses), np.asarray(again))
+    velocity = np.asarray(problem.compiled_cells("exact", 2)(points, jnp.float32(0.1))[0])[:, 0]
+    means = velocity.mean(axis=1)
+    sems = velocity.std(axis=1) / np.sqrt(velocity.shape[1] - 1)
     assert sems[0] != sems[1]
     shared = np.mean(sems)
-    by_hand = [(float(means[0]) - 60.0) ** 2 / (0.3**2 + shared**2) for means, _, _ in runs]
-    own = [(float(means[0]) - 60.0) ** 2 / (0.3**2 + sem**2)
-           for (means, _, _), sem in zip(runs, sems, strict=True)]
+    by_hand = (means - 60.0) ** 2 / (0.3**2 + shared**2)
+    own = (means - 60.0) ** 2 / (0.3**2 + sems**2)
     assert np.asarray(losses) == pytest.approx(by_hand, rel=1e-5)
     assert not np.allclose(np.asarray(losses), own, rtol=1e-3)
+
+
+@pytest.mark.slow
+def test_straight_through_is_the_exact_loss_with_the_smoothed_jacobian():
+    """The straight-through estimator's value is the exact model's loss, and its gradient is
+    J_smoothedᵀ ∇_V L(V_exact), here computed independently: the smoothed means' Jacobian by
+    `jax.jacfwd` and the χ²'s gradient in closed form, 2 Σ_i (V_i − V̂_i)/σ_i² J_i / N."""
+    settings = fit.Settings(duration_s=0.01, seeds=(0, 1, 2), estimator="straight-through")
+    parameters = (fit.FitParameter("species.selectin.kf0_per_s", 84.0, 8.4, 840.0),
+                  fit.FitParameter(DENSITY, 10.0, 1.0, 100.0))
+    rows = [((("flow.shear_rate_per_s", g),), v, s) for g, v, s in ((100.0, 60.0, 5.0),
+                                                                     (150.0, 90.0, 8.0))]
+    problem = fit.Problem(_data(rows), parameters, settings)
+    log_values = jnp.asarray(problem.log_start, jnp.float32)
+    value, gradient, _ = estimators.gradient_function(problem)(
+        log_values, jax.random.key(0), jnp.float32(0.1))
+    exact, _ = problem.simulate(log_values, "exact")
+    assert float(value) == pytest.approx(float(problem.residual_loss(exact)), rel=1e-6)
+    jacobian = jax.jacfwd(lambda v: problem.simulate(v, "smoothed", 0.1)[0].velocity)(log_values)
+    sigma2 = problem.velocity_sem**2 + np.asarray(exact.velocity_sem) ** 2
+    weights = 2 * (np.asarray(exact.velocity) - problem.velocity) / sigma2 / len(rows)
+    assert np.asarray(gradient) == pytest.approx(weights @ np.asarray(jacobian), rel=1e-4)
+
+
+@pytest.mark.slow
+def test_control_variate_on_all_seeds_is_the_exact_jacobian():
+    """With its CRN differences on every seed, the control variate's Jacobian is mean J_smooth
+    + mean (J_exact − J_smooth) = mean J_exact: its gradient is ∇_V L(V_exact) · J_exact^FD, the
+    smoothed model's terms cancelling (to float32 rounding)."""
+    settings = fit.Settings(duration_s=0.01, seeds=(0, 1, 2), estimator="control-variate",
+                            control_seeds=3, perturbation=0.1)
+    parameter = fit.FitParameter("species.selectin.kf0_per_s", 84.0, 8.4, 840.0)
+    rows = [((("flow.shear_rate_per_s", g),), v, s) for g, v, s in ((100.0, 60.0, 5.0),
+                                                                     (150.0, 90.0, 8.0))]
+    problem = fit.Problem(_data(rows), (parameter,), settings)
+    log_values = jnp.asarray(problem.log_start, jnp.float32)
+    _, gradient, _ = estimators.gradient_function(problem)(log_values, jax.random.key(0),
+                                                           jnp.float32(0.1))
+    exact, _ = problem.simulate(log_values, "exact")
+    plus, _ = problem.simulate(log_values + 0.1, "exact")
+    minus, _ = problem.simulate(log_values - 0.1, "exact")
+    jacobian = (np.asarray(plus.velocity) - np.asarray(minus.velocity)) / 0.2
+    sigma2 = problem.velocity_sem**2 + np.asarray(exact.velocity_sem) ** 2
+    weights = 2 * (np.asarray(exact.velocity) - problem.velocity) / sigma2 / len(rows)
+    assert float(gradient[0]) == pytest.approx(float(weights @ jacobian), rel=1e-3)
+
+
+def test_annealed_temperature_cools_geometrically_to_its_final_value():
+    settings = fit.Settings(steps=5, estimator="annealed", temperature=0.1,
+                            final_temperature=0.001)
+    temperatures = [estimators.temperature_at(settings, i) for i in range(5)]
+    assert temperatures[0] == pytest.approx(0.1) and temperatures[-1] == pytest.approx(0.001)
+    assert np.allclose(np.diff(np.log(temperatures)), math.log(0.01) / 4)
+    assert estimators.temperature_at(dataclasses.replace(settings, estimator="pathwise"), 4) == 0.1
+
+
+def test_combinations_name_the_identified_product_of_a_ridge():
+    """A ridge like E10's: the data fix k_f0 · γ^-0.5 tightly and nothing else. The curvature's
+    large eigenvector is that combination (exponents 1 and −0.5), identified; the other is
+    flagged unidentified."""
+    names = ["species.integrin.kf0_per_s", "species.integrin.gamma_angstrom"]
+    direction = np.array([1.0, -0.5])
+    jacobian = 20.0 * np.outer([1.0, 0.5, -0.3], direction)  # 3 rows, all along one direction
+    jacobian[0] += [1e-4, 2e-4]
+    found = uncertainty.combinations(jacobian.T @ jacobian, names)
+    assert found[0]["identified"] and not found[1]["identified"]
+    assert found[0]["exponents"][names[0]] == pytest.approx(1.0)
+    assert found[0]["exponents"][names[1]] == pytest.approx(-0.5, abs=1e-4)
+    assert found[0]["text"].startswith("integrin.kf0_per_s^1.00 · integrin.gamma_angstrom^-0.50 "
+                                       "is identified")
+    assert "NOT identified" in found[1]["text"]
 
 
 class _ConstantSlopeProblem:
@@ -210,59 +230,27 @@ def test_learning_rate_decays_to_the_final_value():
     the given 0.02 at the last, a cosine between; and 0.2 throughout without a final rate."""
     settings = fit.Settings(steps=11, learning_rate=0.2, final_learning_rate=0.02)
 
-    def constant_slope(log_values, key):
+    def constant_slope(log_values, key, temperature):
         return jnp.sum(log_values), jnp.ones_like(log_values), jnp.array(False)
 
-    for final, expected_last in ((0.02, 0.02), (None, 0.2)):
+    for final in (0.02, None):
         problem = _ConstantSlopeProblem(dataclasses.replace(settings, final_learning_rate=final))
         (_, _, path), _ = fit._optimise(problem, constant_slope, np.zeros(1), jax.random.key(0),
                                         None)
         steps = -np.diff(np.concatenate(path))
         assert steps[0] == pytest.approx(0.2, rel=1e-5)
-        assert steps[-1] == pytest.approx(expected_last if final else 0.2, rel=1e-4)
+        assert steps[-1] == pytest.approx(final or 0.2, rel=1e-4)
         assert np.all(np.diff(steps) <= 5e-6)  # non-increasing, to float32 rounding of θ
 
 
 @pytest.mark.parametrize("field, value", [("learning_rate", 0.0), ("perturbation", -0.1),
                                           ("final_learning_rate", 0.0), ("duration_s", 0.0),
-                                          ("steps", 0), ("restarts", 1.5), ("seeds", ())])
+                                          ("steps", 0), ("restarts", 1.5), ("seeds", ()),
+                                          ("final_temperature", 0.0), ("control_seeds", 0),
+                                          ("bootstrap", -1)])
 def test_bad_fit_settings_are_named(field, value):
     with pytest.raises(fit.FitError, match=field):
         fit.Settings(**{field: value})
-
-
-def test_cli_fit_takes_the_settings_options(tmp_path, capsys):
-    """`jaxad fit` passes its settings options to the fit: a bad one is refused by name (exit
-    code 2) before anything runs."""
-    path = _write(tmp_path, HEADER + "a,CD18-/-,20,,,\n")
-    assert main(["fit", str(path), "--quick", "--steps", "0"]) == 2
-    assert "steps must be an integer ≥ 1" in capsys.readouterr().err
-
-
-def test_cli_fit_writes_json_figures_and_progress(tmp_path, capsys):
-    """`jaxad fit` as a user runs it, end to end on a short pipeline run: exit code 0, the report
-    on stdout as JSON (the fitted value inside its box and inside its own 68% interval, which
-    is exp(ln value ± log_sigma)), the same report in fit.json, both figures written, and one
-    progress line per optimiser step on stderr."""
-    import json
-
-    path = _write(tmp_path, HEADER + "a,CD18-/-,20,2,100,\n")
-    out = tmp_path / "fit"
-    code = main(["fit", str(path), "--quick", "--parameter",
-                 "selectin.density_per_um2:10:1000:100", "--duration", "0.005", "--seeds", "2",
-                 "--steps", "2", "--restarts", "1", "--out", str(out)])
-    assert code == 0
-    captured = capsys.readouterr()
-    report = json.loads(captured.out)
-    fitted = report["fitted"]["selectin.density_per_um2"]
-    low, high = fitted["interval_68"]
-    assert 10 <= fitted["value"] <= 1000 and low <= fitted["value"] <= high
-    assert np.isclose(high / low, np.exp(2 * fitted["log_sigma"]), rtol=1e-6)
-    assert json.loads((out / "fit.json").read_text()) == report
-    assert all((out / name).stat().st_size > 10_000 for name in ("velocities.png", "loss.png"))
-    progress_lines = [line for line in captured.err.splitlines()
-                      if line.startswith("[jaxad fit] start 1/1, step ")]
-    assert len(progress_lines) == 2 and "step 2/2" in progress_lines[-1]
 
 
 def test_settings_options_replace_only_what_is_given():
@@ -275,12 +263,37 @@ def test_settings_options_replace_only_what_is_given():
     parser = argparse.ArgumentParser()
     fit.add_settings_options(parser, base, omit=("restarts",))
     settings = fit.settings_from_options(
-        parser.parse_args(["--seeds", "5", "--estimator", "differences",
-                           "--final-learning-rate", "0.02"]), base)
-    assert settings == dataclasses.replace(base, seeds=(0, 1, 2, 3, 4), estimator="differences",
-                                           final_learning_rate=0.02)
+        parser.parse_args(["--seeds", "5", "--estimator", "straight-through",
+                           "--final-learning-rate", "0.05"]), base)
+    assert settings == dataclasses.replace(base, seeds=(0, 1, 2, 3, 4),
+                                           estimator="straight-through",
+                                           final_learning_rate=0.05)
     assert fit.settings_from_options(parser.parse_args([]), base) == base
     with pytest.raises(SystemExit):
         parser.parse_args(["--restarts", "2"])
     with pytest.raises(fit.FitError, match="steps"):
         fit.settings_from_options(parser.parse_args(["--steps", "0"]), base)
+
+
+def _recovery():
+    path = Path(__file__).resolve().parent.parent / "experiments" / "parameter_recovery.py"
+    spec = importlib.util.spec_from_file_location("parameter_recovery", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["two", "kf0"])
+def test_default_estimator_recovers_the_exact_models_parameters(case):
+    """The recovery test at full length (hours on a 2-core CPU), with the default estimator and
+    the default settings (2-s runs, 16 seeds, 30 Adam steps from 0.2 to 0.02): exact-model
+    targets over 32 seeds the fit never sees; "two": the selectin density and the integrin k_f0
+    at once from 2.5× and 10× too high; "kf0": the integrin k_f0 alone from 10× too high. Every
+    fitted parameter within 15% of the truth, with the truth inside its 95% interval (a 68%
+    interval misses one run in three even for a perfect fitter)."""
+    result = _recovery().recover(case, fit.Settings(), target_seeds=32)
+    assert result["estimator"] == fit.DEFAULT_ESTIMATOR
+    for name, entry in result["recovery"].items():
+        assert entry["within_tolerance"], (name, entry)
+        assert entry["truth_in_interval_95"], (name, entry)

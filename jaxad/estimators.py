@@ -1,0 +1,163 @@
+"""Gradient estimators of a fit's loss (layer 8), each a jitted (ln θ, key, T) → (loss, ∇ loss,
+overflowed) for `jaxad.fit`'s optimiser.
+
+The model a user runs is the exact one (`jaxad.step.ExactKinetics`); the smoothed one
+(`SmoothedKinetics(T)`) exists for its pathwise derivatives, and at T = 0.1 it rolls
+integrin-held cells faster than the exact model does (docs/results/gradients.md). So the
+estimators differ in which model's loss they descend:
+
+- "differences": central differences of the exact model's loss in each ln θ_k, ± h
+  (`Settings.perturbation`), the same seeds on both sides (common random numbers); 2P exact
+  runs per step. No parameter's difference leaks into another's.
+- "spsa": one random ± direction for all parameters (Spall 1992, IEEE TAC 37:332); 2 exact runs
+  per step whatever P. Its estimate of ∂L/∂θ_k is ∂L/∂θ_k + Σ_{j≠k} ∂L/∂θ_j Δ_j Δ_k, whose
+  second term dominates a parameter the loss is less sensitive to.
+- "pathwise": the smoothed model's loss and its pathwise gradient at T.
+- "annealed": "pathwise" with T cooled geometrically from `Settings.temperature` to
+  `Settings.final_temperature` over the steps (`temperature_at`), so that the smoothed model
+  nears the exact one as the fit converges.
+- "straight-through": the exact model forward, the smoothed model's sensitivities backward:
+  the loss of V_exact + (V_smooth − stop_gradient(V_smooth)), whose value is the exact loss and
+  whose gradient is J_smoothedᵀ ∇_V L(V_exact). Its zero is where the exact residuals are
+  orthogonal to the smoothed Jacobian's columns: the exact optimum when the data determine the
+  parameters (as many independent rows as parameters). 1 exact + 1 differentiated run.
+- "control-variate": "straight-through" with its Jacobian corrected by CRN differences on a
+  few seeds S′ (`Settings.control_seeds`): J = mean_S J_smooth + mean_S′ (J_exact^FD −
+  J_smooth), an unbiased estimate of the exact model's CRN-difference Jacobian whose noise the
+  smoothed model's control lowers where the two are correlated seed by seed.
+
+Every exact-model loss of a step weighs residuals by one noise term (`_exact_losses`), so that a
+difference of losses measures the velocities, not how the seeds' spread changes with θ.
+"""
+
+import jax
+import jax.numpy as jnp
+
+from . import differentiable
+from .fitproblem import statistics
+
+ESTIMATORS = ("differences", "spsa", "pathwise", "annealed", "straight-through",
+              "control-variate")
+SMOOTHED_ESTIMATORS = ("pathwise", "annealed")
+"""Estimators whose loss is the smoothed model's; the others' is the exact model's."""
+
+
+def temperature_at(settings, iteration: int) -> float:
+    """The smoothing temperature of optimiser step `iteration` (from 0): `settings.temperature`,
+    or for "annealed" a geometric cooling to `settings.final_temperature` at the last step."""
+    if settings.estimator != "annealed" or settings.steps == 1:
+        return settings.temperature
+    fraction = iteration / (settings.steps - 1)
+    return settings.temperature * (settings.final_temperature / settings.temperature) ** fraction
+
+
+def _exact_losses(problem, points):
+    """The exact model's loss at each of `points` (n, P) of ln θ, all with one noise term (each
+    case's simulated sems averaged over the points), and whether any run overflowed. The points
+    run as one batch (`Problem.compiled_cells`)."""
+    points = jnp.asarray(points, jnp.float32)
+    velocity, paused, overflowed = problem.compiled_cells("exact", len(points))(
+        points, jnp.float32(problem.settings.temperature))
+    runs = [statistics(v, p) for v, p in zip(velocity, paused, strict=True)]
+    noise = jax.tree_util.tree_map(lambda *leaves: sum(leaves) / len(leaves), *runs)
+    losses = jnp.stack([problem.residual_loss(simulated, noise) for simulated in runs])
+    return losses, overflowed
+
+
+def _straight_through(problem, log_values, temperature):
+    """(exact loss, straight-through gradient, exact `Statistics`, overflowed)."""
+    exact, exact_overflowed = problem.simulate(log_values, "exact")
+
+    def surrogate(values):
+        smooth, overflowed = problem.simulate(values, "smoothed", temperature)
+        combined = jax.tree_util.tree_map(lambda e, s: e + s - jax.lax.stop_gradient(s),
+                                          exact, smooth)
+        return problem.residual_loss(combined, exact), overflowed
+
+    value, gradient, overflowed = differentiable.value_and_gradient(surrogate, log_values)
+    return value, gradient, exact, overflowed | exact_overflowed
+
+
+def control_seed_count(settings) -> int:
+    """|S′|, the seeds of the control variate's CRN differences."""
+    if settings.control_seeds is not None:
+        return min(settings.control_seeds, len(settings.seeds))
+    return min(len(settings.seeds), max(2, len(settings.seeds) // 4))
+
+
+def _correction_function(problem):
+    """(ln θ, T, exact `Statistics`) → (∇_V L(V_exact) · mean_S′ (J_exact^FD − J_smooth),
+    overflowed): the control variate's correction (module docstring)."""
+    seeds = tuple(problem.settings.seeds[:control_seed_count(problem.settings)])
+    step = problem.settings.perturbation
+    smooth = jax.jit(jax.jacfwd(
+        lambda v, temperature: problem.cells(v, "smoothed", temperature, seeds)[:2]))
+
+    @jax.jit
+    def combine(exact_cells, smooth_jacobian, exact):
+        count = exact_cells[0].shape[0] // 2
+        exact_jacobian = [jnp.moveaxis((c[:count] - c[count:]) / (2 * step), 0, -1)
+                          for c in exact_cells]  # velocity, paused: (cases, |S′|, P)
+        difference = [jnp.mean(e - s, axis=1) for e, s in zip(exact_jacobian, smooth_jacobian,
+                                                              strict=True)]
+        weights = jax.grad(lambda simulated: problem.residual_loss(simulated, exact))(exact)
+        return weights.velocity @ difference[0] + weights.paused @ difference[1]
+
+    def correction(log_values, temperature, exact):
+        offsets = step * jnp.eye(len(log_values), dtype=jnp.float32)
+        points = jnp.concatenate([log_values + offsets, log_values - offsets])
+        velocity, paused, overflowed = problem.compiled_cells("exact", len(points), seeds)(
+            points, temperature)
+        return combine((velocity, paused), smooth(log_values, temperature), exact), overflowed
+    return correction
+
+
+def gradient_function(problem):
+    """(ln θ, key, T) → (loss, gradient, overflowed) for the problem's estimator, compiled. The
+    exact-difference estimators report the mean of their perturbed losses as the loss."""
+    estimator, step = problem.settings.estimator, problem.settings.perturbation
+    if estimator in SMOOTHED_ESTIMATORS:
+        def pathwise(log_values, key, temperature):
+            del key
+            return differentiable.value_and_gradient(
+                lambda v: problem.loss(v, "smoothed", temperature), log_values)
+        return jax.jit(pathwise)
+    if estimator in ("straight-through", "control-variate"):
+        straight = jax.jit(lambda v, t: _straight_through(problem, v, t))
+        correct = _correction_function(problem) if estimator == "control-variate" else None
+
+        def sensitivities(log_values, key, temperature):
+            del key
+            value, gradient, exact, overflowed = straight(log_values, temperature)
+            if correct is not None:
+                correction, more = correct(log_values, temperature, exact)
+                gradient, overflowed = gradient + correction, overflowed | more
+            return value, gradient, overflowed
+        return sensitivities
+
+    def exact(log_values, key, temperature):
+        del temperature
+        if estimator == "differences":
+            directions = jnp.eye(len(log_values), dtype=jnp.float32)
+        else:  # one random ±1 direction (Spall 1992)
+            directions = jax.random.rademacher(key, (1, len(log_values)), jnp.float32)
+        points = jnp.concatenate([log_values + step * directions,
+                                  log_values - step * directions])
+        losses, overflowed = _exact_losses(problem, points)
+        slopes = (losses[:len(directions)] - losses[len(directions):]) / (2 * step)
+        # differences: slope i is ∂L/∂θ_i; SPSA: the one slope times each Δ_i (1/Δ_i = Δ_i)
+        return jnp.mean(losses), slopes @ directions, overflowed
+    return exact
+
+
+def runs_per_step(estimator: str, parameters: int) -> str:
+    """What one step of `estimator` runs, in words (for help texts and reports)."""
+    return {"differences": f"{2 * parameters} exact runs",
+            "spsa": "2 exact runs",
+            "pathwise": "1 differentiated smoothed run",
+            "annealed": "1 differentiated smoothed run",
+            "straight-through": "1 exact + 1 differentiated smoothed run",
+            "control-variate": (f"1 exact + 1 differentiated smoothed run, plus "
+                                f"{2 * parameters} exact and 1 differentiated runs on a few "
+                                "seeds")}[estimator]
+
