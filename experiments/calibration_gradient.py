@@ -36,9 +36,9 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tomllib
 
-from jaxad import differentiable, fit
-from jaxad.scene import parse_scene
+from jaxad import differentiable, estimators, fit
 
 sys.path.insert(0, str(Path(__file__).parent))
 import calibration  # noqa: E402
@@ -46,7 +46,7 @@ import calibration  # noqa: E402
 POINTS = ((1.0, 0.0), (10.0, 0.0))
 """The selectin-only calibration points (selectin, ICAM-1) /µm² (`calibration.TARGETS`)."""
 
-PARAMETER = "selectin.bond_stiffness_dyn_per_cm"
+PARAMETER = "species.selectin.bond_stiffness_dyn_per_cm"
 BOX_DYN_PER_CM = (0.04, 5.0)
 """The stiffness's plausible range (docs/design/model.md "Calibration")."""
 
@@ -55,32 +55,36 @@ GRID_RESULT = {"value": 0.73, "interval_68": [0.68, 0.78]}
 
 
 class CalibrationProblem(fit.Problem):
-    """`jaxad.fit.Problem` on the calibration's points instead of genotype rows: one group per
-    point, V/V_H instead of velocities, and the calibration's loss or the plain log loss."""
+    """`jaxad.fit.Problem` on the calibration's points (in the general data format: one row per
+    point, its densities as scene keys), with V/V_H instead of velocities and the
+    calibration's loss or the plain log loss."""
 
     def __init__(self, start, settings, loss_name):
-        self.fit_parameters = (fit.FitParameter(PARAMETER, start, *BOX_DYN_PER_CM),)
-        self.settings, self.loss_name = settings, loss_name
+        document = tomllib.loads(calibration.scene_text(1.0, 0.0, settings.duration_s, {}))
+        measurements = tuple(fit.Measurement(
+            settings=(("species.selectin.wall_density_per_um2", selectin),
+                      ("species.integrin.wall_density_per_um2", icam)),
+            velocity_um_per_s=1.0, velocity_sem_um_per_s=1.0, row=number)
+            for number, (selectin, icam) in enumerate(POINTS, start=1))
+        super().__init__(fit.FitData(document, measurements, "<calibration points>"),
+                         (fit.FitParameter(PARAMETER, start, *BOX_DYN_PER_CM),), settings)
+        self.loss_name = loss_name
         self.targets = np.array([calibration.TARGETS[point] for point in POINTS])
-        self.groups = []
-        for selectin, icam in POINTS:
-            scene = parse_scene(calibration.scene_text(selectin, icam, settings.duration_s, {}))
-            modes = ("exact",) if settings.exact else ("smoothed",)
-            self.groups.append(dict(scene=scene, point=(selectin, icam), plans={
-                mode: self._plan(scene, mode, fit.PLAN_HEADROOM) for mode in modes}))
-        self.hydrodynamic = np.array([  # V_H (µm/s) does not depend on the bond stiffness
-            float(group["scene"].parameters().hydrodynamic_velocity_um_per_s())
-            for group in self.groups])
+        # V_H (µm/s) does not depend on the bond stiffness
+        self.hydrodynamic = self.hydrodynamic_velocity_um_per_s()
 
     def ratios(self, log_values, kinetics="smoothed"):
         """Per point: mean V/V_H over seeds, its standard error, and the overflow flag."""
-        means, errors, overflowed = self.simulate(log_values, kinetics)
-        return means / self.hydrodynamic, errors / self.hydrodynamic, overflowed
+        simulated, overflowed = self.simulate(log_values, kinetics)
+        return (simulated.velocity / self.hydrodynamic,
+                simulated.velocity_sem / self.hydrodynamic, overflowed)
 
-    def residual_loss(self, means, errors):
-        """The calibration's loss (or the log loss) of per-point mean velocities and their
-        sems over seeds (µm/s); `jaxad.fit.Problem.loss` and the exact estimators call it."""
-        ratios, errors = means / self.hydrodynamic, errors / self.hydrodynamic
+    def residual_loss(self, simulated, noise=None):
+        """The calibration's loss (or the log loss) of per-point statistics (`jaxad.fitproblem.
+        Statistics`, µm/s); the estimators call it, with `noise` their shared sems."""
+        noise = simulated if noise is None else noise
+        ratios = simulated.velocity / self.hydrodynamic
+        errors = noise.velocity_sem / self.hydrodynamic
         if self.loss_name == "state":
             return calibration._log_loss(ratios, self.targets, jax.lax.stop_gradient(errors))
         return jnp.mean((jnp.log(ratios) - np.log(self.targets)) ** 2)
@@ -96,9 +100,9 @@ def gauss_newton_log_sigma(problem, log_value):
     if problem.settings.exact:
         exact = jax.jit(lambda values: problem.ratios(values, "exact")[:2])
         ratios, errors = exact(start)
-        slopes = fit.central_differences(lambda values: jnp.log(exact(values)[0]), start,
-                                         problem.settings.perturbation)
-        slope = np.asarray(slopes)[:, 0]
+        step = problem.settings.perturbation
+        slope = np.asarray((jnp.log(exact(start + step)[0]) - jnp.log(exact(start - step)[0]))
+                           / (2 * step))
     else:
         def log_ratios(values):
             ratios, errors, _ = problem.ratios(values)
@@ -122,7 +126,7 @@ def fit_from(start, settings, loss_name, progress=PRINT):
     def report(iteration, value):
         progress(f"  start {start:g}: step {iteration + 1}, loss {value:.4g}")
     (best, history, path), _ = fit._optimise(
-        problem, fit._gradient_function(problem), np.log([start]), jax.random.key(0),
+        problem, estimators.gradient_function(problem), np.log([start]), jax.random.key(0),
         report if progress else None)
     final = float(path[-1][0])
     log_sigma, ratios, errors, slope = gauss_newton_log_sigma(problem, final)
@@ -142,7 +146,7 @@ def fit_from(start, settings, loss_name, progress=PRINT):
 
 
 DEFAULTS = fit.Settings(duration_s=1.0, seeds=tuple(range(4)), steps=15, restarts=1,
-                        learning_rate=0.15)
+                        learning_rate=0.15, final_learning_rate=None, estimator="pathwise")
 """The fits' settings (the learning rate per unit ln σ_b; one start per `--starts` value)."""
 
 QUICK = dataclasses.replace(DEFAULTS, duration_s=0.2, seeds=(0, 1), steps=6)

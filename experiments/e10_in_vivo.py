@@ -1,11 +1,12 @@
 """E10: in vivo rolling velocities of mouse neutrophils (docs/results/studies.md), at G = 1000 1/s.
 
     python experiments/e10_in_vivo.py [--quick] [--data CSV] [--out jaxad-output/e10]
-        [fit settings, `jaxad.fit.SETTINGS_OPTIONS`: --duration 2 --seeds 8 --steps 60
-        --restarts 3 --learning-rate 0.1 --estimator pathwise|spsa|differences …]
+        [fit settings, `jaxad.fit.SETTINGS_OPTIONS`: --duration 2 --seeds 16 --steps 30
+        --restarts 1 --learning-rate 0.2 --estimator differences|spsa|pathwise|… …]
 
 Model (`jaxad.fit.E10_SPECIES`): E-selectin γ = 0.18 Å, k_r0 = 2.4 1/s, k_f0 = 84 1/s;
-activated integrin k_r0 = 0.1 1/s. Steps:
+activated integrin k_r0 = 0.1 1/s. The genotype rows are converted to the general data format
+(`jaxad.fitdata.from_genotype_rows`: a knockout is a ligand density of 0). Steps:
 
 1. CD18-/- (selectin bonds only): fit the selectin density to the CD18-/- rows.
 2. Integrin k_f0 (box 10–1000 1/s) and γ: fitted to the E-selectin-/- rows (integrin bonds
@@ -28,11 +29,11 @@ from jaxad import fit, plot
 
 
 def _species_with(species_values, report):
+    """`species_values` (scene keys per species) with the fitted species.NAME.KEY values."""
     values = {name: dict(fields) for name, fields in species_values.items()}
     for name, entry in report["fitted"].items():
-        species, key = name.split(".")
-        scene_key = {"density_per_um2": "wall_density_per_um2"}.get(key, key)
-        values.setdefault(species, {})[scene_key] = entry["value"]
+        _, species, key = name.split(".")
+        values.setdefault(species, {})[key] = entry["value"]
     return values
 
 
@@ -68,7 +69,7 @@ def main(argv=None):
         "wild_type_is_prediction": integrin_source == "E-selectin-/-",
         "wild_type": prediction,
         "rows_used": sorted({row["line"] for part in (selectin, integrin)
-                             for group in part["groups"] for row in group["rows"]}),
+                             for row in part["measurements"]}),
         "rows_not_used": {str(r.line): f"{r.genotype} ({r.source})" for r in rows
                           if r.genotype not in ("CD18-/-", integrin_source)},
         "settings": {**dataclasses.asdict(settings), "seeds": list(settings.seeds)},
@@ -76,7 +77,7 @@ def main(argv=None):
     out = Path(arguments.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "e10.json").write_text(json.dumps(report, indent=1))
-    plot.save(plot.fit_bars({"groups": selectin["groups"] + prediction}),
+    plot.save(plot.fit_bars({"measurements": selectin["measurements"] + prediction}),
               out / "e10_velocities.png")
     print(json.dumps(report, indent=1))
     return report

@@ -354,15 +354,16 @@ def test_e10_quick_states_rows_and_writes_figure(tmp_path, capsys):
 @pytest.mark.slow
 def test_parameter_recovery_quick_writes_report_and_figure(tmp_path):
     """The full-length recovery's pipeline on quick settings: exact-model targets for both
-    genotypes, fitted values inside their boxes, and the verdicts computed against the
+    conditions, fitted values inside their boxes, and the verdicts computed against the
     truth."""
     module = load("parameter_recovery")
     result = module.main(["--quick", "--out", str(tmp_path)])
-    assert (tmp_path / "parameter_recovery.png").stat().st_size > 10_000
-    assert json.loads((tmp_path / "parameter_recovery.json").read_text())["recovery"]
-    assert [group["genotype"] for group in result["targets"]] == ["CD18-/-", "wild-type"]
-    for group in result["targets"]:
-        assert 0 < group["simulated_um_per_s"] and group["simulated_sem_um_per_s"] >= 0
+    assert (tmp_path / "parameter_recovery_two.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "parameter_recovery_two.json").read_text())["recovery"]
+    assert [target["label"] for target in result["targets"]] == [
+        label for label, _ in module.CONDITIONS]
+    for target in result["targets"]:
+        assert 0 < target["mean_um_per_s"] and target["sem_um_per_s"] >= 0
     for name, entry in result["recovery"].items():
         low, high = module.BOX[name]
         assert low <= entry["fitted"] <= high
