@@ -32,6 +32,7 @@ difference of losses measures the velocities, not how the seeds' spread changes 
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import differentiable
 from .fitproblem import statistics
@@ -51,12 +52,12 @@ def temperature_at(settings, iteration: int) -> float:
     return settings.temperature * (settings.final_temperature / settings.temperature) ** fraction
 
 
-def _exact_losses(problem, points):
-    """The exact model's loss at each of `points` (n, P) of ln θ, all with one noise term (each
-    case's simulated sems averaged over the points), and whether any run overflowed. The points
-    run as one batch (`Problem.compiled_cells`)."""
+def _exact_losses(problem, points, seeds=None):
+    """The exact model's loss at each of `points` (n, P) of ln θ on `seeds` (default the
+    settings'), all with one noise term (each case's simulated sems averaged over the points),
+    and whether any run overflowed. The points run as one batch (`Problem.compiled_cells`)."""
     points = jnp.asarray(points, jnp.float32)
-    velocity, paused, overflowed = problem.compiled_cells("exact", len(points))(
+    velocity, paused, overflowed = problem.compiled_cells("exact", len(points), seeds)(
         points, jnp.float32(problem.settings.temperature))
     runs = [statistics(v, p) for v, p in zip(velocity, paused, strict=True)]
     noise = jax.tree_util.tree_map(lambda *leaves: sum(leaves) / len(leaves), *runs)
@@ -64,12 +65,12 @@ def _exact_losses(problem, points):
     return losses, overflowed
 
 
-def _straight_through(problem, log_values, temperature):
+def _straight_through(problem, log_values, temperature, seeds):
     """(exact loss, straight-through gradient, exact `Statistics`, overflowed)."""
-    exact, exact_overflowed = problem.simulate(log_values, "exact")
+    exact, exact_overflowed = problem.simulate(log_values, "exact", seeds=seeds)
 
     def surrogate(values):
-        smooth, overflowed = problem.simulate(values, "smoothed", temperature)
+        smooth, overflowed = problem.simulate(values, "smoothed", temperature, seeds)
         combined = jax.tree_util.tree_map(lambda e, s: e + s - jax.lax.stop_gradient(s),
                                           exact, smooth)
         return problem.residual_loss(combined, exact), overflowed
@@ -78,20 +79,21 @@ def _straight_through(problem, log_values, temperature):
     return value, gradient, exact, overflowed | exact_overflowed
 
 
-def control_seed_count(settings) -> int:
-    """|S′|, the seeds of the control variate's CRN differences."""
+def control_seed_count(settings, seeds=None) -> int:
+    """|S′|, the seeds of the control variate's CRN differences: the first of `seeds`
+    (default the settings')."""
+    count = len(settings.seeds if seeds is None else seeds)
     if settings.control_seeds is not None:
-        return min(settings.control_seeds, len(settings.seeds))
-    return min(len(settings.seeds), max(2, len(settings.seeds) // 4))
+        return min(settings.control_seeds, count)
+    return min(count, max(2, count // 4))
 
 
 def _correction_function(problem):
-    """(ln θ, T, exact `Statistics`) → (∇_V L(V_exact) · mean_S′ (J_exact^FD − J_smooth),
-    overflowed): the control variate's correction (module docstring)."""
-    seeds = tuple(problem.settings.seeds[:control_seed_count(problem.settings)])
+    """(ln θ, T, exact `Statistics`, seeds) → (∇_V L(V_exact) · mean_S′ (J_exact^FD −
+    J_smooth), overflowed): the control variate's correction (module docstring)."""
     step = problem.settings.perturbation
     smooth = jax.jit(jax.jacfwd(
-        lambda v, temperature: problem.cells(v, "smoothed", temperature, seeds)[:2]))
+        lambda v, temperature, chosen: problem.cells(v, "smoothed", temperature, chosen)[:2]))
 
     @jax.jit
     def combine(exact_cells, smooth_jacobian, exact):
@@ -103,39 +105,48 @@ def _correction_function(problem):
         weights = jax.grad(lambda simulated: problem.residual_loss(simulated, exact))(exact)
         return weights.velocity @ difference[0] + weights.paused @ difference[1]
 
-    def correction(log_values, temperature, exact):
+    def correction(log_values, temperature, exact, seeds):
+        chosen = seeds[:control_seed_count(problem.settings, seeds)]
         offsets = step * jnp.eye(len(log_values), dtype=jnp.float32)
         points = jnp.concatenate([log_values + offsets, log_values - offsets])
-        velocity, paused, overflowed = problem.compiled_cells("exact", len(points), seeds)(
+        velocity, paused, overflowed = problem.compiled_cells("exact", len(points), chosen)(
             points, temperature)
-        return combine((velocity, paused), smooth(log_values, temperature), exact), overflowed
+        return (combine((velocity, paused), smooth(log_values, temperature, chosen), exact),
+                overflowed)
     return correction
 
 
+def _seed_array(problem, seeds):
+    return jnp.asarray(np.asarray(problem.settings.seeds if seeds is None else seeds, np.uint32))
+
+
 def gradient_function(problem):
-    """(ln θ, key, T) → (loss, gradient, overflowed) for the problem's estimator, compiled. The
-    exact-difference estimators report the mean of their perturbed losses as the loss."""
+    """(ln θ, key, T, seeds=None) → (loss, gradient, overflowed) for the problem's estimator,
+    compiled once per number of seeds (default the settings' seeds; others of the same number
+    reuse the program). The exact-difference estimators report the mean of their perturbed
+    losses as the loss."""
     estimator, step = problem.settings.estimator, problem.settings.perturbation
     if estimator in SMOOTHED_ESTIMATORS:
-        def pathwise(log_values, key, temperature):
-            del key
+        @jax.jit
+        def pathwise(log_values, temperature, seeds):
             return differentiable.value_and_gradient(
-                lambda v: problem.loss(v, "smoothed", temperature), log_values)
-        return jax.jit(pathwise)
+                lambda v: problem.loss(v, "smoothed", temperature, seeds), log_values)
+        return lambda log_values, key, temperature, seeds=None: pathwise(
+            log_values, temperature, _seed_array(problem, seeds))
     if estimator in ("straight-through", "control-variate"):
-        straight = jax.jit(lambda v, t: _straight_through(problem, v, t))
+        straight = jax.jit(lambda v, t, chosen: _straight_through(problem, v, t, chosen))
         correct = _correction_function(problem) if estimator == "control-variate" else None
 
-        def sensitivities(log_values, key, temperature):
-            del key
-            value, gradient, exact, overflowed = straight(log_values, temperature)
+        def sensitivities(log_values, key, temperature, seeds=None):
+            seeds = _seed_array(problem, seeds)
+            value, gradient, exact, overflowed = straight(log_values, temperature, seeds)
             if correct is not None:
-                correction, more = correct(log_values, temperature, exact)
+                correction, more = correct(log_values, temperature, exact, seeds)
                 gradient, overflowed = gradient + correction, overflowed | more
             return value, gradient, overflowed
         return sensitivities
 
-    def exact(log_values, key, temperature):
+    def exact(log_values, key, temperature, seeds=None):
         del temperature
         if estimator == "differences":
             directions = jnp.eye(len(log_values), dtype=jnp.float32)
@@ -143,7 +154,7 @@ def gradient_function(problem):
             directions = jax.random.rademacher(key, (1, len(log_values)), jnp.float32)
         points = jnp.concatenate([log_values + step * directions,
                                   log_values - step * directions])
-        losses, overflowed = _exact_losses(problem, points)
+        losses, overflowed = _exact_losses(problem, points, seeds)
         slopes = (losses[:len(directions)] - losses[len(directions):]) / (2 * step)
         # differences: slope i is ∂L/∂θ_i; SPSA: the one slope times each Δ_i (1/Δ_i = Δ_i)
         return jnp.mean(losses), slopes @ directions, overflowed

@@ -350,9 +350,9 @@ class Problem:
         """χ² / Σ weight (module docstring)."""
         return jnp.sum(self.residuals(simulated, noise) ** 2) / float(np.sum(self.weight))
 
-    def loss(self, log_values, kinetics="smoothed", temperature=None):
+    def loss(self, log_values, kinetics="smoothed", temperature=None, seeds=None):
         """(loss at ln θ, overflowed)."""
-        simulated, overflowed = self.simulate(log_values, kinetics, temperature)
+        simulated, overflowed = self.simulate(log_values, kinetics, temperature, seeds)
         return self.residual_loss(simulated), overflowed
 
     @property

@@ -147,6 +147,30 @@ def test_exact_losses_share_one_noise_term_and_repeat_exactly():
 
 
 @pytest.mark.slow
+def test_exact_fit_reports_the_exact_models_velocities():
+    """A fit with an exact-model estimator reports the exact model's velocities at its fitted
+    point: `fit.predict` there, on the same seeds, gives them again (to float32 rounding);
+    its loss is that of its own reported residuals; its curvature interval is finite."""
+    settings = fit.Settings(duration_s=0.03, seeds=(0, 1, 2, 3), steps=1, perturbation=0.2,
+                            bootstrap=10)
+    parameter = fit.FitParameter(DENSITY, 30.0, 1.0, 100.0)
+    data = _data([((("flow.shear_rate_per_s", 100.0),), 60.0, 6.0)])
+    report = fit.fit(data, (parameter,), settings)
+    fitted = report["fitted"][DENSITY]
+    assert np.isfinite(fitted["log_sigma"])
+    document = {"scene": {"dt_s": 5e-5},
+                "species": {"selectin": {"wall_density_per_um2": fitted["value"]}}}
+    predicted = fit.predict(_data([((("flow.shear_rate_per_s", 100.0),), 60.0, 6.0)], document),
+                            settings)
+    row = report["measurements"][0]
+    assert row["simulated_um_per_s"] == pytest.approx(predicted[0]["simulated_um_per_s"],
+                                                      rel=1e-4)
+    assert report["loss"] == pytest.approx(row["standardised_residual"] ** 2, rel=1e-4)
+    residual = (row["simulated_um_per_s"] - 60.0) / row["sigma_um_per_s"]
+    assert row["standardised_residual"] == pytest.approx(residual, rel=1e-5)
+
+
+@pytest.mark.slow
 def test_straight_through_is_the_exact_loss_with_the_smoothed_jacobian():
     """The straight-through estimator's value is the exact model's loss, and its gradient is
     J_smoothedᵀ ∇_V L(V_exact), here computed independently: the smoothed means' Jacobian by

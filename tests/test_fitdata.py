@@ -8,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxad import fit
+from jaxad import fit, fitproblem
 from jaxad.cli import main
 from jaxad.fitdata import from_genotype_rows, load_data
 from jaxad.fitproblem import FitError, FitParameter, Problem, canonical_name
@@ -213,3 +213,20 @@ def test_cli_exit_code_2_on_malformed_e10_csv(tmp_path, capsys):
     path = _write(tmp_path, E10_HEADER + "a,CD18-/-,nan-ish,,,\n")
     assert main(["fit", str(path), "--quick"]) == 2
     assert "line 2, column mean_um_per_s" in capsys.readouterr().err
+
+
+def test_chi_square_weighs_rows_and_adds_paused_fractions(tmp_path):
+    """The loss is χ² / Σ weight with χ² = Σ w [((V − V̂)/σ_V)² + ((P − P̂)/σ_P)² where given],
+    σ² = sem² + sem_sim²: here by hand for two rows of given simulated statistics (no run), the
+    second with a paused fraction and weight 2."""
+    path = _write(tmp_path, "flow.shear_rate_per_s,mean_velocity_um_per_s,sem_um_per_s,"
+                            "paused_fraction,paused_fraction_sem,weight\n"
+                            "100,20,2,,,\n200,30,3,0.4,0.1,2\n")
+    data = load_data(path, SCENE)
+    problem = Problem(data, (FitParameter("species.selectin.kf0_per_s", 84, 8.4, 840),),
+                      fit.Settings(duration_s=0.01))
+    simulated = fitproblem.Statistics(np.array([25.0, 27.0]), np.array([1.0, 4.0]),
+                                          np.array([0.1, 0.5]), np.array([0.0, 0.05]))
+    chi2 = ((25 - 20) ** 2 / (2**2 + 1**2)
+            + 2 * ((27 - 30) ** 2 / (3**2 + 4**2) + (0.5 - 0.4) ** 2 / (0.1**2 + 0.05**2)))
+    assert float(problem.residual_loss(simulated)) == pytest.approx(chi2 / 3.0, rel=1e-6)
