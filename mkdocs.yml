@@ -78,6 +78,10 @@ nav:
           - jaxad.analysis: reference/api/analysis.md
           - jaxad.plot: reference/api/plot.md
           - jaxad.fit: reference/api/fit.md
+          - jaxad.fitdata: reference/api/fitdata.md
+          - jaxad.fitproblem: reference/api/fitproblem.md
+          - jaxad.estimators: reference/api/estimators.md
+          - jaxad.uncertainty: reference/api/uncertainty.md
           - jaxad.differentiable: reference/api/differentiable.md
           - jaxad.state: reference/api/state.md
           - jaxad.step: reference/api/step.md
