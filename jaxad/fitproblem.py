@@ -156,8 +156,8 @@ class Problem:
         self.case_of = np.array([cases.setdefault(tuple(sorted(m.settings)), len(cases))
                                  for m in data.measurements])
         self.cases = tuple(cases)
+        self._check_keys()
         scenes = [self._scene(case) for case in self.cases]
-        self._check_boxes(scenes[0])
         for static in dict.fromkeys(scene.static for scene in scenes):  # one warning at most
             rates = [dict(s.values)["shear_rate_per_s"] for s in scenes if s.static == static]
             if dt_above_rule(static.dt_s, max(rates), stacklevel=2):
@@ -196,8 +196,16 @@ class Problem:
             raise FitError(f"{self.data.source}: a measured condition with the fitted "
                            f"parameters at {dict(fitted)}: {error}") from None
 
-    def _check_boxes(self, scene):
-        """Every parameter is a key of the scene whose box lies inside its allowed range."""
+    def _check_keys(self):
+        """Every data column and every parameter is a key of the base scene (so that setting it
+        adds no species), and every parameter's box lies inside the key's allowed range."""
+        scene = _quiet_parse(with_settings(self.data.document, self._run), self.data.source)
+        for column in self.data.columns:
+            try:
+                column_key(column, scene)
+            except SceneError as error:
+                raise FitError(f"{self.data.source}: data column {column}: "
+                               f"{str(error).removeprefix('[sweep] ')}") from None
         for parameter in self.fit_parameters:
             try:
                 key = column_key(parameter.name, scene)

@@ -126,6 +126,9 @@ def test_parameter_names_and_boxes_are_checked():
     settings = fit.Settings(duration_s=0.01)
     with pytest.raises(FitError, match=r"box \[0.5, 2\] leaves its allowed range \[0, 1\]"):
         Problem(data, (FitParameter("slip_on_rate.rest_fraction", 1.0, 0.5, 2.0),), settings)
+    # a species the scene does not simulate is refused, not added by the fit
+    with pytest.raises(FitError, match="species 'integrin' is not in this scene"):
+        Problem(data, (FitParameter("species.integrin.kf0_per_s", 10, 1, 100),), settings)
 
 
 def test_fitted_keys_reach_the_model_as_the_scene_converts_them():
