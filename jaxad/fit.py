@@ -92,6 +92,10 @@ class Settings:
     control_seeds: int | None = None
     bootstrap: int = 200
     start_seed: int = 0
+    warn_dt: bool = True
+    """Whether a `dt_s` above the measured 2% rule gives a `jaxad.scene.TimeStepWarning`:
+    false for a dt that jaxad chose itself (`QUICK`'s), so that no one is warned about a
+    setting they never made. A scene file's own dt above the rule always warns."""
 
     def __post_init__(self):
         for name in ("learning_rate", "perturbation", "duration_s", "temperature",
@@ -130,10 +134,11 @@ class Settings:
 
 
 QUICK = Settings(duration_s=0.1, dt_s=1e-5, seeds=(0, 1), steps=8, restarts=2,
-                 learning_rate=0.25, final_learning_rate=None, bootstrap=50)
-"""A pipeline check on this project's 2-core CI (numbers are indicative only). Its dt stays
-1e-5 s, 3.3× the measured 2% rule at E10's 1000 1/s (a V/V_H bias of about −3.3%, and a
-`jaxad.scene.TimeStepWarning`)."""
+                 learning_rate=0.25, final_learning_rate=None, bootstrap=50, warn_dt=False)
+"""A smoke test of the fitting pipeline (`jaxad fit --quick`) on this project's 2-core CI, not
+a fit: 8 steps on 0.1-s runs over 2 seeds are too few and too short for the optimiser to
+settle. Its dt is 1e-5 s, 2× the measured 2% rule's 5e-6 s at E10's 1000 1/s (a V/V_H bias of
+about −3%); jaxad chose it, so it gives no `jaxad.scene.TimeStepWarning` (`warn_dt`)."""
 
 
 SETTINGS_OPTIONS = {

@@ -173,13 +173,17 @@ def test_time_step_groups_match_points_run_alone(tmp_path):
 
 def test_fit_scenes_take_the_default_dt():
     """A fit's rows run at the rule's dt at their own shear rate (E10's rows at 1000 1/s and one
-    at 100 1/s: two groups), and a fit whose dt is above the rule warns once."""
+    at 100 1/s: two groups); a user's dt above the rule warns, QUICK's (jaxad's) does not."""
     rows = [fit.Row(1, "a", "CD18-/-", 20.0, 2.0, None, ""),
             fit.Row(2, "b", "CD18-/-", 20.0, 2.0, 100.0, "")]
     problem = fit.Problem(fit.from_genotype_rows(rows), (), fit.Settings(duration_s=0.01))
     time_steps = sorted(group["scene"].static.dt_s for group in problem.groups)
     assert time_steps == [pytest.approx(5e-6, rel=1e-12), 5e-5]
-    with pytest.warns(TimeStepWarning, match="above the measured 2% rule"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TimeStepWarning)
         quick = fit.Problem(fit.from_genotype_rows(rows[:1]), (),
                             dataclasses.replace(fit.QUICK, duration_s=0.01))
     assert quick.groups[0]["scene"].static.dt_s == 1e-5
+    with pytest.warns(TimeStepWarning, match="above the measured 2% rule"):
+        fit.Problem(fit.from_genotype_rows(rows[:1]), (),
+                    fit.Settings(duration_s=0.01, dt_s=1e-5))
