@@ -4,8 +4,8 @@ G = 100 1/s, as a check with a value, its uncertainty and pass or fail.
 The statements (densities as (selectin, ICAM-1) per µm², integrin k_f0 1000 1/s unless said;
 docs/design/model.md, "Fidelity scorecard", gives each with the reading chosen here):
 
-- Fig. 2's sample points: (1, 0) no adhesion at V/V_H 0.60, (10, 0) rolling at 0.04 (within
-  2×), (10, 4) firm adhesion at 0.003.
+- Fig. 2's sample points: (1, 0) no adhesion at V/V_H 0.60, (10, 0) rolling at 0.04 (its
+  state, and its mean within 2×, two checks), (10, 4) firm adhesion at 0.003.
 - S1 selectin 30 alone rolls. S2 above selectin 60 adhesion is firm (80 and 100 alone are).
 - S3 ICAM-1 3 alone rolls. S4 (30, 3) is firm whenever k_f0,int > 100 1/s (200 and 1000).
 - S5 above ICAM-1 4 adhesion is firm (5 and 6 alone are).
@@ -70,7 +70,8 @@ MARGIN_ERRORS = 2.0
 """A state check's miss is read this many standard errors towards its nearer bound."""
 STATE_WEIGHT = {key: 100.0 for key in ("fig2_no_adhesion", "fig2_rolling", "fig2_firm", "s1",
                                        "s2", "s3", "s4", "s5")}
-"""The published states weigh 100× in the search's loss: a state comes before a shape."""
+"""The published states weigh 100× in the search's loss: a state comes before a mean or a shape
+(the rolling point's mean within 2×, `fig2_rolling_mean`, weighs 1)."""
 BOOTSTRAP_SAMPLES = 400
 BUCKETS = 3
 """Capacity buckets of the scorecard's sweep: dense and sparse points compile apart."""
@@ -320,7 +321,9 @@ def _definitions(stats, seeds):
     return [
         ("fig2_no_adhesion", "(1, 0) no adhesion (source V/V_H 0.60)",
          lambda: _state_check(stats, P(1, 0), "no_adhesion")),
-        ("fig2_rolling", "(10, 0) rolling within 2× of the source's 0.04",
+        ("fig2_rolling", "(10, 0) rolling (source V/V_H 0.04)",
+         lambda: _state_check(stats, P(10, 0), "rolling")),
+        ("fig2_rolling_mean", "(10, 0) within 2× of the source's 0.04",
          lambda: _ratio_check(stats, P(10, 0), 0.02, 0.08)),
         ("fig2_firm", "(10, 4) firm adhesion (source 0.003)",
          lambda: _state_check(stats, P(10, 4), "firm_adhesion")),

@@ -37,7 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import fidelity  # noqa: E402
 
-SELECTIN_CHECKS = ("fig2_no_adhesion", "fig2_rolling", "s1", "s2", "no_cliff", "valid")
+SELECTIN_CHECKS = ("fig2_no_adhesion", "fig2_rolling", "fig2_rolling_mean", "s1", "s2",
+                   "no_cliff", "valid")
 """The checks that read selectin-only points (stage 1)."""
 
 FAMILIES = {
