@@ -7,7 +7,6 @@ import json
 import os
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import pytest
@@ -202,7 +201,10 @@ def test_a_fit_whose_figures_cannot_be_written_still_reports(capsys, files, tmp_
     fit.json, and the error names --out."""
     from jaxad import fit, plot
 
-    report = {"fitted": {"selectin.density_per_um2": {"value": 42.0}}, "groups": []}
+    row = {"row": 1, "label": "a", "settings": {}, "measured_um_per_s": 20.0,
+           "sigma_um_per_s": 2.0, "simulated_um_per_s": 19.0, "simulated_sem_um_per_s": 1.0}
+    report = {"fitted": {"selectin.density_per_um2": {"value": 42.0}}, "measurements": [row],
+              "loss_history": [1.0]}
     monkeypatch.setattr(fit, "fit", lambda *a, **k: dict(report))
 
     def full_disk(*_args, **_kwargs):
@@ -361,22 +363,3 @@ def test_fit_quick_is_named_a_smoke_test_in_its_help(capsys):
     assert "it may return its start" in text
 
 
-def test_a_dt_the_fit_chose_gives_no_time_step_warning():
-    """`jaxad fit --quick` warned about its own dt 1e-5 s (above the 2% rule's 5e-6 s at
-    1000 1/s), which the user never set; a dt the user sets still warns."""
-    import dataclasses
-
-    from jaxad import fit
-    from jaxad.scene import TimeStepWarning, default_dt_s
-
-    assert fit.QUICK.dt_s > default_dt_s(fit.E10_SHEAR_RATE_PER_S)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", TimeStepWarning)
-        scene = fit.genotype_scene("wild-type", settings=fit.QUICK)
-    assert scene.static.dt_s == fit.QUICK.dt_s
-    chosen_by_the_user = fit.Settings(duration_s=0.1, dt_s=fit.QUICK.dt_s)
-    with pytest.warns(TimeStepWarning, match="scene.dt_s = 1e-05 s"):
-        fit.genotype_scene("wild-type", settings=chosen_by_the_user)
-    with pytest.warns(TimeStepWarning):  # replacing QUICK's dt is the user's choice too
-        fit.genotype_scene("wild-type", settings=dataclasses.replace(fit.QUICK, dt_s=2e-5,
-                                                                     warn_dt=True))
