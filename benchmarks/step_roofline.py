@@ -6,11 +6,14 @@ a square root, an exp, a compare, a select and a few multiply-adds per slot, lik
 update. It is run in the same process, interleaved with the engine, so that both see the same
 machine load; the figure to compare across code versions is the *fraction*.
 
-Prints one JSON object: the engine's cell-steps per second (`jaxad.simulate`, a second,
-compiled call), the probe's cell-steps per second at the same batch and capacity, and their
-ratio, best of `--repeats` alternating rounds.
+Prints one JSON object: per model preset (`--presets`, default the calibrated model and the
+previous one, at the same 64 slots), the engine's cell-steps per second (`jaxad.simulate`, a
+second, compiled call) and its fraction of the probe's cell-steps per second at the same batch
+and capacity, best of `--repeats` rounds that alternate every preset with the probe; and the
+first preset's cost per cell-step over each other's (`cost_ratio`, > 1: the first is dearer).
 
     python benchmarks/step_roofline.py [--batch 256] [--steps 2000] [--repeats 3]
+                                       [--presets calibrated,previous]
 """
 
 import argparse
@@ -26,6 +29,8 @@ from jaxad.scene import parse_scene
 from jaxad.simulate import simulate
 
 SCENE = """
+[model]
+preset = "{preset}"
 [scene]
 duration_s = {duration}
 dt_s = 1e-7
@@ -66,24 +71,36 @@ def main(argv=None):
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--presets", default="calibrated,previous",
+                        help="comma-separated `[model] preset` names, compared at equal slots")
     arguments = parser.parse_args(argv)
-    scene = parse_scene(SCENE.format(duration=arguments.steps * 1e-7, steps=arguments.steps))
+    presets = arguments.presets.split(",")
+    scenes = {name: parse_scene(SCENE.format(preset=name, duration=arguments.steps * 1e-7,
+                                             steps=arguments.steps)) for name in presets}
     seeds = np.arange(arguments.batch)
-    first = simulate(scene, seeds=seeds)  # compiles
+    capacities = {name: int(simulate(scene, seeds=seeds).capacity.max())  # compiles
+                  for name, scene in scenes.items()}
     probe = roofline(arguments.batch, 64, arguments.steps)
-    engine, limit = [], []
+    engine, limit = {name: [] for name in presets}, []
     for _ in range(arguments.repeats):
-        started = time.perf_counter()
-        simulate(scene, seeds=seeds)
-        engine.append(arguments.batch * arguments.steps / (time.perf_counter() - started))
+        for name, scene in scenes.items():
+            started = time.perf_counter()
+            simulate(scene, seeds=seeds)
+            engine[name].append(arguments.batch * arguments.steps
+                                / (time.perf_counter() - started))
         limit.append(probe())
+    models = {name: {"capacity": capacities[name],
+                     "engine_cell_steps_per_s": max(engine[name]),
+                     "fraction_of_roofline": max(engine[name]) / max(limit),
+                     "fractions_per_round": [e / r for e, r in zip(engine[name], limit,
+                                                                   strict=True)]}
+              for name in presets}
+    first = presets[0]
     print(json.dumps({
-        "batch": arguments.batch, "capacity": int(first.capacity.max()),
-        "steps": arguments.steps,
-        "engine_cell_steps_per_s": max(engine),
+        "batch": arguments.batch, "steps": arguments.steps, "models": models,
         "roofline_cell_steps_per_s": max(limit),
-        "fraction_of_roofline": max(engine) / max(limit),
-        "fractions_per_round": [e / r for e, r in zip(engine, limit, strict=True)],
+        "cost_ratio": {f"{first}/{name}": max(engine[name]) / max(engine[first])
+                       for name in presets[1:]},
         "jax": jax.__version__, "machine": platform.machine(),
         "cpu_devices": len(jax.devices()),
     }))

@@ -60,7 +60,7 @@ from jaxad.analysis import (  # noqa: E402
     valid_mean,
 )
 from jaxad.numerics import namespace  # noqa: E402
-from jaxad.scene import parse_scene  # noqa: E402
+from jaxad.scene import CALIBRATED_SPECIES, parse_scene  # noqa: E402
 from jaxad.simulate import simulate  # noqa: E402
 
 TARGETS = {(1.0, 0.0): 0.60, (10.0, 0.0): 0.04, (10.0, 4.0): 0.003}
@@ -78,11 +78,12 @@ TETHERS = '["gravity", "repulsion", "slip_on_rate", "tether_extraction"]'
 """The calibrated effects plus membrane-tether extraction by selectin bonds
 (docs/design/model.md)."""
 
-PREVIOUS = dict(model='slip_form = "saturating"\ncapture_limit = "none"',
-                tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.01\nmax_enhancement = 20.0",
-                species="bond_stiffness_dyn_per_cm = 0.73")
-"""The calibrated model before the diagram-shape search: the saturating slip factor with E 20
-for both species, D 0.01 µm²/s, no capture limit, σ_b 0.73 dyn/cm for both."""
+PREVIOUS = dict(model='preset = "previous"')
+"""The calibrated model before the diagram-shape search (`[model] preset = "previous"`): the
+saturating slip factor with E 20 for both species, D 0.01 µm²/s, no capture limit, σ_b 0.73
+dyn/cm for both."""
+
+_SELECTIN, _INTEGRIN = CALIBRATED_SPECIES["selectin"], CALIBRATED_SPECIES["integrin"]
 
 ABLATION = {
     "literal": dict(model='preset = "literal"'),
@@ -92,17 +93,16 @@ ABLATION = {
         PREVIOUS, model=PREVIOUS["model"] + '\ndepletion = "both_sides"',
         selectin="cell_density_per_um2 = 5.0"),
     "saturating with rest fraction 0.3 (the issue's probe: selectin 0.6, integrin 12 dyn/cm)":
-        dict(model='slip_form = "saturating"\ncapture_limit = "none"',
-             tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.01\nmax_enhancement = 20.0\n"
-                    "rest_fraction = 0.3",
+        dict(PREVIOUS, tables="[slip_on_rate]\nrest_fraction = 0.3",
              selectin="bond_stiffness_dyn_per_cm = 0.6", integrin="bond_stiffness_dyn_per_cm = 12"),
     "calibrated without the capture limit": dict(model='capture_limit = "none"'),
     "calibrated with the saturating form (same constants)": dict(model='slip_form = "saturating"'),
-    "calibrated, integrin E = selectin's (15)": dict(integrin="max_enhancement = 15.0"),
-    "calibrated, integrin σ_b = selectin's (0.27 dyn/cm)": dict(
-        integrin="bond_stiffness_dyn_per_cm = 0.27"),
-    "calibrated, selectin σ_b = integrin's (0.73 dyn/cm)": dict(
-        selectin="bond_stiffness_dyn_per_cm = 0.73"),
+    f"calibrated, integrin E = selectin's ({_SELECTIN['max_enhancement']:g})": dict(
+        integrin=f"max_enhancement = {_SELECTIN['max_enhancement']}"),
+    f"calibrated, integrin σ_b = selectin's ({_SELECTIN['bond_stiffness_dyn_per_cm']:g} dyn/cm)":
+        dict(integrin=f"bond_stiffness_dyn_per_cm = {_SELECTIN['bond_stiffness_dyn_per_cm']}"),
+    f"calibrated, selectin σ_b = integrin's ({_INTEGRIN['bond_stiffness_dyn_per_cm']:g} dyn/cm)":
+        dict(selectin=f"bond_stiffness_dyn_per_cm = {_INTEGRIN['bond_stiffness_dyn_per_cm']}"),
     "calibrated, D 0.01 µm²/s": dict(tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.01"),
     "calibrated, D 0.001 µm²/s": dict(tables="[slip_on_rate]\ndiffusivity_um2_per_s = 0.001"),
     "calibrated + selectin tethers (f_c 45 pN, η 11 pN·s/µm)": dict(effects=TETHERS),

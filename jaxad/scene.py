@@ -72,27 +72,39 @@ KINETICS_MODES = ("exact", "smoothed")
 forward statistics approach the exact mode as the smoothing temperature goes to 0 and whose
 gradients flow through event timing (`jaxad.step.SmoothedKinetics`, docs/results/gradients.md)."""
 
-PRESETS = {
-    "calibrated": dict(depletion="contact_disk", on_rate="per_molecule",
-                       slip_form="in_series", capture_limit="swept_flux",
-                       effects=list(DEFAULT_EFFECTS)),
-    "literal": dict(depletion="all_bonds", on_rate="per_molecule",
-                    slip_form="one_plus_peclet", capture_limit="none",
-                    effects=["gravity", "repulsion"]),
-}
-"""Model presets (`[model] preset`): the defaults of the convention keys, the effects, and each
-species' two constants (`CALIBRATED_SPECIES` for "calibrated"; for "literal", the source read
-literally, the on rate's σ as the bond's stiffness). Keys a scene sets explicitly win."""
-
 CALIBRATED_SPECIES = {
-    "selectin": {"bond_stiffness_dyn_per_cm": 0.27, "max_enhancement": 15.0},
-    "integrin": {"bond_stiffness_dyn_per_cm": 0.73, "max_enhancement": 1.2},
+    "selectin": {"bond_stiffness_dyn_per_cm": 0.4, "max_enhancement": 12.0},
+    "integrin": {"bond_stiffness_dyn_per_cm": 1.0, "max_enhancement": 1.1},
 }
 """Each species' two constants in the calibrated model: the force law's stiffness σ_b (dyn/cm
 = pN/nm; plausible 0.04–5) and E, the intrinsic reaction rate of the encounter complex over k_f0
 (in_series; plausible 1–100). Chosen by the model search (`experiments/model_search.py`)
 against the fidelity scorecard (`experiments/fidelity.py`), with the shared slip constants
-D = 0.004 µm²/s and ℓ = 10 nm (docs/design/model.md, "Calibration")."""
+D = 0.003 µm²/s and ℓ = 10 nm (docs/design/model.md, "Calibration")."""
+
+PREVIOUS_SPECIES = {name: {"bond_stiffness_dyn_per_cm": 0.73, "max_enhancement": 20.0}
+                    for name in ("selectin", "integrin")}
+"""The previous calibrated model's constants: one fitted stiffness, σ_b 0.73 dyn/cm, for both
+species, and the shared E 20."""
+
+PRESETS = {
+    "calibrated": dict(depletion="contact_disk", on_rate="per_molecule",
+                       slip_form="in_series", capture_limit="swept_flux",
+                       effects=list(DEFAULT_EFFECTS), species=CALIBRATED_SPECIES),
+    "literal": dict(depletion="all_bonds", on_rate="per_molecule",
+                    slip_form="one_plus_peclet", capture_limit="none",
+                    effects=["gravity", "repulsion"]),
+    "previous": dict(depletion="contact_disk", on_rate="per_molecule",
+                     slip_form="saturating", capture_limit="none",
+                     effects=list(DEFAULT_EFFECTS), species=PREVIOUS_SPECIES,
+                     tables={"slip_on_rate": {"diffusivity_um2_per_s": 0.01,
+                                              "max_enhancement": 20.0}}),
+}
+"""Model presets (`[model] preset`): the defaults of the convention keys, the effects, table
+keys (`tables`), and each species' two constants (`species`; for "literal", the source read
+literally, the on rate's σ as the bond's stiffness). "previous" is the calibrated model before
+the diagram-shape search (saturating slip, D 0.01 µm²/s, E 20, σ_b 0.73 dyn/cm for both
+species), kept to reproduce results made with it. Keys a scene sets explicitly win."""
 
 CALIBRATED_BOND_STIFFNESS_DYN_PER_CM = {name: constants["bond_stiffness_dyn_per_cm"]
                                         for name, constants in CALIBRATED_SPECIES.items()}
@@ -249,7 +261,8 @@ SCHEMA = {
     },
     "model": {
         "preset": Key("calibrated", choices=tuple(PRESETS),
-                      doc="model conventions: calibrated, or the source read literally"),
+                      doc="model conventions: calibrated, the source read literally, or the "
+                          "previous calibrated model"),
         "depletion": Key(None, choices=DEPLETION_RULES,
                          doc="which bonds deplete the contact disk"),
         "on_rate": Key(None, choices=ON_RATE_CONVENTIONS, doc="what k_f0 is per"),
@@ -272,7 +285,7 @@ SCHEMA = {
     "slip_on_rate": {
         "encounter_length_nm": Key(10.0, high=1e4, unit="nm", doc="ℓ in Pe = |v| ℓ / D",
                                    **_POSITIVE),
-        "diffusivity_um2_per_s": Key(0.004, high=1e4, unit="µm²/s", doc="D in Pe = |v| ℓ / D",
+        "diffusivity_um2_per_s": Key(0.003, high=1e4, unit="µm²/s", doc="D in Pe = |v| ℓ / D",
                                      **_POSITIVE),
         "max_enhancement": Key(20.0, low=1.0, high=1e6, low_open=True,
                                doc="E of every species that sets none (species.NAME."
@@ -531,11 +544,12 @@ def parse_scene(document, source="<string>"):
 
 
 def _preset_species(name, sections, document):
-    """Species `name`'s two constants from the preset: the calibrated model's
-    (`CALIBRATED_SPECIES`), or for "literal" the on rate's σ as the bond stiffness; a scene that
+    """Species `name`'s two constants from the preset (`PRESETS[...]["species"]`), or for
+    "literal" the on rate's σ as the bond stiffness; a scene (or preset) that
     sets `[slip_on_rate] max_enhancement` gives that E to every species that sets none."""
-    if sections["model"]["preset"] == "calibrated":
-        constants = dict(CALIBRATED_SPECIES[name])
+    preset = PRESETS[sections["model"]["preset"]]
+    if "species" in preset:
+        constants = dict(preset["species"][name])
     else:
         constants = {"bond_stiffness_dyn_per_cm": sections["bonds"]["spring_constant_dyn_per_cm"],
                      "max_enhancement": sections["slip_on_rate"]["max_enhancement"]}
@@ -688,6 +702,10 @@ def _with_preset(document):
     scene_table = document.get("scene", {})
     if isinstance(scene_table, dict) and "effects" not in scene_table:
         filled["scene"] = {**scene_table, "effects": list(preset["effects"])}
+    for table, keys in preset.get("tables", {}).items():
+        given = document.get(table, {})
+        if isinstance(given, dict):
+            filled[table] = {**keys, **given}
     return filled
 
 
@@ -766,7 +784,7 @@ def _species_defaults(name, key):
 
 def _preset_defaults(section, name, key):
     """The default shown for a scene key: a preset's value where the preset decides it."""
-    if section == "model" and name in PRESETS["calibrated"]:
+    if section == "model" and name in ("depletion", "on_rate", "slip_form", "capture_limit"):
         return ", ".join(f"{preset}: {values[name]!r}" for preset, values in PRESETS.items())
     if (section, name) == ("scene", "dt_s"):
         return f"min({DEFAULT_DT_S:g}, {DEFAULT_DT_SHEAR_PRODUCT:g} / flow.shear_rate_per_s)"

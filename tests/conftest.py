@@ -180,23 +180,8 @@ def pytest_collection_modifyitems(items):
             item.add_marker(pytest.mark.integration)
 
 
-PREVIOUS_MODEL = """[model]
-slip_form = "saturating"
-capture_limit = "none"
-[slip_on_rate]
-diffusivity_um2_per_s = 0.01
-max_enhancement = 20.0
-"""
-"""The calibrated model before the diagram-shape search (docs/design/model.md, "The previous
-model"): the saturating slip factor with E 20, D 0.01 µm²/s, no capture limit; with
-`previous_model`, σ_b 0.73 dyn/cm for both species."""
-
-
 def previous_model(scene_text):
-    """`scene_text` on the previous calibrated model, for tests of the engine's mechanics
-    (sizing, growth, the reference's slip) whose cases were chosen on it."""
-    text = PREVIOUS_MODEL + scene_text
-    for name in ("selectin", "integrin"):
-        text = text.replace(f"[species.{name}]\n",
-                            f"[species.{name}]\nbond_stiffness_dyn_per_cm = 0.73\n")
-    return text
+    """`scene_text` on the previous calibrated model (`[model] preset = "previous"`), for tests
+    of the engine's mechanics (sizing, growth, the reference's slip) whose cases were chosen on
+    it."""
+    return '[model]\npreset = "previous"\n' + scene_text

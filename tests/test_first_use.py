@@ -286,6 +286,8 @@ def _fake_sweep_run(monkeypatch, tmp_path, done=(), compile_s=30.0):
     out = tmp_path / "store"
     plan = sweep.open_store(parsed, out)["plan"]
     log, seen, compiled = _Log(), [], set()
+    # a fresh process: no bucket's program has run yet (another test here may have run SWEEP's)
+    monkeypatch.setattr(sweep, "_PROGRAMS_RUN", set())
 
     def run_stored_chunk(_out, index, _progress=False):
         seen.append(log.text)

@@ -111,7 +111,8 @@ def test_exact_estimators_agree_where_one_parameter_matters_and_differences_do_n
     - the central differences give exactly 0 for k_f0;
     - SPSA's one random direction Δ gives Δ_0² × the density's difference, the differences'
       estimate for the density up to the noise term (SPSA averages the sems of its 2 points,
-      the differences of their 4, two of them at the centre's density: 1%), and carries it
+      the differences of their 4, two of them at the centre's density: 1.3% on the calibrated
+      model, 3% allowed), and carries it
       into k_f0: |∂L/∂ ln k_f0| = |∂L/∂ ln density| ≠ 0 exactly."""
     settings = fit.Settings(duration_s=0.02, seeds=(0, 1, 2), perturbation=0.2)
     parameters = (fit.FitParameter(DENSITY, 30.0, 1.0, 100.0),
@@ -126,7 +127,7 @@ def test_exact_estimators_agree_where_one_parameter_matters_and_differences_do_n
         gradients[name] = np.asarray(function(jnp.log(jnp.array([30.0, 100.0])),
                                               jax.random.key(3), jnp.float32(0.1))[1])
     assert gradients["differences"][1] == 0.0 and gradients["differences"][0] != 0.0
-    assert gradients["spsa"][0] == pytest.approx(gradients["differences"][0], rel=1e-2)
+    assert gradients["spsa"][0] == pytest.approx(gradients["differences"][0], rel=3e-2)
     assert abs(gradients["spsa"][1]) == pytest.approx(abs(gradients["spsa"][0]), rel=1e-6)
 
 
