@@ -18,11 +18,13 @@ over the other axes for each pair of axes). The best point's loss has a 68% boot
 over seeds.
 
     python experiments/model_search.py [--quick] [--seeds 4] [--duration 5] [--out DIR]
-                                       [--family NAME ...]
+                                       [--family NAME ...] [--from-store]
 
 `--quick` (1 seed × 0.2 s, two values per axis) checks the pipeline in CI. The search's own
 seeds and duration (4 × 5 s) read V/V_H a little high at firm points (the start-up transient);
-`experiments/fidelity.py` scores the chosen model at 8 × 10 s.
+`experiments/fidelity.py` scores the chosen model at 8 × 10 s. `--from-store` reports what the
+stores hold without running anything: a stage left unfinished is scored over the combinations
+it holds in full (the family's `complete` is then false).
 """
 
 import argparse
@@ -32,6 +34,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import tomllib
+
+from jaxad import sweep
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -65,7 +70,8 @@ FAMILIES = {
     "saturating_rest": {
         "doc": "the species-independent saturating slip factor E (ε + Pe)/(E + Pe) with a rest "
                "fraction ε (D 0.01 µm²/s, ℓ 10 nm)",
-        "model": {"model": {"slip_form": "saturating", "capture_limit": "none"}},
+        "model": {"model": {"slip_form": "saturating", "capture_limit": "none"},
+                  "slip_on_rate": {"diffusivity_um2_per_s": 0.01}},
         "shared": {"slip_on_rate.rest_fraction": [0.1, 0.3, 0.5]},
         "selectin": {"species.selectin.bond_stiffness_dyn_per_cm": [0.35, 0.5, 0.7],
                      "species.selectin.max_enhancement": [10.0, 20.0, 40.0]},
@@ -119,36 +125,55 @@ def _scored(stats, seeds, keep=None):
     return checks
 
 
-def stage_one(family, seeds, duration, store):
-    """Stage 1: {combination key: (combination, checks, stats)} over shared × selectin axes."""
+def _scorecard(seeds, duration, store, over, axes, chosen, from_store):
+    """The stage's dataset: run into (or resumed from) `store`, or with `from_store` read from
+    it as it stands (`jaxad.sweep.assemble(partial=True)`: cells not yet run are NaN)."""
+    if from_store:
+        return sweep.assemble(store, partial=True)
+    return fidelity.run_scorecard(seeds, duration, store, over, _axes_lines(axes), chosen)
+
+
+def _complete(stats):
+    """Whether every point of a combination has run (a partial store leaves NaN)."""
+    return all(np.isfinite(s["velocity_ratio"]).all() for s in stats.values())
+
+
+def stage_one(family, seeds, duration, store, from_store=False):
+    """Stage 1: {combination key: (combination, checks, stats)} over shared × selectin axes
+    (with `from_store`, the combinations the store holds in full)."""
     spec = FAMILIES[family]
     axes = {**spec["shared"], **spec["selectin"]}
     chosen = [fidelity.Point(s, 0.0) for s in fidelity.SELECTIN_ALONE]
-    dataset = fidelity.run_scorecard(seeds, duration, store, _over(spec["model"]),
-                                     _axes_lines(axes), chosen)
+    dataset = _scorecard(seeds, duration, store, _over(spec["model"]), axes, chosen, from_store)
     results = {}
     for combination in _combinations(axes):
         stats = fidelity.statistics(_select(dataset, combination))
-        results[_key(combination)] = (combination, _scored(stats, seeds, SELECTIN_CHECKS),
-                                      stats)
+        if _complete(stats):
+            results[_key(combination)] = (combination, _scored(stats, seeds, SELECTIN_CHECKS),
+                                          stats)
     return results
 
 
-def stage_two(family, seeds, duration, store, selectin, first):
+def stage_two(family, seeds, duration, store, selectin, first, from_store=False):
     """Stage 2 over shared × integrin axes with selectin's constants `selectin` ({path:
     value}), each scored with stage 1's selectin-only statistics `first` at its shared
-    constants. Returns {combination key: (combination, checks, stats)}."""
+    constants. Returns {combination key: (combination, checks, stats)} (with `from_store`,
+    the combinations the store holds in full)."""
     spec = FAMILIES[family]
     axes = {**spec["shared"], **spec["integrin"]}
     alone = {fidelity.Point(s, 0.0) for s in fidelity.SELECTIN_ALONE}
     chosen = [p for p in fidelity.points() if p not in alone]
-    dataset = fidelity.run_scorecard(seeds, duration, store, _over(spec["model"], selectin),
-                                     _axes_lines(axes), chosen)
+    dataset = _scorecard(seeds, duration, store, _over(spec["model"], selectin), axes, chosen,
+                         from_store)
     results = {}
     for combination in _combinations(axes):
         shared = {p: combination[p] for p in spec["shared"]}
+        if _key({**shared, **selectin}) not in first:
+            continue
         stats = {**first[_key({**shared, **selectin})][2],
                  **fidelity.statistics(_select(dataset, combination))}
+        if not _complete(stats):
+            continue
         results[_key(combination)] = (combination, _scored(stats, seeds), stats)
     return results
 
@@ -187,6 +212,8 @@ def landscape_figure(report, path):
     for family, stages in report.items():
         for stage in ("selectin", "integrin"):
             rows = stages[stage]["combinations"]
+            if not rows:
+                continue
             names = list(rows[0]["constants"])
             panels += [(family, stage, rows, a, b) for a, b in itertools.combinations(names, 2)]
     columns = 3
@@ -219,24 +246,43 @@ def landscape_figure(report, path):
     plt.close(figure)
 
 
-def search(family, seeds, duration, out):
-    """Both stages of one family; returns its report."""
-    first = stage_one(family, seeds, duration, out / "store" / f"{family}_selectin")
+def search(family, seeds, duration, out, from_store=False):
+    """Both stages of one family; returns its report (with `from_store`, of what its stores
+    hold, running nothing)."""
+    first = stage_one(family, seeds, duration, out / "store" / f"{family}_selectin", from_store)
     combination, checks, stats = _best(first)
     selectin = {p: v for p, v in combination.items() if p.startswith("species.selectin.")}
+    if from_store:  # stage 2 ran with the selectin constants its store records
+        selectin = _stored_selectin(out / "store" / f"{family}_integrin", selectin)
     print(f"{family}, stage 1 best: {combination}, loss {fidelity.loss(checks):.3g}, failed "
           f"{[k for k, c in checks.items() if not c['passed']]}", flush=True)
     second = stage_two(family, seeds, duration, out / "store" / f"{family}_integrin", selectin,
-                       first)
-    combination, checks, stats = _best(second)
-    best = {"constants": {**selectin, **combination}, "loss": fidelity.loss(checks),
+                       first, from_store)
+    if second:
+        combination, checks, stats = _best(second)
+        combination = {**selectin, **combination}
+    best = {"constants": combination, "stages": 2 if second else 1,
+            "loss": fidelity.loss(checks),
             "loss_band_68": loss_band(stats, seeds),
             "failed": [k for k, c in checks.items() if not c["passed"]], "checks": checks}
     print(f"{family}, best: {best['constants']}, loss {best['loss']:.3g} "
           f"{best['loss_band_68']}, failed {best['failed']}", flush=True)
     return {"doc": FAMILIES[family]["doc"], "model": FAMILIES[family]["model"],
+            "complete": len(second) == len(_combinations({**FAMILIES[family]["shared"],
+                                                          **FAMILIES[family]["integrin"]})),
             "selectin": {"combinations": _summary(first)},
             "integrin": {"combinations": _summary(second)}, "best": best}
+
+
+def _stored_selectin(store, default):
+    """The selectin constants ({path: value}) a stage-2 store was run with (`default` if
+    there is no store)."""
+    manifest = store / "manifest.json"
+    if not manifest.exists():
+        return default
+    document = tomllib.loads(json.loads(manifest.read_text())["scene_text"])
+    return {f"species.selectin.{key}": value
+            for key, value in document["species"]["selectin"].items()}
 
 
 def _earlier_families(path, arguments):
@@ -264,6 +310,8 @@ def main(argv=None):
     parser.add_argument("--duration", type=float, default=5.0)
     parser.add_argument("--family", nargs="+", default=list(FAMILIES), choices=list(FAMILIES))
     parser.add_argument("--out", default=str(Path("jaxad-output") / "model_search"))
+    parser.add_argument("--from-store", action="store_true",
+                        help="report what OUT/store holds (unfinished stages in part), run nothing")
     arguments = parser.parse_args(argv)
     if arguments.quick:
         arguments.seeds, arguments.duration = 1, 0.2
@@ -273,7 +321,8 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     report = _earlier_families(out / "model_search.json", arguments)
     for family in arguments.family:
-        report[family] = search(family, arguments.seeds, arguments.duration, out)
+        report[family] = search(family, arguments.seeds, arguments.duration, out,
+                                arguments.from_store)
         (out / "model_search.json").write_text(json.dumps(
             {"seeds": arguments.seeds, "duration_s": arguments.duration, "families": report},
             indent=1))
