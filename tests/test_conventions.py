@@ -53,6 +53,28 @@ def test_literal_preset_reads_the_source_literally_and_keys_override_it():
         2.0 * DYN_PER_CM)
 
 
+def test_previous_preset_is_the_model_before_the_search_and_keys_override_it():
+    """`preset = "previous"` (docs/design/model.md, "Presets"): saturating slip without a
+    capture limit, D 0.01 µm²/s, E 20 and σ_b 0.73 dyn/cm for both species; a key the scene
+    sets wins, table keys (D) and species keys (σ_b) alike."""
+    previous = parse_scene('[model]\npreset = "previous"\n' + DENSITIES_ONLY
+                           + "[species.integrin]\n")
+    assert (previous.static.slip_form, previous.static.capture_limit) == ("saturating", "none")
+    parameters = previous.parameters()
+    assert float(parameters.slip_diffusivity_um2_per_s) == pytest.approx(0.01)
+    for name in ("selectin", "integrin"):
+        assert float(parameters.species[name].bond_spring_constant) == pytest.approx(
+            0.73 * DYN_PER_CM, rel=1e-6)
+        assert float(parameters.species[name].max_enhancement) == pytest.approx(20.0)
+    mixed = parse_scene('[model]\npreset = "previous"\n[slip_on_rate]\n'
+                        'diffusivity_um2_per_s = 0.002\n' + DENSITIES_ONLY
+                        + "bond_stiffness_dyn_per_cm = 2.0\n")
+    assert float(mixed.parameters().slip_diffusivity_um2_per_s) == pytest.approx(0.002)
+    assert float(mixed.parameters().species["selectin"].max_enhancement) == pytest.approx(20.0)
+    assert float(mixed.parameters().species["selectin"].bond_spring_constant) == pytest.approx(
+        2.0 * DYN_PER_CM)
+
+
 @pytest.mark.parametrize("text, named", [
     ('[model]\npreset = "published"', "model.preset"),
     ('[model]\ndepletion = "nowhere"', "model.depletion"),
