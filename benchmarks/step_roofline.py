@@ -10,7 +10,9 @@ Prints one JSON object: per model preset (`--presets`, default the calibrated mo
 previous one, at the same 64 slots), the engine's cell-steps per second (`jaxad.simulate`, a
 second, compiled call) and its fraction of the probe's cell-steps per second at the same batch
 and capacity, best of `--repeats` rounds that alternate every preset with the probe; and the
-first preset's cost per cell-step over each other's (`cost_ratio`, > 1: the first is dearer).
+first preset's cost per cell-step over each other's (`cost_ratio`, best against best, > 1: the
+first is dearer; `cost_ratio_median_of_rounds`, the median of the rounds' own ratios, steadier
+under load).
 
     python benchmarks/step_roofline.py [--batch 256] [--steps 2000] [--repeats 3]
                                        [--presets calibrated,previous]
@@ -101,6 +103,9 @@ def main(argv=None):
         "roofline_cell_steps_per_s": max(limit),
         "cost_ratio": {f"{first}/{name}": max(engine[name]) / max(engine[first])
                        for name in presets[1:]},
+        "cost_ratio_median_of_rounds": {
+            f"{first}/{name}": float(np.median(np.array(engine[name]) / np.array(engine[first])))
+            for name in presets[1:]},
         "jax": jax.__version__, "machine": platform.machine(),
         "cpu_devices": len(jax.devices()),
     }))
