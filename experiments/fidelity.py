@@ -75,6 +75,9 @@ STATE_WEIGHT = {key: 100.0 for key in ("fig2_no_adhesion", "fig2_rolling", "fig2
 BOOTSTRAP_SAMPLES = 400
 BUCKETS = 3
 """Capacity buckets of the scorecard's sweep: dense and sparse points compile apart."""
+SHORTEST_BUCKETED_S = 1.0
+"""Runs shorter than this (the `--quick` checks) share one capacity bucket: their steps cost
+less than the extra buckets' compiles."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,7 +133,8 @@ def sweep_text(seeds, duration, over="", axes="", chosen=None):
     document = {"scene": {"duration_s": duration},
                 "species": {"selectin": {}, "integrin": {}}}
     _merge(document, tomllib.loads(over))
-    return (_toml(document) + f"\n[sweep]\nseeds = {seeds}\ncapacity_buckets = {BUCKETS}\n"
+    buckets = BUCKETS if duration >= SHORTEST_BUCKETED_S else 1
+    return (_toml(document) + f"\n[sweep]\nseeds = {seeds}\ncapacity_buckets = {buckets}\n"
             f"{axes}\ncases = [\n{cases}\n]\n")
 
 
@@ -221,7 +225,10 @@ def firm_boundary(stats, column, seeds=None):
 
 
 def _band(function, seeds):
-    """68% bootstrap interval of `function(seed indices)` over resampled seeds."""
+    """68% bootstrap interval of `function(seed indices)` over resampled seeds (None when
+    `seeds` is None: no bands asked for)."""
+    if seeds is None:
+        return None
     rng = np.random.default_rng(0)
     samples = np.array([function(rng.integers(0, seeds, seeds))
                         for _ in range(BOOTSTRAP_SAMPLES)])
@@ -360,10 +367,12 @@ def _definitions(stats, seeds):
     ]
 
 
-def check_results(stats, seeds):
-    """Every check whose points `stats` holds: id → {statement, passed, miss, values}."""
+def check_results(stats, seeds, bands=True):
+    """Every check whose points `stats` holds: id → {statement, passed, miss, values}. A
+    check's verdict and miss read the seed means; `bands=False` leaves out the boundaries'
+    bootstrap bands over `seeds` (the search scores many combinations and resamples)."""
     checks = {}
-    for key, statement, outcome in _definitions(stats, seeds):
+    for key, statement, outcome in _definitions(stats, seeds if bands else None):
         try:
             found = outcome()
         except KeyError:  # a point this run did not simulate (a part of the scorecard)

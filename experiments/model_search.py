@@ -118,8 +118,10 @@ def _select(dataset, combination):
     return dataset.sel({_dimension(p): v for p, v in combination.items()})
 
 
-def _scored(stats, seeds, keep=None):
-    checks = fidelity.check_results(stats, seeds)
+def _scored(stats, seeds, keep=None, bands=False):
+    """The scorecard's checks of one combination (those in `keep`), without the boundaries'
+    bootstrap bands unless `bands` (the loss reads the seed means only)."""
+    checks = fidelity.check_results(stats, seeds, bands)
     if keep is not None:
         checks = {k: c for k, c in checks.items() if k in keep}
     return checks
@@ -261,6 +263,7 @@ def search(family, seeds, duration, out, from_store=False):
     if second:
         combination, checks, stats = _best(second)
         combination = {**selectin, **combination}
+    checks = _scored(stats, seeds, None if second else SELECTIN_CHECKS, bands=True)
     best = {"constants": combination, "stages": 2 if second else 1,
             "loss": fidelity.loss(checks),
             "loss_band_68": loss_band(stats, seeds),

@@ -130,3 +130,9 @@ def test_model_search_quick_reports_a_best_point_per_family(tmp_path, saved_figu
                                report["in_series"]["integrin"]["combinations"])
     _, drawn = saved_figures["model_search.png"]
     assert any(ax.meshes for ax in drawn)  # the loss landscape's panels
+    # --from-store reads the finished stores back to the same report, running nothing
+    again = model_search.main(["--quick", "--family", "in_series", "--out", str(tmp_path),
+                               "--from-store"])["in_series"]
+    assert again["complete"] and again["best"]["stages"] == 2
+    assert again["best"]["constants"] == best["constants"]
+    assert again["best"]["loss"] == pytest.approx(best["loss"])
