@@ -368,6 +368,8 @@ def test_committed_study_stores_still_match_their_sweeps(manifest, monkeypatch):
         assert any(path.endswith("static.dt_s") for path in rest), rest
         assert not any(path.startswith(("document.sweep", "resolved.values")) for path in rest)
     store = manifest.parent
+    if record.get("mode") == "adaptive":  # its rounds are stores of their own (jaxad.adaptive)
+        return
     chunks = len(record["plan"]["chunks"])
     if all(sweep.chunk_done(store, i, delete_incomplete=False) for i in range(chunks)):
         # today's code assembles it with the dt each point ran under its own rule
