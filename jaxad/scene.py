@@ -106,6 +106,9 @@ literally, the on rate's σ as the bond's stiffness). "previous" is the calibrat
 the diagram-shape search (saturating slip, D 0.01 µm²/s, E 20, σ_b 0.73 dyn/cm for both
 species), kept to reproduce results made with it. Keys a scene sets explicitly win."""
 
+PRESET_CONVENTIONS = ("depletion", "on_rate", "slip_form", "capture_limit")
+"""The `[model]` keys every preset gives a default."""
+
 CALIBRATED_BOND_STIFFNESS_DYN_PER_CM = {name: constants["bond_stiffness_dyn_per_cm"]
                                         for name, constants in CALIBRATED_SPECIES.items()}
 
@@ -696,9 +699,7 @@ def _with_preset(document):
         raise SceneError(f"model.preset = {preset_name!r} is not allowed; it must be one of "
                          + ", ".join(repr(name) for name in PRESETS))
     filled = dict(document)
-    filled["model"] = {**{key: preset[key] for key in ("depletion", "on_rate", "slip_form",
-                                                        "capture_limit")},
-                       **model}
+    filled["model"] = {**{key: preset[key] for key in PRESET_CONVENTIONS}, **model}
     scene_table = document.get("scene", {})
     if isinstance(scene_table, dict) and "effects" not in scene_table:
         filled["scene"] = {**scene_table, "effects": list(preset["effects"])}
@@ -784,7 +785,7 @@ def _species_defaults(name, key):
 
 def _preset_defaults(section, name, key):
     """The default shown for a scene key: a preset's value where the preset decides it."""
-    if section == "model" and name in ("depletion", "on_rate", "slip_form", "capture_limit"):
+    if section == "model" and name in PRESET_CONVENTIONS:
         return ", ".join(f"{preset}: {values[name]!r}" for preset, values in PRESETS.items())
     if (section, name) == ("scene", "dt_s"):
         return f"min({DEFAULT_DT_S:g}, {DEFAULT_DT_SHEAR_PRODUCT:g} / flow.shear_rate_per_s)"
