@@ -1,7 +1,8 @@
 """Step throughput at capacity 64 as a fraction of this machine's elementwise roofline, one run.
 
-The roofline probe (`roofline` below) is an elementwise reference: a jitted `lax.scan` over a (batch, capacity) float32 array doing
-a square root, an exp, a compare, a select and a few multiply-adds per slot, like a bond-slot
+The roofline probe (`roofline` below) is an elementwise reference: a jitted `lax.scan` over a
+(batch, capacity) float32 array doing a square root, an exp, a compare, a select and a few
+multiply-adds per slot, like a bond-slot
 update. It is run in the same process, interleaved with the engine, so that both see the same
 machine load; the figure to compare across code versions is the *fraction*.
 
