@@ -211,18 +211,24 @@ def _settings(record, where, keys):
     return tuple(settings)
 
 
+def _data_lines(path):
+    """(line number, text) of a CSV's lines that are neither blank nor comments (#);
+    `DataError` if the file is not UTF-8 text."""
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as error:
+        raise DataError(f"{path}: not UTF-8 text: {error}") from None
+    return [(number, text) for number, text in enumerate(lines, 1)
+            if text.strip() and not text.lstrip().startswith("#")]
+
+
 def load_data(path, scene) -> FitData:
     """The measurements of a general-format CSV (module docstring) on the base scene `scene`
     (a file path or a shipped scene's name); `DataError` or `SceneError` if malformed."""
     path = Path(path)
     document, source = read_document(scene)
     base = parse_scene(document, source=source)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except UnicodeDecodeError as error:
-        raise DataError(f"{path}: not UTF-8 text: {error}") from None
-    numbered = [(number, text) for number, text in enumerate(lines, 1)
-                if text.strip() and not text.lstrip().startswith("#")]
+    numbered = _data_lines(path)
     header_line, header = _header(path, numbered)
     keys = _scene_columns(path, header_line, header, base)
     measurements = []
@@ -369,12 +375,7 @@ def load_rolling_data(path=DATA_PATH) -> list:
     `jaxad/data/in_vivo_rolling.csv` (lines starting with # are comments); `DataError` if
     malformed."""
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except UnicodeDecodeError as error:
-        raise DataError(f"{path}: not UTF-8 text: {error}") from None
-    numbered = [(number, text) for number, text in enumerate(lines, 1)
-                if text.strip() and not text.lstrip().startswith("#")]
+    numbered = _data_lines(path)
     if not numbered:
         raise DataError(f"{path}: no header line; expected columns {', '.join(COLUMNS)}")
     header_line, header_text = numbered[0]
