@@ -170,10 +170,10 @@ def stage_two(family, seeds, duration, store, selectin, first, from_store=False)
     results = {}
     for combination in _combinations(axes):
         shared = {p: combination[p] for p in spec["shared"]}
-        if _key({**shared, **selectin}) not in first:
+        selectin_point = first.get(_key({**shared, **selectin}))
+        if selectin_point is None:  # stage 1 did not finish this combination
             continue
-        stats = {**first[_key({**shared, **selectin})][2],
-                 **fidelity.statistics(_select(dataset, combination))}
+        stats = {**selectin_point[2], **fidelity.statistics(_select(dataset, combination))}
         if not _complete(stats):
             continue
         results[_key(combination)] = (combination, _scored(stats, seeds), stats)
@@ -263,10 +263,11 @@ def search(family, seeds, duration, out, from_store=False):
     if second:
         combination, checks, stats = _best(second)
         combination = {**selectin, **combination}
-    checks = _scored(stats, seeds, None if second else SELECTIN_CHECKS, bands=True)
+    keep = None if second else SELECTIN_CHECKS
+    checks = _scored(stats, seeds, keep, bands=True)
     best = {"constants": combination, "stages": 2 if second else 1,
             "loss": fidelity.loss(checks),
-            "loss_band_68": loss_band(stats, seeds),
+            "loss_band_68": loss_band(stats, seeds, keep),
             "failed": [k for k, c in checks.items() if not c["passed"]], "checks": checks}
     print(f"{family}, best: {best['constants']}, loss {best['loss']:.3g} "
           f"{best['loss_band_68']}, failed {best['failed']}", flush=True)
