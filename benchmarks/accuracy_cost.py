@@ -52,13 +52,29 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy import stats as scipy_stats
 
 sys.path.insert(0, os.path.dirname(__file__))
 
 import jax  # noqa: E402
+from accuracy_report import (  # noqa: E402
+    STATISTICS,
+    THRESHOLDS,
+    choose_defaults,
+    finite,
+    implicit_versus_explicit,
+    reference_summary,
+    restored,
+    write_figures,
+    write_tables,
+)
 from step_roofline import roofline  # noqa: E402
 
+from jaxad.analysis import (  # noqa: E402
+    bias_verdict,
+    paired_bias,
+    seeds_for_relative_ci,
+    t_half_width,
+)
 from jaxad.scene import parse_scene  # noqa: E402
 from jaxad.simulate import simulate, sized_static  # noqa: E402
 from jaxad.step import FLAG_GAP_GUARD, FLAG_NONFINITE  # noqa: E402
@@ -67,10 +83,6 @@ CHUNK_STEPS = 500
 """Steps per compiled chunk for every run here: it divides every run's steps, so that runs of
 one static config over different durations share one compiled program."""
 
-STATISTICS = ("velocity_ratio", "paused_fraction", "mean_bonds", "mean_lifetime_s")
-STATISTIC_LABELS = {"velocity_ratio": "mean V/V_H", "paused_fraction": "paused fraction",
-                    "mean_bonds": "mean bonds", "mean_lifetime_s": "mean bond lifetime"}
-THRESHOLDS = (0.01, 0.02, 0.05)
 BOUNDARY_LEVEL = 0.02
 """V/V_H of the firm/rolling boundary (jaxad.analysis: below 0.02 V_H a cell is firmly
 adherent)."""
@@ -228,37 +240,6 @@ def per_seed(result):
             for key, value in values.items()}
 
 
-def t_half_width(values):
-    """95% CI half-width (Student's t) of the mean of the finite `values`; NaN below 2."""
-    values = np.asarray(values, np.float64)
-    values = values[np.isfinite(values)]
-    if len(values) < 2:
-        return math.nan
-    return float(scipy_stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1)
-                 / math.sqrt(len(values)))
-
-
-def paired_bias(setting_values, reference_values):
-    """Bias of a setting against the reference from per-seed pairs (module docstring).
-
-    Returns absolute and relative (to the reference mean) bias and 95% CI half-widths, the
-    unpaired CI for comparison, and the number of pairs.
-    """
-    setting_values = np.asarray(setting_values, np.float64)
-    reference_values = np.asarray(reference_values, np.float64)
-    paired_reference = reference_values[:len(setting_values)]
-    both = np.isfinite(setting_values) & np.isfinite(paired_reference)
-    differences = setting_values[both] - paired_reference[both]
-    scale = float(np.nanmean(reference_values))
-    bias = float(differences.mean()) if both.any() else math.nan
-    ci = t_half_width(differences)
-    unpaired = math.sqrt(t_half_width(setting_values) ** 2 + t_half_width(reference_values) ** 2)
-    relative = scale != 0 and math.isfinite(scale)
-    return dict(bias=bias, ci=ci, unpaired_ci=unpaired, pairs=int(both.sum()),
-                relative_bias=bias / scale if relative else math.nan,
-                relative_ci=ci / abs(scale) if relative else math.nan)
-
-
 def summarise(references, record):
     """A run's bias for each statistic against the reference of its precision in
     `references` (precision → record), or None where a cell was invalid."""
@@ -269,30 +250,11 @@ def summarise(references, record):
             for name in STATISTICS}
 
 
-def reference_summary(record):
-    """Mean, per-seed standard deviation and 95% CI of each statistic of the reference."""
-    summary = {}
-    for name in STATISTICS:
-        values = np.asarray(record["statistics"][name], np.float64)
-        finite = values[np.isfinite(values)]
-        summary[name] = dict(mean=float(finite.mean()) if len(finite) else math.nan,
-                             seed_sd=float(finite.std(ddof=1)) if len(finite) > 1 else math.nan,
-                             ci=t_half_width(finite), seeds=int(len(finite)))
-    return summary
-
-
-def seeds_for_relative_ci(seed_sd, mean, half_width):
-    """Seeds for a 95% CI half-width of `half_width` × |mean| (normal approximation)."""
-    if not (math.isfinite(seed_sd) and mean):
-        return None
-    return max(2, math.ceil((1.96 * seed_sd / (half_width * abs(mean))) ** 2))
-
-
 def bias_by_dt(records, statistics=STATISTICS, threshold=0.02):
     """The biases of runs at several dt against the first, the paired reference: `records` is
     {dt (s): `Runner.run` record}, in order. Per later dt (keyed "%g"): bias and 95% CI in % of
-    the reference mean, whether each statistic `qualifies` under `threshold`, and the wall
-    seconds per simulated cell-second. A run with an invalid cell has no biases."""
+    the reference mean, whether each statistic qualifies under `threshold` (`bias_verdict`),
+    and the wall seconds per simulated cell-second. A run with an invalid cell has no biases."""
     reference, *others = records
     report = {}
     for dt in others:
@@ -304,7 +266,7 @@ def bias_by_dt(records, statistics=STATISTICS, threshold=0.02):
         report[f"{dt:g}"] = {
             "bias_percent": {name: 100 * b["relative_bias"] for name, b in biases.items()},
             "ci_percent": {name: 100 * b["relative_ci"] for name, b in biases.items()},
-            "qualifies": {name: qualifies(biases.get(name), threshold) for name in statistics},
+            "qualifies": {name: bias_verdict(biases.get(name), threshold) for name in statistics},
             "wall_s_per_simulated_cell_s": record["cost"]["wall_s_per_simulated_cell_s"],
         }
     return report
@@ -316,57 +278,6 @@ def print_json(value, out=None):
     print(text)
     if out:
         Path(out).write_text(text + "\n")
-
-
-def qualifies(bias, threshold):
-    """Whether a statistic's bias is under `threshold` (relative): "yes" when the whole 95% CI
-    is, "unresolved" when the CI is wider than the threshold and holds zero, else "no"."""
-    if bias is None or not math.isfinite(bias["relative_bias"]):
-        return "no"
-    size, ci = abs(bias["relative_bias"]), bias["relative_ci"]
-    if size + ci <= threshold:
-        return "yes"
-    if ci > threshold and size <= ci:
-        return "unresolved"
-    return "no"
-
-
-def cheapest(points, statistic, threshold):
-    """(the cheapest point whose `statistic` bias is under `threshold` with its whole CI,
-    a cheaper point whose bias is not resolved from zero by a CI wider than the threshold or
-    None) — by wall seconds per simulated cell-second."""
-    ranked = sorted((p for p in points if p["bias"] is not None),
-                    key=lambda p: p["cost"]["wall_s_per_simulated_cell_s"])
-    confirmed = next((p for p in ranked
-                      if qualifies(p["bias"][statistic], threshold) == "yes"), None)
-    unresolved = next((p for p in ranked
-                       if qualifies(p["bias"][statistic], threshold) == "unresolved"), None)
-    if unresolved is not None and confirmed is not None and (
-            unresolved["cost"]["wall_s_per_simulated_cell_s"]
-            >= confirmed["cost"]["wall_s_per_simulated_cell_s"]):
-        unresolved = None
-    return confirmed, unresolved
-
-
-def passes_everywhere(scenes, setting, threshold, rule="confirmed"):
-    """Whether `setting` (a dict) has every statistic's bias under `threshold` on every scene.
-
-    rule "confirmed": `qualifies` says "yes" (the whole 95% CI lies within ±threshold; a bias
-    not resolved by a wider CI does not pass); rule "point": |bias| ≤ threshold.
-    """
-    for scene in scenes.values():
-        point = next((p for p in scene["points"]
-                      if p["setting"] == setting and p["group"] == "long"), None)
-        if point is None or point["bias"] is None:
-            return False
-        for bias in point["bias"].values():
-            if not math.isfinite(bias["relative_bias"]):
-                continue
-            if rule == "point" and abs(bias["relative_bias"]) > threshold:
-                return False
-            if rule == "confirmed" and qualifies(bias, threshold) != "yes":
-                return False
-    return True
 
 
 def find_boundary(runner, duration_s, icam_values, log):
@@ -489,48 +400,6 @@ def precision_difference(references):
     return difference
 
 
-def implicit_versus_explicit(scenes, threshold=0.02):
-    """Largest valid explicit dt and largest implicit dt with |bias of V/V_H| under
-    `threshold` (point estimate and 95% CI) over the short runs of each scene, and their ratio."""
-    rows = {}
-    for name, scene in scenes.items():
-        largest = {}
-        for point in scene["points"]:
-            if point["group"] != "short" or point["bias"] is None:
-                continue
-            bias = point["bias"]["velocity_ratio"]
-            if abs(bias["relative_bias"]) + bias["relative_ci"] <= threshold:
-                integrator = point["setting"]["integrator"]
-                largest[integrator] = max(largest.get(integrator, 0), point["setting"]["dt_s"])
-        explicit, implicit = largest.get("explicit"), largest.get("implicit")
-        invalid = [p["setting"]["dt_s"] for p in scene["points"]
-                   if p["group"] == "short" and p["bias"] is None]
-        rows[name] = dict(largest_explicit_dt_s=explicit, largest_implicit_dt_s=implicit,
-                          ratio=implicit / explicit if explicit and implicit else None,
-                          invalid_dt_s=invalid)
-    return rows
-
-
-def choose_defaults(scenes, threshold=0.02):
-    """The cheapest implicit or explicit float32 exact setting (dt, auto or fixed capacity)
-    that `passes_everywhere` at `threshold`, by each rule, with the settings tried."""
-    candidates = {}
-    for scene in scenes.values():
-        for point in scene["points"]:
-            setting = point["setting"]
-            if (point["group"] == "long" and setting["kinetics"] == "exact"
-                    and setting["precision"] == "float32"):
-                key = json.dumps(setting, sort_keys=True)
-                candidates.setdefault(key, []).append(point["cost"]["wall_s_per_simulated_cell_s"])
-    ranked = sorted(candidates, key=lambda key: max(candidates[key]))
-    tried = [dict(setting=json.loads(key), **{
-        rule: passes_everywhere(scenes, json.loads(key), threshold, rule)
-        for rule in ("confirmed", "point")}) for key in ranked]
-    return dict(threshold=threshold, tried=tried, **{
-        f"chosen_{rule}": next((row["setting"] for row in tried if row[rule]), None)
-        for rule in ("confirmed", "point")})
-
-
 def machine():
     return dict(cpu_count=os.cpu_count(), load_average=os.getloadavg(),
                 platform=platform.platform(), jax=jax.__version__,
@@ -566,8 +435,6 @@ def reused_scenes(path):
     """Scenes of an earlier run's JSON (`--reuse`), with the NaN that JSON holds as null back."""
     if path is None:
         return {}
-    from accuracy_report import restored
-
     loaded = restored(json.loads(Path(path).read_text()))
     return loaded.get("scenes", loaded)
 
@@ -612,22 +479,10 @@ def main(argv=None):
         defaults=choose_defaults(scenes), wall_s=time.perf_counter() - started,
     )
     (out / "accuracy_cost.json").write_text(json.dumps(finite(report), indent=1))
-    from accuracy_report import write_figures, write_tables
     write_figures(report, out)
     write_tables(report, out)
     print(json.dumps(finite(_printed(report)), indent=1))
     return report
-
-
-def finite(value):
-    """`value` with NaN and infinities replaced by None (strict JSON)."""
-    if isinstance(value, dict):
-        return {k: finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [finite(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _printed(report):

@@ -4,7 +4,7 @@ Runs the `rolling` (selectin 10 /µm²), `boundary` (10, ICAM-1 1.2) and `firm` 
 reference scenes with the implicit integrator in float32 at dt 1e-6 (the paired reference),
 1e-5, 2e-5, 3e-5 and 5e-5 s, 128 seeds × 1 s, and prints per dt the per-seed paired bias (% of
 the reference, with its 95% CI) of mean V/V_H, paused fraction, mean bonds and mean bond
-lifetime, whether each is under 2% with its CI (`accuracy_cost.qualifies`), and the wall
+lifetime, whether each is under 2% with its CI (`jaxad.analysis.bias_verdict`), and the wall
 seconds per simulated cell-second. `cheapest_qualifying_dt_s` is the largest dt at which every
 statistic of every scene qualifies. About 15 minutes on the 2-core machine when quiet.
 
@@ -28,6 +28,7 @@ import sys
 sys.path.insert(0, os.path.dirname(__file__))
 
 import accuracy_cost  # noqa: E402
+from accuracy_report import reference_summary  # noqa: E402
 
 TIME_STEPS_S = (1e-6, 1e-5, 2e-5, 3e-5, 5e-5)
 SCENES = ("rolling", "boundary", "firm")
@@ -40,7 +41,7 @@ def scene_report(runner, scene, time_steps_s=TIME_STEPS_S, duration_s=1.0):
     records = {dt: runner.run(scene, accuracy_cost.Setting(dt_s=dt), duration_s)
                for dt in time_steps_s}
     return {"description": scene.description,
-            "reference": accuracy_cost.reference_summary(records[time_steps_s[0]]),
+            "reference": reference_summary(records[time_steps_s[0]]),
             "by_dt_s": accuracy_cost.bias_by_dt(records, threshold=THRESHOLD)}
 
 

@@ -32,7 +32,9 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(__file__))
 
 import accuracy_cost  # noqa: E402
+from accuracy_report import STATISTICS  # noqa: E402
 
+from jaxad.analysis import paired_bias  # noqa: E402
 from jaxad.scene import default_dt_s  # noqa: E402
 
 
@@ -46,8 +48,8 @@ def compare(runner, scene, duration_s):
     double = records["float64"]["statistics"]
     single = records["float32"]["statistics"]
     difference = {}
-    for name in accuracy_cost.STATISTICS:
-        bias = accuracy_cost.paired_bias(single[name][:len(double[name])], double[name])
+    for name in STATISTICS:
+        bias = paired_bias(single[name][:len(double[name])], double[name])
         scale = abs(float(np.nanmean(double[name])))
         difference[name] = {"bias_percent": 100 * bias["relative_bias"],
                             "ci_percent": 100 * bias["relative_ci"],

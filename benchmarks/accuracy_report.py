@@ -1,4 +1,6 @@
-"""Figures and Markdown tables of `accuracy_cost.py`'s report (its JSON object as a dict).
+"""Summaries, figures and Markdown tables of `accuracy_cost.py`'s report (its JSON object as a
+dict): the cheapest setting per bias level, the defaults that pass everywhere, implicit against
+explicit. It needs no simulation (`accuracy_cost.py` runs them and imports this module).
 
     python benchmarks/accuracy_report.py [DIR]   # redraw from DIR/accuracy_cost.json
 
@@ -12,16 +14,120 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from accuracy_cost import (
-    STATISTIC_LABELS,
-    STATISTICS,
-    THRESHOLDS,
-    cheapest,
-    choose_defaults,
-    finite,
-    implicit_versus_explicit,
-    reference_summary,
-)
+
+from jaxad.analysis import bias_verdict, t_half_width
+
+STATISTICS = ("velocity_ratio", "paused_fraction", "mean_bonds", "mean_lifetime_s")
+STATISTIC_LABELS = {"velocity_ratio": "mean V/V_H", "paused_fraction": "paused fraction",
+                    "mean_bonds": "mean bonds", "mean_lifetime_s": "mean bond lifetime"}
+THRESHOLDS = (0.01, 0.02, 0.05)
+"""The per-seed statistics of every run (`accuracy_cost.per_seed`), their labels, and the
+relative bias levels the tables rank settings by."""
+
+
+def reference_summary(record):
+    """Mean, per-seed standard deviation and 95% CI of each statistic of the reference."""
+    summary = {}
+    for name in STATISTICS:
+        values = np.asarray(record["statistics"][name], np.float64)
+        finite = values[np.isfinite(values)]
+        summary[name] = dict(mean=float(finite.mean()) if len(finite) else math.nan,
+                             seed_sd=float(finite.std(ddof=1)) if len(finite) > 1 else math.nan,
+                             ci=t_half_width(finite), seeds=int(len(finite)))
+    return summary
+
+
+def cheapest(points, statistic, threshold):
+    """(the cheapest point whose `statistic` bias is under `threshold` with its whole CI,
+    a cheaper point whose bias is not resolved from zero by a CI wider than the threshold or
+    None) — by wall seconds per simulated cell-second."""
+    ranked = sorted((p for p in points if p["bias"] is not None),
+                    key=lambda p: p["cost"]["wall_s_per_simulated_cell_s"])
+    confirmed = next((p for p in ranked
+                      if bias_verdict(p["bias"][statistic], threshold) == "yes"), None)
+    unresolved = next((p for p in ranked
+                       if bias_verdict(p["bias"][statistic], threshold) == "unresolved"), None)
+    if unresolved is not None and confirmed is not None and (
+            unresolved["cost"]["wall_s_per_simulated_cell_s"]
+            >= confirmed["cost"]["wall_s_per_simulated_cell_s"]):
+        unresolved = None
+    return confirmed, unresolved
+
+
+def passes_everywhere(scenes, setting, threshold, rule="confirmed"):
+    """Whether `setting` (a dict) has every statistic's bias under `threshold` on every scene.
+
+    rule "confirmed": `bias_verdict` says "yes" (the whole 95% CI lies within ±threshold; a bias
+    not resolved by a wider CI does not pass); rule "point": |bias| ≤ threshold.
+    """
+    for scene in scenes.values():
+        point = next((p for p in scene["points"]
+                      if p["setting"] == setting and p["group"] == "long"), None)
+        if point is None or point["bias"] is None:
+            return False
+        for bias in point["bias"].values():
+            if not math.isfinite(bias["relative_bias"]):
+                continue
+            if rule == "point" and abs(bias["relative_bias"]) > threshold:
+                return False
+            if rule == "confirmed" and bias_verdict(bias, threshold) != "yes":
+                return False
+    return True
+
+
+def implicit_versus_explicit(scenes, threshold=0.02):
+    """Largest valid explicit dt and largest implicit dt with |bias of V/V_H| under
+    `threshold` (point estimate and 95% CI) over the short runs of each scene, and their ratio."""
+    rows = {}
+    for name, scene in scenes.items():
+        largest = {}
+        for point in scene["points"]:
+            if point["group"] != "short" or point["bias"] is None:
+                continue
+            bias = point["bias"]["velocity_ratio"]
+            if abs(bias["relative_bias"]) + bias["relative_ci"] <= threshold:
+                integrator = point["setting"]["integrator"]
+                largest[integrator] = max(largest.get(integrator, 0), point["setting"]["dt_s"])
+        explicit, implicit = largest.get("explicit"), largest.get("implicit")
+        invalid = [p["setting"]["dt_s"] for p in scene["points"]
+                   if p["group"] == "short" and p["bias"] is None]
+        rows[name] = dict(largest_explicit_dt_s=explicit, largest_implicit_dt_s=implicit,
+                          ratio=implicit / explicit if explicit and implicit else None,
+                          invalid_dt_s=invalid)
+    return rows
+
+
+def choose_defaults(scenes, threshold=0.02):
+    """The cheapest implicit or explicit float32 exact setting (dt, auto or fixed capacity)
+    that `passes_everywhere` at `threshold`, by each rule, with the settings tried."""
+    candidates = {}
+    for scene in scenes.values():
+        for point in scene["points"]:
+            setting = point["setting"]
+            if (point["group"] == "long" and setting["kinetics"] == "exact"
+                    and setting["precision"] == "float32"):
+                key = json.dumps(setting, sort_keys=True)
+                candidates.setdefault(key, []).append(point["cost"]["wall_s_per_simulated_cell_s"])
+    ranked = sorted(candidates, key=lambda key: max(candidates[key]))
+    tried = [dict(setting=json.loads(key), **{
+        rule: passes_everywhere(scenes, json.loads(key), threshold, rule)
+        for rule in ("confirmed", "point")}) for key in ranked]
+    return dict(threshold=threshold, tried=tried, **{
+        f"chosen_{rule}": next((row["setting"] for row in tried if row[rule]), None)
+        for rule in ("confirmed", "point")})
+
+
+def finite(value):
+    """`value` with NaN and infinities replaced by None (strict JSON)."""
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 
 FAMILY_STYLES = {
     "implicit float32": dict(color="tab:blue", marker="o"),

@@ -1,8 +1,8 @@
-"""The accuracy-cost and cost-scaling benchmarks: their statistics (fast) and their --quick runs
-(slow and integration: each compiles several step programs)."""
+"""The accuracy-cost and cost-scaling benchmarks: their summaries (fast) and their --quick runs
+(slow and integration: each compiles several step programs). The paired statistics they share
+are `jaxad.analysis`'s (tests/test_statistics.py)."""
 
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -12,46 +12,24 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 
 import accuracy_cost  # noqa: E402
-from accuracy_report import pareto_front  # noqa: E402
+import accuracy_report  # noqa: E402
+from accuracy_report import STATISTICS, pareto_front  # noqa: E402
 from conftest import assert_drew_data  # noqa: E402
 
 
 def _point(cost, relative_bias, relative_ci, dt=1e-5):
     bias = dict(relative_bias=relative_bias, relative_ci=relative_ci)
     return dict(cost=dict(wall_s_per_simulated_cell_s=cost), setting=dict(dt_s=dt),
-                bias={name: bias for name in accuracy_cost.STATISTICS}, group="long")
-
-
-def test_paired_bias_uses_the_shared_noise():
-    generator = np.random.default_rng(0)
-    reference = 1.0 + 0.3 * generator.standard_normal(64)  # per-seed spread 30%
-    setting = reference[:32] + 0.02 + 0.005 * generator.standard_normal(32)  # a 2% bias
-    bias = accuracy_cost.paired_bias(setting, reference)
-    assert bias["pairs"] == 32
-    assert abs(bias["bias"] - 0.02) < bias["ci"] < 0.01
-    assert bias["unpaired_ci"] > 10 * bias["ci"]
-    assert bias["relative_bias"] == pytest.approx(bias["bias"] / reference.mean())
-    # an invalid (NaN) cell drops out of the pairs, and of nothing else
-    setting[3] = np.nan
-    assert accuracy_cost.paired_bias(setting, reference)["pairs"] == 31
-
-
-def test_qualifies_distinguishes_confirmed_unresolved_and_biased():
-    assert accuracy_cost.qualifies(dict(relative_bias=0.005, relative_ci=0.004), 0.01) == "yes"
-    assert accuracy_cost.qualifies(dict(relative_bias=0.005, relative_ci=0.03),
-                                   0.01) == "unresolved"
-    assert accuracy_cost.qualifies(dict(relative_bias=0.05, relative_ci=0.01), 0.02) == "no"
-    assert accuracy_cost.qualifies(dict(relative_bias=math.nan, relative_ci=0.0), 0.02) == "no"
-    assert accuracy_cost.qualifies(None, 0.02) == "no"
+                bias={name: bias for name in STATISTICS}, group="long")
 
 
 def test_cheapest_prefers_confirmed_and_names_a_cheaper_unresolved_point():
     points = [_point(1.0, 0.001, 0.002, 1e-6), _point(0.1, 0.004, 0.003, 1e-5),
               _point(0.05, 0.01, 0.05, 5e-5), _point(0.01, 0.2, 0.01, 1e-4)]
-    confirmed, unresolved = accuracy_cost.cheapest(points, "velocity_ratio", 0.01)
+    confirmed, unresolved = accuracy_report.cheapest(points, "velocity_ratio", 0.01)
     assert confirmed["setting"]["dt_s"] == 1e-5
     assert unresolved["setting"]["dt_s"] == 5e-5
-    confirmed, unresolved = accuracy_cost.cheapest(points, "velocity_ratio", 0.05)
+    confirmed, unresolved = accuracy_report.cheapest(points, "velocity_ratio", 0.05)
     assert confirmed["setting"]["dt_s"] == 1e-5 and unresolved is None
     assert [p["setting"]["dt_s"] for p in pareto_front(points)] == [1e-4, 5e-5, 1e-5, 1e-6]
 
@@ -60,21 +38,14 @@ def test_passes_everywhere_needs_every_scene_and_statistic():
     setting = dict(dt_s=1e-5)
     good = dict(points=[dict(_point(0.1, 0.004, 0.003), setting=setting)])
     biased = dict(points=[dict(_point(0.1, 0.03, 0.003), setting=setting)])
-    assert accuracy_cost.passes_everywhere({"a": good}, setting, 0.02)
-    assert not accuracy_cost.passes_everywhere({"a": good, "b": biased}, setting, 0.02)
-    assert not accuracy_cost.passes_everywhere({"a": good}, dict(dt_s=1e-4), 0.02)
+    assert accuracy_report.passes_everywhere({"a": good}, setting, 0.02)
+    assert not accuracy_report.passes_everywhere({"a": good, "b": biased}, setting, 0.02)
+    assert not accuracy_report.passes_everywhere({"a": good}, dict(dt_s=1e-4), 0.02)
     noisy = dict(points=[dict(_point(0.1, 0.015, 0.01), setting=setting)])
-    assert not accuracy_cost.passes_everywhere({"a": noisy}, setting, 0.02)
-    assert accuracy_cost.passes_everywhere({"a": noisy}, setting, 0.02, rule="point")
+    assert not accuracy_report.passes_everywhere({"a": noisy}, setting, 0.02)
+    assert accuracy_report.passes_everywhere({"a": noisy}, setting, 0.02, rule="point")
     unresolved = dict(points=[dict(_point(0.1, 0.01, 0.03), setting=setting)])
-    assert not accuracy_cost.passes_everywhere({"a": unresolved}, setting, 0.02)
-
-
-def test_seeds_for_a_ci_width_follow_the_square_law():
-    assert accuracy_cost.seeds_for_relative_ci(0.1, 1.0, 0.02) == math.ceil((1.96 * 5) ** 2)
-    assert (accuracy_cost.seeds_for_relative_ci(0.1, 1.0, 0.01)
-            == pytest.approx(4 * accuracy_cost.seeds_for_relative_ci(0.1, 1.0, 0.02), rel=0.01))
-    assert accuracy_cost.seeds_for_relative_ci(0.1, 0.0, 0.02) is None
+    assert not accuracy_report.passes_everywhere({"a": unresolved}, setting, 0.02)
 
 
 @pytest.mark.slow
@@ -117,7 +88,7 @@ def test_accuracy_low_shear_narrowed_to_one_scene_and_dt(capsys):
     assert report["duration_s"] == 0.02 and report["reference_dt_s"] == 1e-6
     assert report["scenes"].keys() == {"rolling"}
     (dt, row), = report["scenes"]["rolling"]["by_dt_s"].items()
-    assert dt == "5e-05" and set(row["qualifies"]) == set(accuracy_cost.STATISTICS)
+    assert dt == "5e-05" and set(row["qualifies"]) == set(STATISTICS)
     assert row["wall_s_per_simulated_cell_s"] > 0
 
 
