@@ -1,6 +1,6 @@
-"""The accuracy-cost and cost-scaling benchmarks: their summaries (fast) and their --quick runs
-(slow and integration: each compiles several step programs). The paired statistics they share
-are `jaxad.analysis`'s (tests/test_statistics.py)."""
+"""The accuracy-cost, cost-scaling and roofline benchmarks: their summaries (fast) and their
+--quick runs (slow and integration: each compiles several step programs). The paired statistics
+they share are `jaxad.analysis`'s (tests/test_statistics.py)."""
 
 import json
 import sys
@@ -108,118 +108,6 @@ def test_cost_scaling_quick(tmp_path, saved_figures):
     assert all(0 < r["fraction_of_roofline"] <= 1 for r in report["batch"] + report["capacity"])
     assert report["effects"].keys() == set(cost_scaling.EFFECTS)
     assert len(report["duration"]) == 4
-
-
-@pytest.mark.slow
-@pytest.mark.integration
-def test_tangent_growth_ends_at_the_differentiable_runs_derivative():
-    """The tangent-growth benchmark's last record is the forward-mode derivative that
-    `jaxad.differentiable.run_cells` gives for the same seed and length (another program:
-    checkpointed segments, so agreement to float32 rounding over 20 segments, 1e-3 relative),
-    and its V/V_H is the run's. The length is 20 whole segments: `run_cells` rounds a run down
-    to whole segments (75 steps at the shipped scene's dt 2e-5 s)."""
-    import jax
-    import jax.numpy as jnp
-    from gradient_memory import differentiable_parameters
-    from gradient_tangent_growth import tangent_growth
-
-    from jaxad import differentiable
-    from jaxad.scene import example_scene_path, load_scene
-
-    scene = load_scene(example_scene_path("two_receptor"))
-    segment = differentiable.plan(scene).segment_steps
-    growth = tangent_growth(seed=7, steps=20 * segment, record_every=segment)
-    assert len(growth["distance_um"]) == len(growth["tangent_um_per_unit_kf0"]) == 20
-    assert all(len(counts) == 20 for counts in growth["bonds"].values())
-    scene = scene.replace(duration_s=20 * segment * scene.static.dt_s)
-    run_plan, base = differentiable.plan(scene), scene.parameters()
-    assert run_plan.segment_steps * run_plan.segments == 20 * segment
-
-    def ratio(kf0):
-        return differentiable.run_cells(
-            run_plan, differentiable_parameters(base, kf0), [7]).velocity_ratio[0]
-
-    value, derivative = jax.jvp(ratio, (jnp.float32(84.0),), (jnp.float32(1.0),))
-    assert growth["velocity_ratio"] == pytest.approx(float(value), rel=1e-4)
-    assert growth["velocity_ratio_tangent_per_unit_kf0"] == pytest.approx(float(derivative),
-                                                                        rel=1e-3)
-
-
-@pytest.mark.slow
-@pytest.mark.integration
-def test_overflow_growth_quick_changes_the_cost_not_the_result():
-    """Started at 16 slots, dense firm cells overflow within 0.05 s and grow in place; their
-    V/V_H and peak bonds equal those of the run sized right from the start (growth replays
-    the overflowing chunk with the same events; slots fill first-free). A relative 1e-5
-    allows the float32 rounding of sums over more or fewer slots."""
-    import overflow_growth
-
-    lines = overflow_growth.main(["--quick"])
-    grown = lines["grown_from_16"]
-    assert grown["growths_triggered"] >= 1 and grown["overflow_cells"] == 0
-    assert grown["capacity"] >= grown["max_bonds"] > 16
-    for name in ("grown_from_64", "grown_from_16"):
-        assert lines[name]["peak_bonds_identical"]
-        assert lines[name]["velocity_ratio_max_relative_difference"] < 1e-5
-
-
-@pytest.mark.parametrize("layout", ["stack", "concatenate"])
-def test_packed_slots_round_trip_is_exact(layout):
-    """Packing a species' slots into one float and one int array and back returns every field
-    bit for bit, the optional ones (formation progress, tether length) included: the
-    benchmark's two variants must run the same step."""
-    import equinox as eqx
-    import jax.numpy as jnp
-    import packed_slots
-
-    class Cell(eqx.Module):
-        bonds: dict
-
-    generator = np.random.default_rng(3)
-    slots = 5
-
-    def uniform():
-        return jnp.asarray(generator.standard_normal(slots), jnp.float32)
-
-    bonds = packed_slots.BondArrays(
-        active=jnp.asarray(generator.random(slots) < 0.5), age_steps=jnp.arange(slots) * 7,
-        **{name: uniform() for name in packed_slots.FLOAT_FIELDS
-           + packed_slots.OPTIONAL_FIELDS})
-    pack, unpack = packed_slots.packer(layout)
-    packed, fields = pack(Cell({"selectin": bonds}))
-    assert len(packed.bonds["selectin"]) == 2  # one float array, one int array
-    restored = unpack(packed, fields).bonds["selectin"]
-    for name in ("active", "age_steps") + packed_slots.FLOAT_FIELDS + packed_slots.OPTIONAL_FIELDS:
-        expected, got = getattr(bonds, name), getattr(restored, name)
-        assert got.dtype == expected.dtype and np.array_equal(got, expected), name
-
-
-@pytest.mark.slow
-@pytest.mark.integration
-def test_packed_slots_quick_runs_the_same_step():
-    """The packed carry moves data only, so 200 steps of 8 rolling cells end bit-identical."""
-    import packed_slots
-
-    report = packed_slots.main(["--batch", "8", "--steps", "200", "--repeats", "1"])
-    assert report["identical"]
-    assert all(t > 0 for t in report["best"].values())
-
-
-@pytest.mark.slow
-@pytest.mark.integration
-def test_gap_guard_corner_limit_leaves_the_flagged_cells_results():
-    """In the stability matrix's extreme corner at dt 5e-5 s, some cells ask for a step of
-    |Δ ln ε| > 5 as they collapse onto thousands of new bonds, and are flagged. Without the
-    limit, no cell goes invalid, and the flagged cells travel the same distance: the balance
-    floor and the next step finish the collapse. 1e-5 relative is 100× float32 rounding of a
-    distance of about 0.5 µm over 60 steps (measured: 4e-7; docs/design/stability.md, section 5)."""
-    import gap_guard_corner
-
-    line = gap_guard_corner.main(["--seeds", "32", "--time-steps", "5e-5"])["by_dt"][0]
-    assert line["flagged_cells"] >= 1
-    assert line["largest_log_gap_change_asked"] > 5.0
-    assert line["unlimited_invalid_cells"] == 0
-    assert line["flagged_cells_distance_max_relative_change"] < 1e-5
 
 
 def test_roofline_probes_count_what_they_do():

@@ -3,15 +3,18 @@ densities 0–1000 /µm², shear 10–2000 1/s, γ 0.1–4 Å and k_f0 1–1e4 1
 
 import dataclasses
 import itertools
+import warnings
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxad import simulate as simulate_module
-from jaxad.scene import parse_scene
+from jaxad import step as step_module
+from jaxad.scene import TimeStepWarning, parse_scene
 from jaxad.simulate import simulate
-from jaxad.step import FLAG_NONFINITE, capacity_flag
+from jaxad.step import FLAG_GAP_GUARD, FLAG_NONFINITE, capacity_flag
 
 pytestmark = pytest.mark.hard  # part of the hard-case matrix (docs/design/stability.md)
 
@@ -28,7 +31,7 @@ most compliant corner at 2000 1/s needs the implicit step's ln-gap guard in 7 an
 cells (6e-5 s: 1), which are then flagged invalid, not silent; at 2.5e-6, 1e-5–3e-5, 7e-5 and
 1e-4 s in none. The largest step of the cell's first collapse onto its bonds peaks at
 |Δ ln ε| ≈ 5.2 near 5e-5 s, just above the limit of 5 (docs/design/stability.md, section 5;
-`benchmarks/gap_guard_corner.py`)."""
+`test_gap_guard_corner_limit_leaves_the_flagged_cells_results`)."""
 
 
 def matrix_scene(precision):
@@ -123,3 +126,61 @@ def test_overflow_without_growth_is_reported(monkeypatch):
     assert result.flags[0] & (capacity_flag("selectin") | capacity_flag("integrin"))
     assert result.reruns[0] == 0
     assert max(v[0] for v in result.max_bonds.values()) == scene.static.capacity
+
+
+GAP_GUARD_CORNER = """
+[scene]
+duration_s = 0.003
+dt_s = 5e-5
+capacity = 16384
+effects = ["gravity", "repulsion", "slip_on_rate", "trajectory"]
+trajectory_interval_s = 5e-5
+[flow]
+shear_rate_per_s = 2000.0
+[species.selectin]
+wall_density_per_um2 = 1000.0
+gamma_angstrom = 4.0
+kf0_per_s = 1e4
+[species.integrin]
+wall_density_per_um2 = 1000.0
+gamma_angstrom = 4.0
+kf0_per_s = 1e4
+"""
+"""The matrix's most extreme corner (selectin and ICAM-1 1000 /µm², γ 4 Å, k_f0 1e4 1/s,
+G = 2000 1/s, float32, 3 ms from a cell without bonds) at dt 5e-5 s, 20× the rule's there, with
+the gap recorded every step."""
+
+
+def _corner_with_log_gap_limit(limit, seeds):
+    """The corner run with `jaxad.step.MAX_LOG_GAP_CHANGE` = `limit` (read when the step is
+    traced: the compile caches are cleared before, and after the shipped limit is back)."""
+    shipped = step_module.MAX_LOG_GAP_CHANGE
+    step_module.MAX_LOG_GAP_CHANGE = limit
+    jax.clear_caches()
+    try:
+        with warnings.catch_warnings():  # dt is far above the rule on purpose
+            warnings.simplefilter("ignore", TimeStepWarning)
+            return simulate(parse_scene(GAP_GUARD_CORNER), seeds=np.arange(seeds),
+                            progress=False)
+    finally:
+        step_module.MAX_LOG_GAP_CHANGE = shipped
+        jax.clear_caches()
+
+
+@pytest.mark.slow
+def test_gap_guard_corner_limit_leaves_the_flagged_cells_results():
+    """In the corner at dt 5e-5 s, some cells ask for a step of |Δ ln ε| > 5 as they collapse
+    onto thousands of new bonds, and are flagged. With the limit at 50 instead (e⁵⁰ is finite
+    in float32; no step asks for more than about 6), no cell goes invalid, and the flagged
+    cells travel the same distance: the balance floor and the next step finish the collapse.
+    1e-5 relative is 100× float32 rounding of a distance of about 0.5 µm over 60 steps
+    (measured: 4e-7; docs/design/stability.md, section 5)."""
+    shipped = _corner_with_log_gap_limit(step_module.MAX_LOG_GAP_CHANGE, 32)
+    unlimited = _corner_with_log_gap_limit(50.0, 32)
+    flagged = (shipped.flags & FLAG_GAP_GUARD) != 0
+    assert flagged.sum() >= 1
+    gaps = unlimited.trajectory["tip_gap_um"]  # (cells, steps), the first after one step
+    assert np.abs(np.diff(np.log(gaps), axis=1)).max() > 5.0
+    assert np.all(unlimited.valid)
+    travelled = [result.trajectory["distance_um"][flagged, -1] for result in (shipped, unlimited)]
+    np.testing.assert_allclose(travelled[0], travelled[1], rtol=1e-5)
