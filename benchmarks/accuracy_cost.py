@@ -208,7 +208,7 @@ class Runner:
             invalid_cells=int(np.sum(~result.valid)),
             gap_guard_cells=int(np.sum(result.flags & FLAG_GAP_GUARD != 0)),
             nonfinite_cells=int(np.sum(result.flags & FLAG_NONFINITE != 0)),
-            reruns=int(result.reruns.max()), capacity=int(result.capacity.max()),
+            reruns=int(result.capacity_growths.max()), capacity=int(result.capacity.max()),
             cost=dict(wall_s=result.wall_time_s, first_chunk_call_s=compile_s,
                       wall_s_per_simulated_cell_s=result.wall_time_s
                       / (len(seeds) * duration_s),

@@ -75,7 +75,8 @@ def timed(scene, cells, capacity=None, probes=None):
              fixed_sizes=fixed)
     result = simulate(scene, seeds=seeds, fixed_sizes=fixed)
     cell_steps = cells * scene.total_steps / result.wall_time_s
-    row = dict(cells=cells, capacity=int(result.capacity.max()), reruns=int(result.reruns.max()),
+    row = dict(cells=cells, capacity=int(result.capacity.max()),
+               reruns=int(result.capacity_growths.max()),
                wall_s=result.wall_time_s, cell_steps_per_s=cell_steps,
                wall_s_per_simulated_cell_s=result.wall_time_s / (cells * scene.duration_s))
     if probes is not None:

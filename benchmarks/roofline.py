@@ -133,11 +133,11 @@ KERNEL = re.compile(r"^\s*(?:ROOT )?%[\w.\-]+ = \S+?(?:\{[^}]*\})? (fusion|copy|
 def step_program(capacity, batch, steps):
     """(static, batched arguments) of the selectin scene at `capacity` slots."""
     scene = parse_scene(SCENE.format(duration=steps * 1e-7, steps=steps, capacity=capacity))
-    parameters = simulate_module._as_batch(scene, scene.parameters(), batch)
+    parameters = simulate_module.as_batch(scene, scene.parameters(), batch)
     static = dataclasses.replace(simulate_module.sized_static(scene, parameters),
                                  capacity=capacity, species_capacities=())
-    state = simulate_module._initial_batched(static, parameters)
-    velocity = simulate_module._hydrodynamic_velocity(parameters)
+    state = simulate_module.initial_state_batched(static, parameters)
+    velocity = simulate_module.hydrodynamic_velocity_batched(parameters)
     return static, state, parameters, np.arange(batch, dtype=np.uint32), velocity
 
 
@@ -164,7 +164,8 @@ def step_timer(static, steps, state, parameters, seeds, velocity):
     slices = [jax.device_put(jax.tree_util.tree_map(
         lambda leaf, k=k: np.asarray(leaf)[k::parts], (state, parameters, seeds, velocity)),
         devices[k]) for k in range(parts)]
-    run = lambda: [simulate_module._chunk_batched(static, steps, *s) for s in slices]  # noqa: E731
+    run = lambda: [simulate_module.advance_chunk_batched(static, steps, *s)  # noqa: E731
+                   for s in slices]
     jax.block_until_ready(run())
 
     def timed():

@@ -139,12 +139,12 @@ def main(argv=None):
         text += INTEGRIN.format(density=arguments.icam, on_rate=arguments.integrin_on_rate)
     scene = parse_scene(text)
     batch = arguments.batch
-    parameters = simulate_module._as_batch(scene, scene.parameters(), batch)
+    parameters = simulate_module.as_batch(scene, scene.parameters(), batch)
     static = simulate_module.sized_static(scene, parameters)
     seeds = np.arange(batch, dtype=np.uint32)
-    state = simulate_module._initial_batched(static, parameters)
-    velocity = simulate_module._hydrodynamic_velocity(parameters)
-    compiled = simulate_module._chunk_batched.lower(
+    state = simulate_module.initial_state_batched(static, parameters)
+    velocity = simulate_module.hydrodynamic_velocity_batched(parameters)
+    compiled = simulate_module.advance_chunk_batched.lower(
         static, arguments.steps, state, parameters, seeds, velocity).compile()
     profile = kernel_profile(compiled, (state, parameters, seeds, velocity), arguments.steps,
                              arguments.top)

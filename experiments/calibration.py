@@ -190,7 +190,7 @@ def point_statistics(result, cells):
         "mean_lifetime_s": {name: _finite_mean(values[cells])
                             for name, values in result.mean_lifetime_s.items()},
         "flags": int(np.bitwise_or.reduce(result.flags[cells])),
-        "reruns": int(result.reruns[cells].max()),
+        "capacity_growths": int(result.capacity_growths[cells].max()),
     }
 
 

@@ -46,6 +46,7 @@ import numpy as np
 from . import refine
 from . import sweep as grid
 from .analysis import STATES, axis_positions, log_velocity_ratio
+from .checkpoint import canonical_json
 from .scene import Key, SceneError, _check
 
 if TYPE_CHECKING:
@@ -171,10 +172,10 @@ def _open_round(sweep, out, number, cells):
         return manifest
     (folder / "chunks").mkdir(parents=True, exist_ok=True)
     manifest = {"format": grid.STORE_FORMAT, "sweep_hash": sweep.digest(),
-                "scene_text": sweep.text, "identity": json.loads(grid._canonical(
+                "scene_text": sweep.text, "identity": json.loads(canonical_json(
                     sweep.identity())), "round": number, "cells": [int(c) for c in cells],
                 "plan": grid.make_plan(sweep, cells)}
-    grid._write_json(path, manifest)
+    grid.write_json(path, manifest)
     return manifest
 
 
@@ -188,8 +189,7 @@ def _read_round(out, number):
     for index in range(len(manifest["plan"]["chunks"])):
         if not grid.chunk_done(folder, index, delete_incomplete=False):
             return None
-        with xr.open_dataset(grid.chunk_paths(folder, index)[0], engine="scipy") as part:
-            parts.append(part.load())
+        parts.append(grid.read_chunk(folder, index))
     return xr.concat(parts, dim="cell").assign(round=("cell", np.full(
         sum(p.sizes["cell"] for p in parts), number, np.int32)))
 

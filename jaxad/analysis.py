@@ -86,7 +86,7 @@ def summary(result, index=0):
         "mean_bond_lifetime_s": {name: _number(v[index])
                                  for name, v in result.mean_lifetime_s.items()},
         "overflow": bool(result.overflow[index]),
-        "capacity_growths": int(result.reruns[index]),
+        "capacity_growths": int(result.capacity_growths[index]),
         "capacity": int(result.capacity[index]),
         "flags": int(result.flags[index]),
         "valid": bool(result.valid[index]),

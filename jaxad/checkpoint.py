@@ -19,6 +19,7 @@ leaves the previous checkpoint. The format is a Python pickle: load only checkpo
 
 import dataclasses
 import hashlib
+import json
 import os
 import pickle
 import sys
@@ -47,31 +48,40 @@ def replace_atomically(path, write):
         temporary.unlink(missing_ok=True)
 
 
-def fingerprint(*parts):
+def fingerprint(*parts) -> str:
     """SHA-256 (hex) of `parts`, the same in every process: NumPy arrays by dtype, shape and
-    bytes, the rest by `_canonical` repr (a set's order changes with Python's hash seed)."""
+    bytes, the rest by `canonical_json`."""
     digest = hashlib.sha256()
     for part in parts:
         if isinstance(part, np.ndarray):
             digest.update(f"{part.dtype}{part.shape}".encode())
             digest.update(np.ascontiguousarray(part).tobytes())
         else:
-            digest.update(repr(_canonical(part)).encode())
+            digest.update(canonical_json(part).encode())
         digest.update(b"\0")
     return digest.hexdigest()
 
 
-def _canonical(value):
-    """`value` with every set sorted and every dataclass spelled out field by field."""
+def canonical_json(value) -> str:
+    """`value` as JSON text that is the same in every process: keys sorted, no spaces, every
+    dataclass as {"__type__": its class name, field: value, ...}, every set as a sorted list (a
+    set's order changes with Python's hash seed), anything else JSON lacks by `str`. The sweep
+    store's hashes and records are made of it (`jaxad.sweep.store`)."""
+    return json.dumps(_plain(value), sort_keys=True, separators=(",", ":"), default=str)
+
+
+def _plain(value):
+    """`value` with dataclasses spelled out field by field and sets sorted (`canonical_json`)."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return (type(value).__name__, tuple((field.name, _canonical(getattr(value, field.name)))
-                                            for field in dataclasses.fields(value)))
+        return {"__type__": type(value).__name__,
+                **{field.name: _plain(getattr(value, field.name))
+                   for field in dataclasses.fields(value)}}
     if isinstance(value, (set, frozenset)):
-        return ("set", tuple(sorted(repr(_canonical(item)) for item in value)))
+        return sorted((_plain(item) for item in value), key=canonical_json)
     if isinstance(value, dict):
-        return ("dict", tuple(sorted((repr(key), _canonical(item)) for key, item in value.items())))
+        return {key: _plain(item) for key, item in value.items()}
     if isinstance(value, (list, tuple)):
-        return tuple(_canonical(item) for item in value)
+        return [_plain(item) for item in value]
     return value
 
 

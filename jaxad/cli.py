@@ -27,6 +27,7 @@ from pathlib import Path
 
 from . import __version__
 from .scene import (
+    SCHEMA,
     SceneError,
     example_scene_path,
     load_scene,
@@ -104,7 +105,8 @@ def _simulate(arguments):
     if arguments.trajectory:
         _output_file("--trajectory", arguments.trajectory)
     if arguments.trajectory and "trajectory" not in scene.static.effects:
-        stride = max(1, round(1e-3 / scene.static.dt_s))
+        interval_s = SCHEMA["scene"]["trajectory_interval_s"].default
+        stride = max(1, round(interval_s / scene.static.dt_s))
         scene = scene.with_static(effects=scene.static.effects | {"trajectory"},
                                   trajectory_stride_steps=stride)
     result = simulate(scene, progress=not arguments.quiet)

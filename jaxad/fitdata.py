@@ -7,7 +7,7 @@ General format (`load_data`): a CSV whose columns are scene keys in dotted form 
 `paused_fraction_sem`, `weight` (a row's χ² counts `weight` times) and `label` (free text for the
 report and the figure). Lines starting with # are comments. Each row is the scene given with
 `--scene` with that row's keys set; a blank scene-key cell keeps the scene's value. The keys are
-those a `[sweep]` may set (`jaxad.sweep._axis_key`: numeric, outside [scene] and [analysis]),
+those a `[sweep]` may set (`jaxad.sweep.axis_key`: numeric, outside [scene] and [analysis]),
 checked with the scene's own ranges (`jaxad.scene.SCHEMA`, `SPECIES_SCHEMA`, `parse_scene`).
 
 A malformed file raises `DataError` naming the row (and file line) and the column: an unknown
@@ -92,9 +92,9 @@ def _message(error):
 def column_key(path, scene):
     """The schema `jaxad.scene.Key` of a scene key a data column or a fit parameter may set
     (numeric, outside [scene] and [analysis], its species in `scene`); `SceneError` otherwise."""
-    from .sweep import _axis_key
+    from .sweep import axis_key
 
-    return _axis_key(path, scene)
+    return axis_key(path, scene)
 
 
 def read_document(scene_path) -> tuple[dict, str]:

@@ -231,7 +231,7 @@ def stand_in_chunk(swept, plan, index, progress=False, checkpoint=None):
 
 @pytest.fixture
 def stand_in(monkeypatch):
-    monkeypatch.setattr(sweep, "run_chunk", stand_in_chunk)
+    monkeypatch.setattr(sweep.execute, "run_chunk", stand_in_chunk)
     return monkeypatch
 
 
@@ -287,13 +287,13 @@ def test_an_interrupted_adaptive_sweep_resumes_to_the_identical_dataset(stand_in
             raise KeyboardInterrupt
         return stand_in_chunk(*arguments, **keywords)
 
-    stand_in.setattr(sweep, "run_chunk", interrupted)
+    stand_in.setattr(sweep.execute, "run_chunk", interrupted)
     with pytest.raises(KeyboardInterrupt):
         sweep.run(parsed, tmp_path / "resumed", progress=False)
     partway = sweep.assemble(tmp_path / "resumed")
     assert partway.attrs["complete"] == 0
     assert 0 < partway.attrs["rounds"] < reference.attrs["rounds"]
-    stand_in.setattr(sweep, "run_chunk", stand_in_chunk)
+    stand_in.setattr(sweep.execute, "run_chunk", stand_in_chunk)
     xr.testing.assert_identical(sweep.run(parsed, tmp_path / "resumed", progress=False),
                                 reference)
     xr.testing.assert_identical(sweep.run(parsed, tmp_path / "again", progress=False),

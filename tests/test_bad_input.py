@@ -30,7 +30,7 @@ def never_runs(monkeypatch):
     def run(*_args, **_kwargs):
         raise AssertionError("bad input reached the run")
 
-    monkeypatch.setattr(simulate_module, "_run", run)
+    monkeypatch.setattr("jaxad.simulate.loop.run_batch", run)
 
 
 def with_species(parameters, **changes):

@@ -39,7 +39,7 @@ wall_density_per_um2 = 100.0
 SCENE = _SCENE.replace(static=sized_static(_SCENE, _SCENE.parameters()).with_capacities(2))
 SEEDS = [3, 4, 5]
 FIELDS = ("mean_velocity_um_per_s", "paused_fraction", "windows", "velocity_histogram",
-          "flags", "reruns", "capacity")
+          "flags", "capacity_growths", "capacity")
 PER_SPECIES = ("mean_bonds", "max_bonds", "formations", "breakages", "mean_lifetime_s")
 
 
@@ -139,7 +139,7 @@ def test_a_sweep_killed_inside_a_chunk_resumes_it_from_its_checkpoint(tmp_path, 
     process = subprocess.Popen([sys.executable, "-c", script, str(scene_path), str(out)],
                                env=environment(), stdout=subprocess.DEVNULL,
                                stderr=subprocess.PIPE)
-    checkpoint = sweep._checkpoint_path(out, 0)
+    checkpoint = sweep.checkpoint_path(out, 0)
     deadline = time.monotonic() + 240
     while not checkpoint.exists() and process.poll() is None:
         assert time.monotonic() < deadline, "no checkpoint written in time"

@@ -173,7 +173,7 @@ def test_a_translating_cell_keeps_forming_bonds_after_its_first_disk_of_molecule
     assert np.all(moving.formations["selectin"] > 5 * disk_molecules)
     assert np.all(moving.breakages["selectin"] == 0)
     assert not moving.overflow.any()  # capacity 8 was outgrown and rerun, never lost
-    assert np.all(moving.capacity > 8) and np.all(moving.reruns >= 1)
+    assert np.all(moving.capacity > 8) and np.all(moving.capacity_growths >= 1)
     capped = simulate(_translating_scene("all_bonds"), seeds=np.arange(2))
     assert np.all(capped.formations["selectin"] <= math.ceil(disk_molecules) + 2)
 

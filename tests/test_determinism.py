@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from conftest import counting_step_traces
 
-from jaxad import simulate as simulate_module
 from jaxad.scene import parse_scene
 from jaxad.simulate import even_chunk_steps, simulate
 
@@ -134,7 +133,7 @@ def test_a_run_of_uneven_steps_compiles_one_chunk_program(monkeypatch):
             return simulate(scene, progress=False), len(traces)
 
     even, even_traces = run_counting_traces()
-    monkeypatch.setattr(simulate_module, "even_chunk_steps",
+    monkeypatch.setattr("jaxad.simulate.sizing.even_chunk_steps",
                         lambda total, longest, stride: min(total, longest))
     uneven, uneven_traces = run_counting_traces()
     assert (even_traces, uneven_traces) == (1, 2)

@@ -425,7 +425,7 @@ def test_calibration_point_statistics_lifetimes_skip_runs_without_breakage():
         paused_fraction=np.zeros(3), mean_bonds={"selectin": np.ones(3), "integrin": np.zeros(3)},
         mean_lifetime_s={"selectin": np.array([0.1, np.nan, 0.3]),
                          "integrin": np.full(3, np.nan)},
-        flags=np.zeros(3, np.int64), reruns=np.zeros(3, np.int64))
+        flags=np.zeros(3, np.int64), capacity_growths=np.zeros(3, np.int64))
     statistics = calibration.point_statistics(result, cells)
     assert statistics["mean_lifetime_s"] == {"selectin": pytest.approx(0.2), "integrin": None}
     assert "NaN" not in json.dumps(statistics)

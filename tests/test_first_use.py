@@ -35,12 +35,11 @@ def test_importing_the_plots_keeps_the_notebooks_backend():
 @pytest.fixture
 def never_runs(monkeypatch):
     """Fail the test if a simulation starts."""
-    from jaxad import simulate as simulate_module
 
     def run(*_args, **_kwargs):
         raise AssertionError("bad input reached the run")
 
-    monkeypatch.setattr(simulate_module, "_run", run)
+    monkeypatch.setattr("jaxad.simulate.loop.run_batch", run)
 
 
 def run_main(capsys, *argv):
@@ -155,7 +154,7 @@ def nothing_runs(monkeypatch, never_runs):
     def refuse(*_args, **_kwargs):
         raise AssertionError("an output path that cannot be written reached the run")
 
-    monkeypatch.setattr(sweep, "run_stored_chunk", refuse)
+    monkeypatch.setattr(sweep.execute, "run_stored_chunk", refuse)
     monkeypatch.setattr(fit, "fit", refuse)
 
 
@@ -249,7 +248,7 @@ def test_ctrl_c_in_a_sweep_says_how_to_resume(capsys, files, tmp_path, monkeypat
     def interrupt(*_args, **_kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(sweep, "run_stored_chunk", interrupt)
+    monkeypatch.setattr(sweep.execute, "run_stored_chunk", interrupt)
     out = tmp_path / "store"
     code, printed, err = run_main(capsys, "sweep", files["sweep"], "--out", out, "--quiet")
     assert (code, printed) == (130, "")
@@ -287,7 +286,7 @@ def _fake_sweep_run(monkeypatch, tmp_path, done=(), compile_s=30.0):
     plan = sweep.open_store(parsed, out)["plan"]
     log, seen, compiled = _Log(), [], set()
     # a fresh process: no bucket's program has run yet (another test here may have run SWEEP's)
-    monkeypatch.setattr(sweep, "_PROGRAMS_RUN", set())
+    monkeypatch.setattr(sweep.execute, "_PROGRAMS_RUN", set())
 
     def run_stored_chunk(_out, index, _progress=False):
         seen.append(log.text)
@@ -298,9 +297,9 @@ def _fake_sweep_run(monkeypatch, tmp_path, done=(), compile_s=30.0):
                 "wall_time_s": (compile_s if first else 0.0) + 1e-6,
                 "compile_time_s": compile_s if first else 0.0}
 
-    monkeypatch.setattr(sweep, "run_stored_chunk", run_stored_chunk)
-    monkeypatch.setattr(sweep, "chunk_done", lambda _out, index, **_: index in done)
-    monkeypatch.setattr(sweep, "assemble", lambda _out: None)
+    monkeypatch.setattr(sweep.execute, "run_stored_chunk", run_stored_chunk)
+    monkeypatch.setattr(sweep.execute, "chunk_done", lambda _out, index, **_: index in done)
+    monkeypatch.setattr(sweep.execute, "assemble", lambda _out: None)
     sweep.run(parsed, out, stream=log)
     return plan, log.text, seen
 

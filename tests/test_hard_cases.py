@@ -250,7 +250,7 @@ kf0_per_s = 10000.0
 """
     small = simulate(parse_scene(text.format(capacity=2)), seeds=[5])
     large = simulate(parse_scene(text.format(capacity=4096)), seeds=[5])
-    assert small.reruns[0] > 0 and large.reruns[0] == 0
+    assert small.capacity_growths[0] > 0 and large.capacity_growths[0] == 0
     assert not small.overflow[0] and small.valid[0]
     assert small.capacity[0] >= small.max_bonds["selectin"][0] > 2
     for field in ("formations", "breakages", "max_bonds"):
@@ -285,7 +285,7 @@ kf0_per_s = 1000.0
     own = simulate(scene, seeds=seeds)
     grown = own.final_static.capacities
     assert grown["selectin"] == 30 < own.final_static.capacity == grown["integrin"]
-    assert np.any(own.reruns >= 1) and not np.any(own.overflow)
+    assert np.any(own.capacity_growths >= 1) and not np.any(own.overflow)
     larger = grown["integrin"]
     uniform = simulate(scene.replace(static=own.final_static.with_capacities(larger)),
                        seeds=seeds, fixed_sizes=True)
@@ -313,9 +313,9 @@ wall_density_per_um2 = 100.0
 """)
     seeds = [0, 1]
     ample = simulate(scene, seeds=seeds)
-    monkeypatch.setattr(simulate_module, "EVENTS_PER_CHUNK_START_CAP", 8)
+    monkeypatch.setattr("jaxad.simulate.sizing.EVENTS_PER_CHUNK_START_CAP", 8)
     short = simulate(scene, seeds=seeds)
-    assert np.all(ample.reruns == 0) and np.any(short.reruns >= 1)
+    assert np.all(ample.capacity_growths == 0) and np.any(short.capacity_growths >= 1)
     assert short.final_static.events_per_chunk > 8
     assert ample.final_static.events_per_chunk > short.final_static.events_per_chunk
     for field in ("formations", "breakages", "max_bonds", "mean_bonds"):
@@ -434,7 +434,7 @@ wall_density_per_um2 = 1.0
 wall_density_per_um2 = 4.0
 """))
     result = simulate(scene, seeds=[0, 1])
-    assert np.any(result.reruns >= 1) and not np.any(result.overflow)
+    assert np.any(result.capacity_growths >= 1) and not np.any(result.overflow)
     assert np.all(result.capacity >= result.max_bonds["integrin"])
     assert np.all(result.capacity <= 2 * result.max_bonds["integrin"].max())
 
@@ -463,6 +463,6 @@ kf0_per_s = 1000.0
 gamma_angstrom = 4.0
 """))
     result = simulate(scene, seeds=[0, 1])
-    assert np.any(result.reruns >= 1) and not np.any(result.overflow)
+    assert np.any(result.capacity_growths >= 1) and not np.any(result.overflow)
     assert np.all(result.capacity >= result.max_bonds["integrin"])
     assert np.all(result.capacity <= 2 * result.max_bonds["integrin"].max())

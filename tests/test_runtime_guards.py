@@ -21,8 +21,8 @@ def test_overflowing_cell_is_reported_at_its_step_and_invalid(monkeypatch):
     its float32 distance passes FLOAT32_MAX after about a thousand steps. The validators are
     bypassed: this is the guard for what validation cannot foresee. The step recorded must be
     the one predicted from the (linear in G) free velocity; the first cell is untouched."""
-    monkeypatch.setattr(simulate_module, "validate_parameters", lambda parameters: parameters)
-    monkeypatch.setattr(simulate_module, "validate_scene", lambda scene: scene)
+    monkeypatch.setattr("jaxad.simulate.inputs.validate_parameters", lambda parameters: parameters)
+    monkeypatch.setattr("jaxad.simulate.loop.validate_scene", lambda scene: scene)
     scene = parse_scene("[scene]\nduration_s = 2000.0\ndt_s = 1e-4\nchunk_steps = 500\n")
     scene = scene.with_static(dt_s=1.0, pause_window_steps=1)
     shear = np.array([100.0, 1e35])

@@ -98,7 +98,7 @@ def test_disabled_effects_read_no_parameter():
 
 
 def chunk_program(static, parameters, state, steps=100):
-    chunk = functools.partial(simulate_module._chunk, static, steps)
+    chunk = functools.partial(simulate_module.advance_chunk, static, steps)
     arguments = (state, parameters, jnp.uint32(0), jnp.float32(300.0))
     return jax.make_jaxpr(chunk)(*arguments), jax.jit(chunk).lower(*arguments).compile()
 

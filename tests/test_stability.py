@@ -82,14 +82,14 @@ def check_matrix(precision, corners):
     # batch grow, and ended with enough for the most bonds it held.
     for name in result.max_bonds:
         needed = result.max_bonds[name] > scene.static.capacity
-        assert np.all(result.reruns[needed] > 0)
+        assert np.all(result.capacity_growths[needed] > 0)
         assert np.all(result.capacity >= result.max_bonds[name])
     assert not np.any(result.overflow)
     dense = np.array([c[0] for c in corners]) == 1000.0
     fast = np.array([c[3] for c in corners]) == 1e4
     # the dense, fast-binding corners overflow 16 slots within 3 ms (at least one: the
     # in-series slip form binds a fast reaction at its transport rate, so not every one)
-    assert np.any(result.reruns[dense & fast] > 0)
+    assert np.any(result.capacity_growths[dense & fast] > 0)
     empty = np.array([c[0] for c in corners]) == 0.0
     assert np.all(result.formations["selectin"][empty] == 0)
     return result
@@ -118,13 +118,13 @@ def test_stability_matrix_full(precision, float64):
 
 def test_overflow_without_growth_is_reported(monkeypatch):
     """With growth disabled, a cell that runs out of slots says so: it is not dropped."""
-    monkeypatch.setattr(simulate_module, "MAX_GROWTHS", 0)
+    monkeypatch.setattr("jaxad.simulate.growth.MAX_GROWTHS", 0)
     scene = matrix_scene("float32")
     parameters = matrix_parameters(scene, [[1000.0, 100.0, 0.39e-4, 1e4]])
     result = simulate(scene, parameters, seeds=[0], progress=False)
     assert result.overflow[0]
     assert result.flags[0] & (capacity_flag("selectin") | capacity_flag("integrin"))
-    assert result.reruns[0] == 0
+    assert result.capacity_growths[0] == 0
     assert max(v[0] for v in result.max_bonds.values()) == scene.static.capacity
 
 

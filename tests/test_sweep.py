@@ -26,6 +26,8 @@ from conftest import counting_step_traces
 from jaxad import cli, sweep
 from jaxad import scene as scene_module
 from jaxad.analysis import INVALID, STATES, label_states, state_counts
+from jaxad.checkpoint import canonical_json
+from jaxad.progress import SweepProgress
 from jaxad.scene import (
     DEFAULT_DT_S,
     DEFAULT_DT_SHEAR_PRODUCT,
@@ -140,7 +142,7 @@ def test_one_compiled_program_per_capacity_bucket(uninterrupted):
     assert len(plan["chunks"]) == 4 and len(plan["buckets"]) == 2
     capacities = [bucket["sizes"].get("capacity") for bucket in plan["buckets"]]
     assert capacities[0] < capacities[1], "the low-density bucket needs fewer bond slots"
-    assert np.all(dataset["reruns"].values == 0)
+    assert np.all(dataset["capacity_growths"].values == 0)
     assert len(traces) == 2 and len(set(traces)) == 2
 
 
@@ -317,14 +319,14 @@ def _as_tree(value):
 def _leaf_differences(old, new, prefix=""):
     """Dotted paths of the leaves that differ between two nested dicts (a scene's values read
     as dicts, `_as_tree`)."""
-    old, new = _as_tree(json.loads(sweep._canonical(old))), _as_tree(
-        json.loads(sweep._canonical(new)))
+    old, new = _as_tree(json.loads(canonical_json(old))), _as_tree(
+        json.loads(canonical_json(new)))
     paths = []
     for key in set(old) | set(new):
         a, b = old.get(key, "<absent>"), new.get(key, "<absent>")
         if isinstance(a, dict) and isinstance(b, dict):
             paths += _leaf_differences(a, b, f"{prefix}{key}.")
-        elif json.loads(sweep._canonical(a)) != json.loads(sweep._canonical(b)):
+        elif json.loads(canonical_json(a)) != json.loads(canonical_json(b)):
             paths.append(f"{prefix}{key}")
     return paths
 
@@ -499,10 +501,10 @@ def test_quick_diagram_shows_the_three_calibration_states(tmp_path):
 def test_every_chunk_reports_its_progress_over_steps(tmp_path, monkeypatch):
     """Progress over chunks says nothing until a chunk ends (an E9 chunk runs for an hour), so a
     local sweep hands each chunk's run a callback for its progress over steps
-    (`_Progress.within_chunk`); with progress off, the runs stay silent."""
+    (`jaxad.progress.SweepProgress.within_chunk`); with progress off, the runs stay silent."""
     shown = []
-    real = sweep.simulate
-    monkeypatch.setattr(sweep, "simulate",
+    real = sweep.execute.simulate
+    monkeypatch.setattr(sweep.execute, "simulate",
                         lambda *a, **k: shown.append(k["progress"]) or real(*a, **k))
     with open(os.devnull, "w") as quiet:
         sweep.run(sweep.parse_sweep(SWEEP), tmp_path / "on", stream=quiet)
@@ -518,7 +520,7 @@ def test_within_chunk_progress_excludes_the_first_block_and_paces_a_log():
     new line waits `WITHIN_CHUNK_LOG_INTERVAL_S`."""
     now = [0.0]
     stream = io.StringIO()
-    bar = sweep._Progress(3, 6, 4.0, stream, True, clock=lambda: now[0])
+    bar = SweepProgress(3, 6, 4.0, stream, True, clock=lambda: now[0])
     report = bar.within_chunk(1.0)
     now[0] = 40.0
     report(100, 1000)  # compiled and ran its first block: nothing shown
@@ -544,7 +546,7 @@ def test_a_paused_chunk_does_not_inflate_the_sweeps_time_left():
     """Chunks of 10 s per unit of work, the second stretched to 610 s by a suspended process:
     after three of five the estimate is the median pace's 20 s, not the mean's 420 s."""
     stream = io.StringIO()
-    bar = sweep._Progress(5, 5, 5.0, stream, True, clock=lambda: 0.0)
+    bar = SweepProgress(5, 5, 5.0, stream, True, clock=lambda: 0.0)
     for wall in (12.0, 612.0, 12.0):  # 2 s of compiling in each
         bar.chunk_done({"cells": 1, "wall_time_s": wall, "compile_time_s": 2.0}, 1.0)
     assert stream.getvalue().splitlines()[-1].endswith("~20 s left"), stream.getvalue()
@@ -554,7 +556,7 @@ def test_a_chunk_resumed_from_its_checkpoint_is_paced_on_the_steps_it_ran():
     """A chunk resumed at 60% of its steps ran 40% of its work in its 42 s (2 s compiling):
     100 s per unit, so 200 s for the two units left, where its whole work would say 80 s."""
     stream = io.StringIO()
-    bar = sweep._Progress(2, 2, 3.0, stream, True, clock=lambda: 0.0)
+    bar = SweepProgress(2, 2, 3.0, stream, True, clock=lambda: 0.0)
     bar.chunk_done({"cells": 1, "wall_time_s": 42.0, "compile_time_s": 2.0,
                     "resumed_share": 0.6}, 1.0)
     assert stream.getvalue().splitlines()[-1].endswith("~200 s left"), stream.getvalue()
@@ -578,12 +580,12 @@ flow.shear_rate_per_s = [100, 1000]
     work = sweep.chunk_work(shear_sweep, plan, range(len(plan["chunks"])))
     by_dt = {plan["buckets"][chunk["bucket"]]["dt_s"]: w for chunk, w in
              zip(plan["chunks"], work, strict=True)}
-    slots = {bucket["dt_s"]: sum(sweep._bucket_scene(shear_sweep, bucket).static.capacities
+    slots = {bucket["dt_s"]: sum(sweep.bucket_scene(shear_sweep, bucket).static.capacities
                                  .values()) for bucket in plan["buckets"]}
     assert slots[fine] == slots[coarse]  # the same cells: only the steps differ
     assert by_dt[fine] / by_dt[coarse] == pytest.approx(round(0.2 / fine) / round(0.2 / coarse))
     stream = io.StringIO()
-    bar = sweep._Progress(2, 4, by_dt[coarse] + by_dt[fine], stream, True)
+    bar = SweepProgress(2, 4, by_dt[coarse] + by_dt[fine], stream, True)
     bar.chunk_done({"cells": 2, "wall_time_s": 31.0, "compile_time_s": 30.0}, by_dt[coarse])
     seconds_left = float(stream.getvalue().rsplit("~", 1)[1].split(" s left")[0])
     assert seconds_left == pytest.approx(by_dt[fine] / by_dt[coarse], abs=0.5)

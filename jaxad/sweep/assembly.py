@@ -1,0 +1,135 @@
+"""A store's results as one `xarray.Dataset` laid out over the sweep's axes and `seed`, with
+coordinates, units, the dt each point ran and the attrs that say what ran (`assemble`).
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from ..scene import SceneError
+from .axes import CaseAxis
+from .store import chunk_done, read_chunk, stored_sweep
+
+
+def _stored_time_steps(manifest, sweep):
+    """The time step (s) every grid point ran (C order over the axes), as the store's plan and
+    identity recorded it, not as today's default rule would choose it: a store keeps the dt of
+    the rule it ran (docs/results/studies.md, "Time step rules")."""
+    buckets = manifest["plan"]["buckets"]
+    time_steps = np.full(sweep.points, np.nan)
+    for chunk in manifest["plan"]["chunks"]:
+        points = np.asarray(chunk["cells"], np.int64) // sweep.seeds
+        time_steps[points] = buckets[chunk["bucket"]]["dt_s"]
+    return time_steps
+
+
+def axis_coordinates(axis) -> dict:
+    """The dataset coordinates of one axis: its values along its dimension; for the cases, the
+    case number along `case`, each key's values along it (named as an axis of that key would
+    be) and the cases' names."""
+    if not isinstance(axis, CaseAxis):
+        return {axis.name: (axis.name, np.asarray(axis.values))}
+    coords = {"case": ("case", np.arange(len(axis.values), dtype=np.int32),
+                       {"units": "1", "long_name": "case number ([sweep] cases)"})}
+    for column, (path, unit, doc) in enumerate(zip(axis.paths, axis.units, axis.docs,
+                                                   strict=True)):
+        name = path.removeprefix("species.").replace(".", "_")
+        coords[name] = ("case", np.array([case[column] for case in axis.values]),
+                        {"units": unit, "long_name": doc, "scene_key": path})
+    if any(axis.labels):
+        coords["case_name"] = ("case", np.array(axis.labels, dtype=object),
+                               {"long_name": "case name"})
+    return coords
+
+
+def assemble(out, partial: bool = False):
+    """The store's results as one `xarray.Dataset`: dimensions = the sweep's axes, `seed`
+    (and `velocity_ratio_bin`, `time_s` where recorded); coordinates with units; the scene
+    text, sweep hash and the jaxad version that ran it in attrs. Every chunk must be complete,
+    unless `partial`.
+
+    It reads the store as it was run and does not check it against today's code, so it also
+    assembles a store that `run` would refuse to resume (one an earlier default dt rule ran:
+    `time_step_s` and `dt_s` are the dt it ran). The attr `simulated_cell_seconds` is the
+    simulated time of the cells read (cells × `duration_s`). It never writes to the store, so
+    it may read one that a sweep is still running.
+
+    `partial`: read the chunks finished so far, for a look at a long sweep before it ends.
+    The cells of the others are NaN in every per-cell variable (integer ones become float64),
+    `finished` (int8 0/1 per cell) says which cells ran, and the attrs `cells_finished` and
+    `cells_total` count them. Raises `SceneError` if `out` holds no store, if a chunk is
+    missing (not `partial`) or if none has finished (`partial`)."""
+    import xarray as xr
+
+    if not (Path(out) / "manifest.json").is_file():
+        raise SceneError(f"{out} holds no sweep store (no manifest.json); run the sweep first")
+    manifest, sweep = stored_sweep(out)
+    if manifest.get("mode") == "adaptive":
+        from .. import adaptive
+
+        return adaptive.assemble(out)
+    parts = []
+    for index in range(len(manifest["plan"]["chunks"])):
+        if chunk_done(out, index, delete_incomplete=False):
+            parts.append(read_chunk(out, index))
+        elif not partial:
+            raise SceneError(f"{out}: chunk {index} is missing or damaged; rerun the sweep "
+                             "(or read the finished chunks with partial=True)")
+    if not parts:
+        raise SceneError(f"{out}: no chunk has finished yet")
+    cells = xr.concat(parts, dim="cell").sortby("cell")
+    cells_run = len(cells["cell"])
+    if partial:
+        cells_finished = len(cells["cell"])
+        cells = cells.assign(finished=("cell", np.ones(cells_finished, np.int8)))
+        cells = cells.reindex(cell=np.arange(sweep.cells), fill_value={"finished": 0})
+        cells["finished"].attrs.update(units="1", long_name="the cell's chunk has finished")
+    if not np.array_equal(cells["cell"].values, np.arange(sweep.cells)):
+        raise SceneError(f"{out}: the chunks do not cover every cell once; delete the store")
+    dataset = grid_dataset(sweep, manifest, cells, _stored_time_steps(manifest, sweep),
+                           cells_run)
+    if partial:
+        dataset.attrs.update(cells_finished=cells_finished, cells_total=sweep.cells)
+    return dataset
+
+
+def grid_dataset(sweep, manifest, cells, time_steps, cells_run):
+    """The per-cell dataset `cells` (over `cell`, every cell of the grid in order) laid out
+    over the axes and `seed`, with coordinates, `time_step_s` (`time_steps`, s, per point)
+    and the attrs of `assemble` (`cells_run`: how many cells ran, for
+    `simulated_cell_seconds`)."""
+    import xarray as xr
+
+    names = [axis.name for axis in sweep.axes] + ["seed"]
+    grid = (*sweep.shape, sweep.seeds)
+    variables = {
+        name: ((*names, *variable.dims[1:]),
+               variable.values.reshape(grid + variable.shape[1:]), variable.attrs)
+        for name, variable in cells.data_vars.items()
+    }
+    coords = {}
+    for axis in sweep.axes:
+        coords.update(axis_coordinates(axis))
+    coords["seed"] = ("seed", sweep.seed_values().astype(np.int32))
+    coords.update({name: cells[name] for name in cells.coords if name != "cell"})
+    dataset = xr.Dataset(variables, coords=coords)
+    for axis in sweep.axes:
+        if not isinstance(axis, CaseAxis):
+            dataset[axis.name].attrs.update(units=axis.unit, long_name=axis.doc,
+                                            scene_key=axis.path,
+                                            spacing="log" if axis.log else "linear")
+    dataset["seed"].attrs.update(long_name="random seed (jaxad.simulate)", units="1")
+    dataset["time_step_s"] = (names[:-1], time_steps.reshape(sweep.shape),
+                              {"units": "s", "long_name": "time step the point ran"})
+    dataset.attrs.update(
+        title="jaxad sweep", scene_text=sweep.text, sweep_hash=manifest["sweep_hash"],
+        jaxad_version=manifest["identity"]["jaxad_version"],
+        duration_s=sweep.scene.duration_s,
+        axes=" ".join(names[:-1]), scene_keys=" ".join(axis.path for axis in sweep.axes),
+        simulated_cell_seconds=cells_run * sweep.scene.duration_s)
+    ran = time_steps[np.isfinite(time_steps)]
+    if len(ran) and np.all(ran == ran[0]):
+        dataset.attrs["dt_s"] = float(ran[0])
+    dataset.attrs["pause_window_s"] = float(sweep.scene.static.pause_window_steps
+                                            * sweep.scene.static.dt_s)
+    return dataset
