@@ -136,7 +136,7 @@ def _simulation_values(result):
         "valid": result.valid,
         "overflow": result.overflow,
         "first_nonfinite_step": result.first_nonfinite_step,
-        "capacity_growths": result.reruns,
+        "capacity_growths": result.capacity_growths,
         "capacity": result.capacity,
     }
     for name in sorted(result.mean_bonds):
@@ -210,7 +210,7 @@ SWEEP_VARIABLES = ("mean_velocity_um_per_s", "velocity_ratio", "paused_fraction"
 def _sweep_values(dataset):
     """The per-cell variables of an assembled sweep dataset, by golden name."""
     values = {name: _array(dataset[name].values) for name in SWEEP_VARIABLES}
-    values["capacity_growths"] = _array(dataset["reruns"].values)
+    values["capacity_growths"] = _array(dataset["capacity_growths"].values)
     values["shear_rate_per_s"] = _array(dataset["flow_shear_rate_per_s"].values)
     return values
 
