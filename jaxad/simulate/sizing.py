@@ -111,9 +111,9 @@ sizing rule takes the fastest rate, an empty contact disk's at 1.5× a free sphe
 a dense cell holds only until its disk fills: E7's densest cell (selectin and ICAM-1 100 /µm²,
 γ_int 4 Å, k_f0,int 1000 1/s) was given 131 072 events per 5000-step chunk and formed at most
 87 in one. Drawing and holding them (5 uniforms each, 2.6 MB per cell) cost 1.4–1.8× its
-step time (benchmarks/dense_cell.py, docs/results/performance.md), with results bit-identical at
-any supply. A run that needs more doubles its supply in place (one chunk repeated, module
-docstring)."""
+step time (docs/results/performance.md, "Dense, fast-binding cells"), with results
+bit-identical at any supply. A run that needs more doubles its supply in place (one chunk
+repeated, `jaxad.simulate`, "Overflow")."""
 
 
 def sized_for_steps(static: StaticConfig, parameters, total_steps: int,
