@@ -49,6 +49,7 @@ from .fitdata import (  # noqa: F401  (re-exported: the data side of `jaxad.fit`
     map_rows,
 )
 from .fitproblem import (  # noqa: F401  (re-exported)
+    FITTABLE,
     MAX_PLAN_GROWTHS,
     PLAN_HEADROOM,
     FitError,

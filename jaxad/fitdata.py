@@ -30,7 +30,15 @@ from pathlib import Path
 
 import tomllib
 
-from .scene import SCHEMA, SPECIES_SCHEMA, SceneError, _check, parse_scene, read_scene_text
+from .scene import (
+    PARAMETER_KEYS,
+    SCHEMA,
+    SPECIES_SCHEMA,
+    SceneError,
+    _check,
+    parse_scene,
+    read_scene_text,
+)
 
 VELOCITY, VELOCITY_SEM = "mean_velocity_um_per_s", "sem_um_per_s"
 PAUSED, PAUSED_SEM = "paused_fraction", "paused_fraction_sem"
@@ -302,12 +310,11 @@ def check_columns_against(data, parameter_names: Sequence[str]):
 
 
 def all_keys():
-    """Every numeric scene key a column may name (species keys as species.NAME.KEY)."""
-    keys = [f"{section}.{name}" for section, schema in SCHEMA.items()
-            if section not in ("scene", "analysis")
-            for name, key in schema.items() if key.choices is None]
-    return keys + [f"species.NAME.{name}" for name, key in SPECIES_SCHEMA.items()
-                   if key.choices is None]
+    """Every numeric scene key a column may name (species keys as species.NAME.KEY): the
+    physical parameters' (`jaxad.scene.PARAMETER_KEYS`), in the order of the scene's tables."""
+    keys = [f"{table}.{name}" for table, schema in SCHEMA.items() for name in schema]
+    return [key for key in keys + [f"species.NAME.{name}" for name in SPECIES_SCHEMA]
+            if key in PARAMETER_KEYS]
 
 
 # --- E10's genotype rows: a preset converted to the general format ---------------------------

@@ -32,15 +32,21 @@ import numpy as np
 
 from . import differentiable
 from .fitdata import FitData, check_columns_against, column_key, with_settings
+from .parameters import key_paths
 from .scene import (
-    SPECIES_SCHEMA,
     SceneError,
     TimeStepWarning,
     _describe,
     dt_above_rule,
     parse_scene,
 )
-from .state import SPECIES
+from .state import SPECIES, Parameters, SpeciesParameters
+
+FITTABLE = key_paths(Parameters, fittable_only=True) + key_paths(SpeciesParameters,
+                                                                fittable_only=True)
+"""The scene keys a fit may vary (species keys as species.NAME.KEY), from the parameters'
+declarations (`jaxad.parameters`). A fit also checks that the key reaches the model as a power
+law (`Problem`)."""
 
 
 class FitError(ValueError):
@@ -71,12 +77,11 @@ class FitParameter:
     def __post_init__(self):
         object.__setattr__(self, "name", canonical_name(self.name))
         parts = self.name.split(".")
-        from .scene import SCHEMA
-
-        known = (len(parts) == 3 and parts[0] == "species" and parts[1] in SPECIES
-                 and parts[2] in SPECIES_SCHEMA) or (
-            len(parts) == 2 and parts[0] in SCHEMA and parts[0] not in ("scene", "analysis")
-            and parts[1] in SCHEMA[parts[0]])
+        if parts[0] == "species":
+            known = (len(parts) == 3 and parts[1] in SPECIES
+                     and f"species.NAME.{parts[2]}" in FITTABLE)
+        else:
+            known = self.name in FITTABLE
         if not known:
             raise FitError(f"parameter {self.name!r} is not a fittable scene key: a numeric key "
                            "such as species.integrin.kf0_per_s or flow.shear_rate_per_s "

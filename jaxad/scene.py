@@ -8,9 +8,11 @@ raises `SceneError` naming the key and the allowed range. The result is a `Scene
 values become dynamic arrays through `Scene.parameters`.
 
 Keys, units and defaults (defaults are the table of docs/design/overview.md; `jaxad scene-keys`
-prints this table): see `SCHEMA` below. `scene.dt_s` has no fixed default: a scene without it gets
-`default_dt_s(G)` = min(5e-5 s, 5e-3 / G), the measured 2% rule (docs/results/accuracy.md); an
-explicit dt_s above the rule is run as given, with a `TimeStepWarning`. The contract:
+prints this table): see `SCHEMA` below, made of the run settings (`SETTINGS`) and the physical
+parameters, each declared once on `jaxad.state.Parameters` (`jaxad.parameters`).
+`scene.dt_s` has no fixed default: a scene without it gets `default_dt_s(G)` = min(5e-5 s,
+5e-3 / G), the measured 2% rule (docs/results/accuracy.md); an explicit dt_s above the rule is
+run as given, with a `TimeStepWarning`. The contract:
 
     [scene]   duration_s, dt_s, integrator ("implicit" | "explicit"), seed, precision
               ("float32" | "float64"), effects (list of EFFECTS), capacity, chunk_steps,
@@ -39,9 +41,10 @@ from pathlib import Path
 import jax.numpy as jnp
 import tomllib
 
+from . import parameters as declared
+from .parameters import NONNEGATIVE, POSITIVE, SPECIES_TABLE, Key
 from .physics import kinetics
-from .state import SPECIES, make_parameters
-from .units import ANGSTROM, DYN_PER_CM, NANOMETRE, POISE
+from .state import SPECIES, Parameters, SpeciesParameters, make_parameters
 
 EFFECTS = ("gravity", "repulsion", "slip_on_rate", "tether_extraction", "trajectory")
 """Optional effects a scene may enable. Each adds its terms to the compiled step, or nothing."""
@@ -202,33 +205,14 @@ class SceneError(ValueError):
     """A scene key is unknown, mistyped or out of its allowed range."""
 
 
-@dataclasses.dataclass(frozen=True)
-class Key:
-    """One scene key: its default, allowed range (inclusive unless open), unit and meaning."""
-
-    default: object
-    low: float | None = None
-    high: float | None = None
-    unit: str = ""
-    doc: str = ""
-    choices: tuple | None = None
-    low_open: bool = False
-    allowed: str | None = None
-    """The allowed range in words, where `low`/`high` alone would misstate it (`scene.dt_s`,
-    whose bounds depend on the integrator and are checked with the scene)."""
-
-
-_POSITIVE = dict(low=0.0, low_open=True)
-_NONNEGATIVE = dict(low=0.0)
-
-SCHEMA = {
+SETTINGS = {
     "scene": {
-        "duration_s": Key(10.0, high=1e5, unit="s", doc="simulated time per run", **_POSITIVE),
+        "duration_s": Key(10.0, high=1e5, unit="s", doc="simulated time per run", **POSITIVE),
         "dt_s": Key(None, unit="s", doc="time step (at most 2**31 - 1 steps per run); absent: "
                     "min(5e-5 s, 5e-3 / flow.shear_rate_per_s), the measured 2% rule",
                     allowed=", ".join(f"[{DT_MIN_S:g}, {limit:g}] s ({integrator})"
                                       for integrator, limit in reversed(DT_LIMIT_S.items())),
-                    **_POSITIVE),
+                    **POSITIVE),
         "integrator": Key("implicit", choices=("implicit", "explicit"), doc="time integrator"),
         "seed": Key(0, low=0, high=2**31 - 1, doc="random seed (see jaxad.simulate)"),
         "precision": Key("float32", choices=("float32", "float64"), doc="floating point type"),
@@ -236,32 +220,15 @@ SCHEMA = {
         "capacity": Key(64, low=1, high=1 << 16, doc="initial bond slots per species"),
         "chunk_steps": Key(5000, low=1, high=1 << 24, doc="steps per compiled chunk"),
         "trajectory_interval_s": Key(1e-3, unit="s", doc="trajectory sampling interval",
-                                     **_POSITIVE),
+                                     **POSITIVE),
         "kinetics": Key("exact", choices=KINETICS_MODES,
                         doc="bond kinetics: exact events, or smoothed for gradients"),
         "smoothing_temperature": Key(0.1, high=10.0, doc="T of smoothed kinetics (units of "
-                                     "integrated hazard)", **_POSITIVE),
+                                     "integrated hazard)", **POSITIVE),
     },
-    "flow": {
-        "shear_rate_per_s": Key(100.0, high=1e5, unit="1/s",
-                                doc="wall shear rate G (V_H ∝ G: at 0 no state is defined)",
-                                **_POSITIVE),
-        "viscosity_poise": Key(0.01, high=10.0, unit="P", doc="viscosity μ", **_POSITIVE),
-        "temperature_kelvin": Key(298.0, high=400.0, unit="K", doc="temperature T",
-                                  **_POSITIVE),
-    },
-    "cell": {
-        "radius_um": Key(5.0, high=100.0, unit="µm", doc="sphere radius a", **_POSITIVE),
-        "roughness_nm": Key(175.0, high=1000.0, unit="nm", doc="sphere bump height ε_s",
-                            **_NONNEGATIVE),
-        "density_difference_g_per_cm3": Key(
-            0.05, high=10.0, unit="g/cm³", **_POSITIVE,
-            doc="Δρ (gravity; the start gap and V_H need a weight, so never 0)"),
-    },
-    "wall": {
-        "roughness_nm": Key(50.0, high=1000.0, unit="nm", doc="wall bump height ε_w",
-                            **_NONNEGATIVE),
-    },
+    "flow": {},
+    "cell": {},
+    "wall": {},
     "model": {
         "preset": Key("calibrated", choices=tuple(PRESETS),
                       doc="model conventions: calibrated, the source read literally, or the "
@@ -274,80 +241,41 @@ SCHEMA = {
         "capture_limit": Key(None, choices=CAPTURE_LIMITS,
                              doc="bound on a moving cell's formation rate"),
     },
-    "bonds": {
-        "spring_constant_dyn_per_cm": Key(100.0, high=1e5, unit="dyn/cm",
-                                          doc="σ_ts of Dembo's on rate (and the force law's "
-                                              "stiffness in the literal preset)", **_POSITIVE),
-        "rest_length_nm": Key(20.0, high=1000.0, unit="nm", doc="λ", **_POSITIVE),
-    },
-    "repulsion": {
-        "force_scale_pn_um": Key(0.05, high=1e13, unit="pN·µm", doc="F0 (docs/design/model.md)",
-                                 **_POSITIVE),
-        "decay_length_angstrom": Key(5.0, low=0.1, high=1e3, unit="Å", doc="1/τ"),
-    },
-    "slip_on_rate": {
-        "encounter_length_nm": Key(10.0, high=1e4, unit="nm", doc="ℓ in Pe = |v| ℓ / D",
-                                   **_POSITIVE),
-        "diffusivity_um2_per_s": Key(0.003, high=1e4, unit="µm²/s", doc="D in Pe = |v| ℓ / D",
-                                     **_POSITIVE),
-        "max_enhancement": Key(20.0, low=1.0, high=1e6, low_open=True,
-                               doc="E of every species that sets none (species.NAME."
-                                   "max_enhancement)"),
-        "rest_fraction": Key(1.0, low=0.0, high=1.0,
-                             doc="ε: the slip factor at rest (share of k_f0 a cell at rest keeps)"),
-    },
+    "bonds": {},
+    "repulsion": {},
+    "slip_on_rate": {},
     "tether_extraction": {
         "species": Key(["selectin"], choices=SPECIES,
                        doc="species whose bonds extrude tethers (docs/design/model.md)"),
-        "crossover_force_pn": Key(45.0, high=1e4, unit="pN",
-                                  doc="f_c: force above which a bond extrudes a tether",
-                                  **_POSITIVE),
-        "effective_viscosity_pn_s_per_um": Key(11.0, high=1e6, unit="pN·s/µm",
-                                               doc="η in F = f_c + η × tether growth speed",
-                                               **_POSITIVE),
     },
     "analysis": {
         "pause_window_s": Key(0.033, high=100.0, unit="s", doc="window of a pause",
-                              **_POSITIVE),
+                              **POSITIVE),
         "pause_threshold_um_per_s": Key(1.0, high=1e5, unit="µm/s",
                                         doc="window velocity below which a cell is paused",
-                                        **_NONNEGATIVE),
+                                        **NONNEGATIVE),
+    },
+    SPECIES_TABLE: {
+        "limiting": Key("wall", choices=("wall", "cell"), doc="which side's density limits"),
     },
 }
+"""The scene keys that are no physical parameter: run settings, model conventions, choices and
+analysis settings, table by table in the scene's table order. The physical parameters are
+declared on `jaxad.state.Parameters` and `jaxad.state.SpeciesParameters` (`jaxad.parameters`)."""
 
-SPECIES_SCHEMA = {
-    "wall_density_per_um2": Key(None, high=1e6, unit="1/µm²", doc="ligand density on the wall",
-                                **_NONNEGATIVE),
-    "cell_density_per_um2": Key(None, high=1e6, unit="1/µm²",
-                                doc="receptor density on the cell", **_NONNEGATIVE),
-    "limiting": Key("wall", choices=("wall", "cell"), doc="which side's density limits"),
-    "kr0_per_s": Key(None, high=1e6, unit="1/s", doc="unstressed off rate k_r0", **_POSITIVE),
-    "gamma_angstrom": Key(None, high=100.0, unit="Å", doc="reactive compliance γ",
-                          **_NONNEGATIVE),
-    "kf0_per_s": Key(None, high=1e8, unit="1/s", doc="unstressed on rate k_f0", **_NONNEGATIVE),
-    "bond_stiffness_dyn_per_cm": Key(None, high=1e5, unit="dyn/cm",
-                                     doc="force-law stiffness of the bond",
-                                     **_POSITIVE),
-    "reach_area_nm2": Key(None, high=1e6, unit="nm²",
-                          doc="area holding a molecule's partners (per_pair on rate)",
-                          **_POSITIVE),
-    "max_enhancement": Key(None, low=1.0, high=1e6, low_open=True,
-                           doc="E: the bound of the saturating slip factor, or the intrinsic "
-                               "reaction rate over k_f0 (in_series); absent: "
-                               "slip_on_rate.max_enhancement"),
-}
+SCHEMA = declared.schema(SETTINGS, Parameters, SpeciesParameters)
+"""Table → key name → `Key` of every scene key: `SETTINGS` with the declared parameters."""
 
-SPECIES_DEFAULTS = {
-    "selectin": dict(wall_density_per_um2=10.0, cell_density_per_um2=1000.0,
-                     kr0_per_s=2.4, gamma_angstrom=0.39, kf0_per_s=84.0,
-                     reach_area_nm2=1256.6),
-    "integrin": dict(wall_density_per_um2=4.0, cell_density_per_um2=1000.0,
-                     kr0_per_s=0.1, gamma_angstrom=0.39, kf0_per_s=1000.0,
-                     reach_area_nm2=1256.6),
-}
-"""The defaults of docs/design/overview.md. The non-limiting side is in excess (1000/µm²) unless
-stated. The reach area π λ² = 1257 nm² (a disk of one rest length's radius) is used only by the
-"per_pair" on-rate convention; the bond stiffness comes from the preset."""
+SPECIES_SCHEMA = SCHEMA.pop(SPECIES_TABLE)
+"""The keys of each `[species.NAME]` table."""
+
+PARAMETER_KEYS = declared.key_paths(Parameters) + declared.key_paths(SpeciesParameters)
+"""Every scene key of a physical parameter (species keys as species.NAME.KEY): the keys a
+fit's data column may set per row and a sweep may vary."""
+
+SPECIES_DEFAULTS = declared.species_defaults(SpeciesParameters, SPECIES)
+"""Species → key → default (scene units) of the species keys that declare one (the defaults of
+docs/design/overview.md); the bond stiffness and E come from the preset (`PRESETS`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -613,43 +541,13 @@ def _static_config(sections, species):
 
 def _physical_values(sections):
     """The cell-wide physical values in code units (µm, s, pN) as (name, value) pairs."""
-    flow, cell, bonds = sections["flow"], sections["cell"], sections["bonds"]
-    slip, tether = sections["slip_on_rate"], sections["tether_extraction"]
-    return tuple(dict(
-        shear_rate_per_s=flow["shear_rate_per_s"],
-        viscosity=flow["viscosity_poise"] * POISE,
-        temperature_kelvin=flow["temperature_kelvin"],
-        radius_um=cell["radius_um"],
-        sphere_roughness_um=cell["roughness_nm"] * NANOMETRE,
-        wall_roughness_um=sections["wall"]["roughness_nm"] * NANOMETRE,
-        density_difference_g_per_cm3=cell["density_difference_g_per_cm3"],
-        spring_constant=bonds["spring_constant_dyn_per_cm"] * DYN_PER_CM,
-        rest_length_um=bonds["rest_length_nm"] * NANOMETRE,
-        repulsion_force_scale_pn_um=sections["repulsion"]["force_scale_pn_um"],
-        repulsion_decay_per_um=1.0 / (sections["repulsion"]["decay_length_angstrom"] * ANGSTROM),
-        slip_encounter_length_um=slip["encounter_length_nm"] * NANOMETRE,
-        slip_diffusivity_um2_per_s=slip["diffusivity_um2_per_s"],
-        slip_rest_fraction=slip["rest_fraction"],
-        tether_crossover_force_pn=tether["crossover_force_pn"],
-        tether_viscosity_pn_s_per_um=tether["effective_viscosity_pn_s_per_um"],
-    ).items())
+    return declared.code_values(Parameters, sections)
 
 
 def _species_values(species):
     """Each species' physical values in code units, as nested (name, value) pairs."""
-    return tuple(
-        (name, (
-            ("wall_density_per_um2", fields["wall_density_per_um2"]),
-            ("cell_density_per_um2", fields["cell_density_per_um2"]),
-            ("unstressed_off_rate_per_s", fields["kr0_per_s"]),
-            ("reactive_compliance_um", fields["gamma_angstrom"] * ANGSTROM),
-            ("unstressed_on_rate_per_s", fields["kf0_per_s"]),
-            ("bond_spring_constant", fields["bond_stiffness_dyn_per_cm"] * DYN_PER_CM),
-            ("reach_area_um2", fields["reach_area_nm2"] * NANOMETRE**2),
-            ("max_enhancement", fields["max_enhancement"]),
-        ))
-        for name, fields in species.items()
-    )
+    return tuple((name, declared.code_values(SpeciesParameters, {SPECIES_TABLE: fields}))
+                 for name, fields in species.items())
 
 
 def _time_step(run, shear_rate_per_s):

@@ -12,8 +12,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from . import units
+from .parameters import NONNEGATIVE, POSITIVE, build, parameter
 from .physics import forces, hydrodynamics
-from .units import thermal_energy
+from .units import ANGSTROM, DYN_PER_CM, NANOMETRE, POISE
 
 SPECIES = ("selectin", "integrin")
 """The receptor–ligand pairs jaxad knows: selectin–sLeˣ (rolling) and β2 integrin–ICAM-1."""
@@ -24,7 +26,8 @@ EVENT_FIELDS = 5
 
 class SpeciesParameters(eqx.Module):
     """Kinetic, mechanical and density parameters of one receptor–ligand pair
-    (docs/design/model.md).
+    (docs/design/model.md), in code units; each field declares its scene key in
+    `[species.NAME]` (`jaxad.parameters`).
 
     - densities in molecules/µm² (the limiting side, chosen per species in the scene, sets the
       free-molecule density of the formation rate; the other side is in excess);
@@ -32,21 +35,49 @@ class SpeciesParameters(eqx.Module):
       `unstressed_on_rate_per_s` k_f0 (1/s);
     - `bond_spring_constant` (pN/µm): the stiffness of the bond's force law σ(L − λ), the
       complex with its linkers. Dembo et al. (1988) distinguish it from the transition-state
-      stiffness σ_ts of the on rate (`Parameters.spring_constant`); docs/design/model.md;
+      stiffness σ_ts of the on rate (`Parameters.spring_constant`); docs/design/model.md. Its
+      default comes from the preset (`jaxad.scene.PRESETS`);
     - `reach_area_um2` (µm²): the area within which one limiting molecule finds partners of
       the excess side, used only by the "per_pair" on-rate convention (docs/design/model.md);
+      its default π λ² = 1257 nm² is a disk of one rest length's radius;
     - `max_enhancement` E (dimensionless): the slip factor's bound ("saturating") or the ratio
       of the intrinsic reaction rate to k_f0 ("in_series"; `jaxad.physics.kinetics`).
+
+    The non-limiting side is in excess (1000/µm²) unless a scene says otherwise.
     """
 
-    wall_density_per_um2: jax.Array
-    cell_density_per_um2: jax.Array
-    unstressed_off_rate_per_s: jax.Array
-    reactive_compliance_um: jax.Array
-    unstressed_on_rate_per_s: jax.Array
-    bond_spring_constant: jax.Array
-    reach_area_um2: jax.Array
-    max_enhancement: jax.Array
+    wall_density_per_um2: jax.Array = parameter(
+        "species.NAME.wall_density_per_um2", None, high=1e6, unit="1/µm²", **NONNEGATIVE,
+        code_unit="1/µm²", doc="ligand density on the wall",
+        species_defaults={"selectin": 10.0, "integrin": 4.0})
+    cell_density_per_um2: jax.Array = parameter(
+        "species.NAME.cell_density_per_um2", None, high=1e6, unit="1/µm²", **NONNEGATIVE,
+        code_unit="1/µm²", doc="receptor density on the cell",
+        species_defaults={"selectin": 1000.0, "integrin": 1000.0})
+    unstressed_off_rate_per_s: jax.Array = parameter(
+        "species.NAME.kr0_per_s", None, high=1e6, unit="1/s", **POSITIVE, code_unit="1/s",
+        doc="unstressed off rate k_r0", species_defaults={"selectin": 2.4, "integrin": 0.1})
+    reactive_compliance_um: jax.Array = parameter(
+        "species.NAME.gamma_angstrom", None, high=100.0, unit="Å", **NONNEGATIVE,
+        scale=ANGSTROM, code_unit="µm", doc="reactive compliance γ",
+        species_defaults={"selectin": 0.39, "integrin": 0.39})
+    unstressed_on_rate_per_s: jax.Array = parameter(
+        "species.NAME.kf0_per_s", None, high=1e8, unit="1/s", **NONNEGATIVE, code_unit="1/s",
+        doc="unstressed on rate k_f0", species_defaults={"selectin": 84.0, "integrin": 1000.0})
+    bond_spring_constant: jax.Array = parameter(
+        "species.NAME.bond_stiffness_dyn_per_cm", None, high=1e5, unit="dyn/cm", **POSITIVE,
+        scale=DYN_PER_CM, code_unit="pN/µm", doc="force-law stiffness of the bond")
+    reach_area_um2: jax.Array = parameter(
+        "species.NAME.reach_area_nm2", None, high=1e6, unit="nm²", **POSITIVE,
+        scale=NANOMETRE**2, code_unit="µm²",
+        doc="area holding a molecule's partners (per_pair on rate)",
+        species_defaults={"selectin": 1256.6, "integrin": 1256.6})
+    max_enhancement: jax.Array = parameter(
+        "species.NAME.max_enhancement", None, low=1.0, high=1e6, low_open=True, unit="",
+        doc="E: the bound of the saturating slip factor, or the intrinsic reaction rate over "
+            "k_f0 (in_series); absent: slip_on_rate.max_enhancement",
+        shared=("slip_on_rate.max_enhancement", 20.0,
+                "E of every species that sets none (species.NAME.max_enhancement)"))
 
     def limiting_density_per_um2(self, limiting_side):
         """Density (1/µm²) of the side that limits formation: "wall" or "cell" (static)."""
@@ -73,14 +104,17 @@ class SpeciesParameters(eqx.Module):
 
 
 class Parameters(eqx.Module):
-    """Physical parameters of one simulated cell, all dynamic arrays (scalars per cell).
+    """Physical parameters of one simulated cell, all dynamic arrays (scalars per cell), in
+    code units; each field declares its scene key, default, range and conversion
+    (`jaxad.parameters`; `jaxad scene-keys` prints them).
 
     - `shear_rate_per_s` G (1/s); `viscosity` μ (pN·s/µm²); `thermal_energy` kT (pN·µm);
     - `radius_um` a; `sphere_roughness_um` ε_s and `wall_roughness_um` ε_w (bump heights, µm);
+    - `weight_pn`, the buoyant weight (pN) of the sphere's density difference, used when the
+      scene enables gravity;
     - `spring_constant` σ_ts (pN/µm), the transition-state stiffness in Dembo's on rate (the
       width sqrt(kT/σ_ts) of the formation annulus), and `rest_length_um` λ of every bond; the
       force law's stiffness is per species (`SpeciesParameters.bond_spring_constant`);
-    - `weight_pn`, the buoyant weight (pN), used when the scene enables gravity;
     - `repulsion_force_scale_pn_um` F0 (pN·µm) and `repulsion_decay_per_um` τ (1/µm);
     - `slip_encounter_length_um` ℓ, `slip_diffusivity_um2_per_s` D and `slip_rest_fraction` ε
       of the slip-dependent on rate (used when enabled; its E is per species);
@@ -88,24 +122,64 @@ class Parameters(eqx.Module):
       of membrane-tether extraction (`jaxad.physics.forces.tether_extension`; used when the
       scene enables "tether_extraction");
     - `species`: name → `SpeciesParameters`, only for the species the scene simulates.
+
+    The declarations' order is that of a scene's values (`jaxad.scene.Scene.values`), which a
+    sweep's hash covers: add a field at the end of its group.
     """
 
-    shear_rate_per_s: jax.Array
-    viscosity: jax.Array
-    thermal_energy: jax.Array
-    radius_um: jax.Array
-    sphere_roughness_um: jax.Array
-    wall_roughness_um: jax.Array
-    spring_constant: jax.Array
-    rest_length_um: jax.Array
-    weight_pn: jax.Array
-    repulsion_force_scale_pn_um: jax.Array
-    repulsion_decay_per_um: jax.Array
-    slip_encounter_length_um: jax.Array
-    slip_diffusivity_um2_per_s: jax.Array
-    slip_rest_fraction: jax.Array
-    tether_crossover_force_pn: jax.Array
-    tether_viscosity_pn_s_per_um: jax.Array
+    shear_rate_per_s: jax.Array = parameter(
+        "flow.shear_rate_per_s", 100.0, high=1e5, unit="1/s", **POSITIVE, code_unit="1/s",
+        doc="wall shear rate G (V_H ∝ G: at 0 no state is defined)")
+    viscosity: jax.Array = parameter(
+        "flow.viscosity_poise", 0.01, high=10.0, unit="P", **POSITIVE, scale=POISE,
+        code_unit="pN·s/µm²", doc="viscosity μ")
+    thermal_energy: jax.Array = parameter(
+        "flow.temperature_kelvin", 298.0, high=400.0, unit="K", **POSITIVE,
+        value="temperature_kelvin", derive=units.thermal_energy, inputs=("temperature_kelvin",),
+        code_unit="pN·µm", doc="temperature T")
+    radius_um: jax.Array = parameter(
+        "cell.radius_um", 5.0, high=100.0, unit="µm", **POSITIVE, code_unit="µm",
+        doc="sphere radius a")
+    sphere_roughness_um: jax.Array = parameter(
+        "cell.roughness_nm", 175.0, high=1000.0, unit="nm", **NONNEGATIVE, scale=NANOMETRE,
+        code_unit="µm", doc="sphere bump height ε_s")
+    wall_roughness_um: jax.Array = parameter(
+        "wall.roughness_nm", 50.0, high=1000.0, unit="nm", **NONNEGATIVE, scale=NANOMETRE,
+        code_unit="µm", doc="wall bump height ε_w")
+    weight_pn: jax.Array = parameter(
+        "cell.density_difference_g_per_cm3", 0.05, high=10.0, unit="g/cm³", **POSITIVE,
+        value="density_difference_g_per_cm3", derive=forces.buoyant_weight,
+        inputs=("radius_um", "density_difference_g_per_cm3"), field_low=0.0,
+        field_low_open=False, code_unit="pN",
+        doc="Δρ (gravity; the start gap and V_H need a weight, so never 0)")
+    spring_constant: jax.Array = parameter(
+        "bonds.spring_constant_dyn_per_cm", 100.0, high=1e5, unit="dyn/cm", **POSITIVE,
+        scale=DYN_PER_CM, code_unit="pN/µm",
+        doc="σ_ts of Dembo's on rate (and the force law's stiffness in the literal preset)")
+    rest_length_um: jax.Array = parameter(
+        "bonds.rest_length_nm", 20.0, high=1000.0, unit="nm", **POSITIVE, scale=NANOMETRE,
+        code_unit="µm", doc="λ")
+    repulsion_force_scale_pn_um: jax.Array = parameter(
+        "repulsion.force_scale_pn_um", 0.05, high=1e13, unit="pN·µm", **POSITIVE,
+        code_unit="pN·µm", doc="F0 (docs/design/model.md)")
+    repulsion_decay_per_um: jax.Array = parameter(
+        "repulsion.decay_length_angstrom", 5.0, low=0.1, high=1e3, unit="Å", scale=ANGSTROM,
+        inverse=True, code_unit="1/µm", doc="1/τ")
+    slip_encounter_length_um: jax.Array = parameter(
+        "slip_on_rate.encounter_length_nm", 10.0, high=1e4, unit="nm", **POSITIVE,
+        scale=NANOMETRE, code_unit="µm", doc="ℓ in Pe = |v| ℓ / D")
+    slip_diffusivity_um2_per_s: jax.Array = parameter(
+        "slip_on_rate.diffusivity_um2_per_s", 0.003, high=1e4, unit="µm²/s", **POSITIVE,
+        code_unit="µm²/s", doc="D in Pe = |v| ℓ / D")
+    slip_rest_fraction: jax.Array = parameter(
+        "slip_on_rate.rest_fraction", 1.0, low=0.0, high=1.0, unit="",
+        doc="ε: the slip factor at rest (share of k_f0 a cell at rest keeps)")
+    tether_crossover_force_pn: jax.Array = parameter(
+        "tether_extraction.crossover_force_pn", 45.0, high=1e4, unit="pN", **POSITIVE,
+        code_unit="pN", doc="f_c: force above which a bond extrudes a tether")
+    tether_viscosity_pn_s_per_um: jax.Array = parameter(
+        "tether_extraction.effective_viscosity_pn_s_per_um", 11.0, high=1e6, unit="pN·s/µm",
+        **POSITIVE, code_unit="pN·s/µm", doc="η in F = f_c + η × tether growth speed")
     species: dict
 
     @property
@@ -137,36 +211,11 @@ class Parameters(eqx.Module):
 
 
 def make_parameters(values, dtype):
-    """Parameters from a flat dict of code-unit floats (as built by `jaxad.scene`)."""
-    scalar = lambda name: jnp.asarray(values[name], dtype)  # noqa: E731
-    species = {
-        name: SpeciesParameters(
-            **{field: jnp.asarray(value, dtype) for field, value in fields.items()}
-        )
-        for name, fields in values["species"].items()
-    }
-    return Parameters(
-        shear_rate_per_s=scalar("shear_rate_per_s"),
-        viscosity=scalar("viscosity"),
-        thermal_energy=jnp.asarray(thermal_energy(values["temperature_kelvin"]), dtype),
-        radius_um=scalar("radius_um"),
-        sphere_roughness_um=scalar("sphere_roughness_um"),
-        wall_roughness_um=scalar("wall_roughness_um"),
-        spring_constant=scalar("spring_constant"),
-        rest_length_um=scalar("rest_length_um"),
-        weight_pn=jnp.asarray(
-            forces.buoyant_weight(values["radius_um"], values["density_difference_g_per_cm3"]),
-            dtype,
-        ),
-        repulsion_force_scale_pn_um=scalar("repulsion_force_scale_pn_um"),
-        repulsion_decay_per_um=scalar("repulsion_decay_per_um"),
-        slip_encounter_length_um=scalar("slip_encounter_length_um"),
-        slip_diffusivity_um2_per_s=scalar("slip_diffusivity_um2_per_s"),
-        slip_rest_fraction=scalar("slip_rest_fraction"),
-        tether_crossover_force_pn=scalar("tether_crossover_force_pn"),
-        tether_viscosity_pn_s_per_um=scalar("tether_viscosity_pn_s_per_um"),
-        species=species,
-    )
+    """Parameters from a flat dict of code-unit floats (as built by `jaxad.scene`: the
+    declared values, and under "species" each species' values), every leaf of `dtype`."""
+    species = {name: build(SpeciesParameters, fields, dtype)
+               for name, fields in values["species"].items()}
+    return build(Parameters, values, dtype, species=species)
 
 
 class BondArrays(eqx.Module):

@@ -5,8 +5,9 @@ A scene file is validated key by key when it is parsed (`jaxad.scene.parse_scene
 `with_static`, is checked here before `jaxad.simulate` runs anything:
 
 - `validate_parameters(parameters)`: every leaf finite and inside its allowed range, in code
-  units. The ranges are the scene keys' ranges (`jaxad.scene.SCHEMA`) converted into the units
-  of the `Parameters` field, so a scene and its Parameters accept the same values;
+  units. The ranges are the scene keys' ranges converted into the units of the `Parameters`
+  field, both from the field's declaration (`jaxad.parameters`), so a scene and its
+  Parameters accept the same values;
 - `validate_scene(scene)`: the run settings a `Scene` object carries (duration, dt within
   [`jaxad.scene.DT_MIN_S`, the integrator's limit], at most `jaxad.scene.MAX_TOTAL_STEPS`
   steps, capacity, chunk length, seed).
@@ -21,18 +22,9 @@ import dataclasses
 import jax
 import numpy as np
 
-from .physics import forces
-from .scene import (
-    DT_LIMIT_S,
-    DT_MIN_S,
-    SCHEMA,
-    SPECIES_SCHEMA,
-    Key,
-    SceneError,
-    _describe,
-    check_total_steps,
-)
-from .units import ANGSTROM, BOLTZMANN_PN_UM_PER_K, DYN_PER_CM, NANOMETRE, POISE
+from .parameters import Key, code_ranges
+from .scene import DT_LIMIT_S, DT_MIN_S, SCHEMA, SceneError, _describe, check_total_steps
+from .state import Parameters, SpeciesParameters
 
 ROUNDING_TOLERANCE = 1e-6
 """Relative slack on every bound: a scene value at its bound, converted into code units and
@@ -43,71 +35,11 @@ class ParameterError(SceneError):
     """A `Parameters` value or a run setting given in Python is non-finite or out of range."""
 
 
-def _converted(section, name, factor, unit, schema=None):
-    """The Key of scene key `section.name` with its bounds multiplied by `factor`."""
-    key = (schema or SCHEMA[section])[name]
-    scale = lambda bound: None if bound is None else bound * factor  # noqa: E731
-    return Key(None, low=scale(key.low), high=scale(key.high), unit=unit, low_open=key.low_open,
-               doc=f"scene key {section}.{name}")
+PARAMETER_RANGES = code_ranges(Parameters)
+"""Allowed range of each `Parameters` field, in code units (µm, s, pN): its declaration's
+scene-key range converted as its value is (`jaxad.parameters.code_ranges`)."""
 
-
-def _weight_range():
-    """Buoyant weight (pN): from 0 to that of the largest, densest sphere a scene allows."""
-    high = forces.buoyant_weight(SCHEMA["cell"]["radius_um"].high,
-                                 SCHEMA["cell"]["density_difference_g_per_cm3"].high)
-    return Key(None, low=0.0, high=float(high), unit="pN",
-               doc="scene keys cell.radius_um and cell.density_difference_g_per_cm3")
-
-
-def _decay_range():
-    """τ = 1/decay length (1/µm) over the scene's decay lengths."""
-    key = SCHEMA["repulsion"]["decay_length_angstrom"]
-    return Key(None, low=1.0 / (key.high * ANGSTROM), high=1.0 / (key.low * ANGSTROM),
-               unit="1/µm", doc="1 / scene key repulsion.decay_length_angstrom")
-
-
-PARAMETER_RANGES = {
-    "shear_rate_per_s": _converted("flow", "shear_rate_per_s", 1.0, "1/s"),
-    "viscosity": _converted("flow", "viscosity_poise", POISE, "pN·s/µm²"),
-    "thermal_energy": _converted("flow", "temperature_kelvin", BOLTZMANN_PN_UM_PER_K, "pN·µm"),
-    "radius_um": _converted("cell", "radius_um", 1.0, "µm"),
-    "sphere_roughness_um": _converted("cell", "roughness_nm", NANOMETRE, "µm"),
-    "wall_roughness_um": _converted("wall", "roughness_nm", NANOMETRE, "µm"),
-    "spring_constant": _converted("bonds", "spring_constant_dyn_per_cm", DYN_PER_CM, "pN/µm"),
-    "rest_length_um": _converted("bonds", "rest_length_nm", NANOMETRE, "µm"),
-    "weight_pn": _weight_range(),
-    "repulsion_force_scale_pn_um": _converted("repulsion", "force_scale_pn_um", 1.0, "pN·µm"),
-    "repulsion_decay_per_um": _decay_range(),
-    "slip_encounter_length_um": _converted("slip_on_rate", "encounter_length_nm", NANOMETRE,
-                                           "µm"),
-    "slip_diffusivity_um2_per_s": _converted("slip_on_rate", "diffusivity_um2_per_s", 1.0,
-                                             "µm²/s"),
-    "slip_rest_fraction": _converted("slip_on_rate", "rest_fraction", 1.0, ""),
-    "tether_crossover_force_pn": _converted("tether_extraction", "crossover_force_pn", 1.0,
-                                            "pN"),
-    "tether_viscosity_pn_s_per_um": _converted("tether_extraction",
-                                               "effective_viscosity_pn_s_per_um", 1.0,
-                                               "pN·s/µm"),
-}
-"""Allowed range of each `Parameters` field, in code units (µm, s, pN)."""
-
-SPECIES_PARAMETER_RANGES = {
-    "wall_density_per_um2": _converted("species.NAME", "wall_density_per_um2", 1.0, "1/µm²",
-                                       SPECIES_SCHEMA),
-    "cell_density_per_um2": _converted("species.NAME", "cell_density_per_um2", 1.0, "1/µm²",
-                                       SPECIES_SCHEMA),
-    "unstressed_off_rate_per_s": _converted("species.NAME", "kr0_per_s", 1.0, "1/s",
-                                            SPECIES_SCHEMA),
-    "reactive_compliance_um": _converted("species.NAME", "gamma_angstrom", ANGSTROM, "µm",
-                                         SPECIES_SCHEMA),
-    "unstressed_on_rate_per_s": _converted("species.NAME", "kf0_per_s", 1.0, "1/s",
-                                           SPECIES_SCHEMA),
-    "bond_spring_constant": _converted("species.NAME", "bond_stiffness_dyn_per_cm", DYN_PER_CM,
-                                       "pN/µm", SPECIES_SCHEMA),
-    "reach_area_um2": _converted("species.NAME", "reach_area_nm2", NANOMETRE**2, "µm²",
-                                 SPECIES_SCHEMA),
-    "max_enhancement": _converted("species.NAME", "max_enhancement", 1.0, "", SPECIES_SCHEMA),
-}
+SPECIES_PARAMETER_RANGES = code_ranges(SpeciesParameters)
 """Allowed range of each `SpeciesParameters` field, in code units."""
 
 

@@ -1,0 +1,233 @@
+"""Declarations of the physical parameters, and what is generated from them (layer 2).
+
+A physical parameter is declared once, as field metadata on the Equinox Module whose field
+the physics reads (`jaxad.state.Parameters` cell-wide, `jaxad.state.SpeciesParameters` per
+species): its scene key, default, allowed range, unit and doc, its conversion into code units
+(µm, s, pN) and whether a fit may vary it. For example:
+
+    viscosity: jax.Array = parameter(
+        "flow.viscosity_poise", 0.01, unit="P", high=10.0, **POSITIVE, scale=POISE,
+        code_unit="pN·s/µm²", doc="viscosity μ")
+
+Everything else reads the declarations through the functions below:
+
+- `scene_keys`: the scene keys (`Key`) per table, which `jaxad.scene.SCHEMA` and
+  `jaxad.scene.SPECIES_SCHEMA` are made of, and `jaxad scene-keys` prints;
+- `code_values`: a checked scene table's values in code units, the (name, value) pairs of
+  `jaxad.scene.Scene.values`;
+- `build`: the Module from those values (`jaxad.state.make_parameters`);
+- `code_ranges`: each field's allowed range in code units (`jaxad.validation`);
+- `schema`: those keys merged with the scene's other keys (`jaxad.scene.SCHEMA`);
+- `key_paths`: the declared scene keys, or those a fit may vary (`jaxad.fitproblem.FITTABLE`).
+
+Conversions. A scene value x becomes the code value x · `scale`, or 1 / (x · `scale`) with
+`inverse`. A field is that value, or with `derive` a function of the values named in
+`inputs` (kT of the temperature; the buoyant weight of radius and density difference): the
+scene's values keep the declared scene quantity, and the field gets the derived one.
+`docs/design/overview.md`, "Adding a parameter", walks through one declaration.
+"""
+
+import dataclasses
+from collections.abc import Callable, Iterator, Mapping
+
+import equinox as eqx
+import jax.numpy as jnp
+
+POSITIVE = dict(low=0.0, low_open=True)
+"""Bounds of a key that must be > 0 (spread into `parameter` or `Key`)."""
+
+NONNEGATIVE = dict(low=0.0)
+"""Bounds of a key that must be ≥ 0."""
+
+SPECIES_TABLE = "species.NAME"
+"""The table of a species key in `scene_keys`: `[species.selectin]`, `[species.integrin]`."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Key:
+    """One scene key: its default, allowed range (inclusive unless open), unit and meaning."""
+
+    default: object
+    low: float | None = None
+    high: float | None = None
+    unit: str = ""
+    doc: str = ""
+    choices: tuple | None = None
+    low_open: bool = False
+    allowed: str | None = None
+    """The allowed range in words, where `low`/`high` alone would misstate it (`scene.dt_s`,
+    whose bounds depend on the integrator and are checked with the scene)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Declaration:
+    """The declaration of one physical parameter: where it comes from and how it converts.
+
+    - `path`: its scene key, "TABLE.NAME" (species keys "species.NAME.KEY");
+    - `key`: the scene key's default, range (scene units), unit and doc;
+    - `value`: the name of its code-unit value in a scene's values (None: the field's name);
+    - `scale`, `inverse`: value = scene value · scale, or 1 / (scene value · scale);
+    - `code_unit`: the unit of the field (µm, s, pN and their products);
+    - `derive`, `inputs`: the field is `derive(*values[inputs])` instead of the value itself;
+      `field_low`, `field_low_open` override its lower bound (else derived from the inputs');
+    - `fittable`: whether a fit may vary the key (`jaxad.fitproblem.FitParameter`);
+    - `species_defaults`: a species key's default per species (scene units);
+    - `shared`: a cell-wide key (path, default, doc) whose value is the default of a species
+      key for every species that sets none (`slip_on_rate.max_enhancement`).
+    """
+
+    path: str
+    key: Key
+    value: str | None = None
+    scale: float = 1.0
+    inverse: bool = False
+    code_unit: str = ""
+    derive: Callable | None = None
+    inputs: tuple[str, ...] = ()
+    field_low: float | None = None
+    field_low_open: bool | None = None
+    fittable: bool = True
+    species_defaults: Mapping[str, float] | None = None
+    shared: tuple[str, float, str] | None = None
+
+    @property
+    def table(self) -> str:
+        """The scene table of the key (`SPECIES_TABLE` for a species key)."""
+        return self.path.rpartition(".")[0]
+
+    @property
+    def name(self) -> str:
+        """The key's name inside its table."""
+        return self.path.rpartition(".")[2]
+
+    def to_code(self, scene_value: float) -> float:
+        """The code-unit value of `scene_value` (scene units)."""
+        value = scene_value * self.scale
+        return 1.0 / value if self.inverse else value
+
+
+def parameter(path: str, default: float | None, *, unit: str, doc: str, low: float | None = None,
+              high: float | None = None, low_open: bool = False, **declared) -> object:
+    """A Module field declared as the physical parameter of scene key `path` (`Declaration`
+    lists the keyword arguments `declared`); `default`, the bounds, `unit` and `doc` make its
+    `Key`. Returns an `eqx.field` carrying the `Declaration` in its metadata."""
+    key = Key(default, low=low, high=high, unit=unit, doc=doc, low_open=low_open)
+    return eqx.field(metadata={"declaration": Declaration(path, key, **declared)})
+
+
+def declarations(module: type) -> Iterator[tuple[str, Declaration]]:
+    """(field name, `Declaration`) of each declared field of the Module class `module`, in
+    field order; fields without a declaration (`Parameters.species`) are left out."""
+    for field in dataclasses.fields(module):
+        declaration = field.metadata.get("declaration")
+        if declaration is not None:
+            if declaration.value is None:
+                declaration = dataclasses.replace(declaration, value=field.name)
+            yield field.name, declaration
+
+
+def scene_keys(module: type) -> dict[str, dict[str, Key]]:
+    """The scene keys `module`'s declarations define: table → key name → `Key`, in field order
+    (a `shared` key comes after the species key it is the default of)."""
+    tables: dict[str, dict[str, Key]] = {}
+    for _, declaration in declarations(module):
+        tables.setdefault(declaration.table, {})[declaration.name] = declaration.key
+        if declaration.shared is not None:
+            path, default, doc = declaration.shared
+            table, _, name = path.rpartition(".")
+            tables.setdefault(table, {})[name] = dataclasses.replace(
+                declaration.key, default=default, doc=doc)
+    return tables
+
+
+def code_values(module: type, tables: Mapping[str, Mapping[str, float]]) -> tuple:
+    """The code-unit values of `module`'s declared keys, as (value name, value) pairs in field
+    order, from checked scene tables `tables` (table → key name → value; a species' table as
+    `SPECIES_TABLE`)."""
+    return tuple((declaration.value,
+                  declaration.to_code(tables[declaration.table][declaration.name]))
+                 for _, declaration in declarations(module))
+
+
+def build(module: type, values: Mapping, dtype, **undeclared):
+    """An instance of `module` from code-unit `values` (value name → float or array, as
+    `code_values` names them): each declared field as an array of `dtype`, derived where its
+    declaration says; `undeclared` gives the other fields (`Parameters.species`)."""
+    fields = {}
+    for name, declaration in declarations(module):
+        if declaration.derive is None:
+            field = values[declaration.value]
+        else:
+            field = declaration.derive(*(values[input] for input in declaration.inputs))
+        fields[name] = jnp.asarray(field, dtype)
+    return module(**fields, **undeclared)
+
+
+def _field_range(declaration: Declaration, by_value: Mapping[str, Declaration]) -> Key:
+    """The allowed range of a declared field in code units, its doc naming the scene keys."""
+    if declaration.derive is None:
+        key = declaration.key
+        bounds = [None if bound is None else declaration.to_code(bound)
+                  for bound in (key.low, key.high)]
+        if declaration.inverse:  # 1/x: the bounds swap, and the new lower bound is closed
+            return Key(None, low=bounds[1], high=bounds[0], unit=declaration.code_unit,
+                       doc=f"1 / scene key {declaration.path}")
+        return Key(None, low=bounds[0], high=bounds[1], unit=declaration.code_unit,
+                   low_open=key.low_open, doc=f"scene key {declaration.path}")
+    # derived: increasing in every input, so its range is that of the inputs' bounds
+    inputs = [by_value[name] for name in declaration.inputs]
+    low = declaration.field_low
+    if low is None:
+        low = declaration.derive(*(source.to_code(source.key.low) for source in inputs))
+    high = declaration.derive(*(source.to_code(source.key.high) for source in inputs))
+    low_open = (declaration.field_low_open if declaration.field_low_open is not None
+                else all(source.key.low_open for source in inputs))
+    named = " and ".join(source.path for source in inputs)
+    return Key(None, low=float(low), high=float(high), unit=declaration.code_unit,
+               low_open=low_open, doc=f"scene key{'s' if len(inputs) > 1 else ''} {named}")
+
+
+def code_ranges(module: type) -> dict[str, Key]:
+    """Field name → allowed range (`Key`, code units) of each declared field of `module`: the
+    scene key's range converted as its value is (a derived field's from its inputs', which are
+    values of `module`)."""
+    by_value = {declaration.value: declaration for _, declaration in declarations(module)}
+    return {name: _field_range(declaration, by_value)
+            for name, declaration in declarations(module)}
+
+
+def key_paths(module: type, fittable_only: bool = False) -> tuple[str, ...]:
+    """The scene keys `module` declares (species keys as species.NAME.KEY), each followed by
+    its `shared` key; with `fittable_only`, those of the fittable declarations."""
+    paths = []
+    for _, declaration in declarations(module):
+        if declaration.fittable or not fittable_only:
+            paths.append(declaration.path)
+            if declaration.shared is not None:
+                paths.append(declaration.shared[0])
+    return tuple(paths)
+
+
+def schema(settings: Mapping[str, Mapping[str, Key]], *modules: type) -> dict:
+    """Table → key name → `Key` of every scene key: the `settings` (the keys that are no
+    physical parameter, table by table in the scene's table order) with the keys `modules`
+    declare added after each table's settings; a table that only declarations use comes last.
+    A key both set and declared raises `ValueError`."""
+    tables = {table: dict(keys) for table, keys in settings.items()}
+    for module in modules:
+        for table, keys in scene_keys(module).items():
+            known = tables.setdefault(table, {})
+            twice = sorted(set(known) & set(keys))
+            if twice:
+                raise ValueError(f"scene key {table}.{twice[0]} is declared twice")
+            known.update(keys)
+    return tables
+
+
+def species_defaults(module: type, species: tuple[str, ...]) -> dict[str, dict[str, float]]:
+    """Species name → key name → default (scene units) of the species keys that declare one
+    (`Declaration.species_defaults`)."""
+    return {name: {declaration.name: declaration.species_defaults[name]
+                   for _, declaration in declarations(module)
+                   if declaration.species_defaults is not None}
+            for name in species}
