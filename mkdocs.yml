@@ -85,6 +85,7 @@ nav:
           - jaxad.estimators: reference/api/estimators.md
           - jaxad.uncertainty: reference/api/uncertainty.md
           - jaxad.differentiable: reference/api/differentiable.md
+          - jaxad.parameters: reference/api/parameters.md
           - jaxad.state: reference/api/state.md
           - jaxad.step: reference/api/step.md
           - jaxad.validation: reference/api/validation.md

@@ -1,8 +1,8 @@
 """jaxad: batched, differentiable adhesive dynamics of leukocytes in shear flow.
 
 Layers, bottom to top (imports go one way only, docs/design/overview.md, "Layers"): `units`,
-`numerics` → `physics` → `state`, `scene` → `step` → `simulate` → `sweep` → `analysis` →
-`refine` → `adaptive` → `fit` → `plot`, `cli`. The one exception: `sweep.run`,
+`numerics` → `physics` → `parameters` → `state`, `scene` → `step` → `simulate` → `sweep` →
+`analysis` → `refine` → `adaptive` → `fit` → `plot`, `cli`. The one exception: `sweep.run`,
 `sweep.assemble`, `analysis.label_states` and `analysis.boundary` hand an adaptive sweep's
 store or dataset to `adaptive` through an import inside the function.
 """

@@ -1,4 +1,5 @@
-"""Declarations of the physical parameters, and what is generated from them (layer 2).
+"""Declarations of the physical parameters, and what is generated from them (layer 3, below
+`jaxad.state`).
 
 A physical parameter is declared once, as field metadata on the Equinox Module whose field
 the physics reads (`jaxad.state.Parameters` cell-wide, `jaxad.state.SpeciesParameters` per
