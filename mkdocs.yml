@@ -73,6 +73,7 @@ nav:
       - Python API:
           - reference/api/index.md
           - jaxad.scene: reference/api/scene.md
+          - jaxad.presets: reference/api/presets.md
           - jaxad.simulate: reference/api/simulate.md
           - jaxad.sweep: reference/api/sweep.md
           - jaxad.adaptive: reference/api/adaptive.md

@@ -31,6 +31,7 @@ API_MODULES = {
                   "straight-through, control variate.",
     "uncertainty": "Curvature intervals, identified combinations, the bootstrap over seeds.",
     "differentiable": "Whole runs as one checkpointed scan, for gradients.",
+    "presets": "Model presets and conventions: the calibrated, literal and previous models.",
     "parameters": "The declarations of the physical parameters, and what is made of them.",
     "state": "The equinox modules: parameters, cell state, bond arrays, reducers.",
     "step": "The pure step: integrators and kinetics modes.",
@@ -103,8 +104,8 @@ def api_pages():
         "# Python API",
         "",
         "Generated from the docstrings by mkdocstrings. Layers, bottom to top (imports go one",
-        "way only): `units`, `numerics` → `physics` → `parameters` → `state`, `scene`, "
-        "`validation` → `step`",
+        "way only): `units`, `numerics` → `physics` → `parameters` → `state`, `presets`, "
+        "`scene`, `validation` → `step`",
         "→ `simulate`, `differentiable` → `sweep` → `analysis` → `fitdata` → `fitproblem`",
         "→ `estimators`, `uncertainty` → `fit` → `plot`, `cli`.",
         "",

@@ -47,7 +47,7 @@ from . import refine
 from . import sweep as grid
 from .analysis import STATES, axis_positions, log_velocity_ratio
 from .checkpoint import canonical_json
-from .scene import Key, SceneError, _check
+from .parameters import Key, SceneError, check
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -110,7 +110,7 @@ def options(sweep: "grid.Sweep") -> Options:
     for name in ("start_stride", "start_seeds", "error_rate"):
         key = OPTIONS[name]
         default = min(3, sweep.seeds) if name == "start_seeds" else key.default
-        numbers[name] = _check(f"sweep.adaptive.{name}", key, given.get(name, default))
+        numbers[name] = check(f"sweep.adaptive.{name}", key, given.get(name, default))
     if numbers["start_seeds"] > sweep.seeds:
         raise SceneError(f"sweep.adaptive.start_seeds = {numbers['start_seeds']} is out of "
                          f"range; allowed [2, {sweep.seeds}] (sweep.seeds, the cap)")

@@ -30,15 +30,8 @@ from pathlib import Path
 
 import tomllib
 
-from .scene import (
-    PARAMETER_KEYS,
-    SCHEMA,
-    SPECIES_SCHEMA,
-    SceneError,
-    _check,
-    parse_scene,
-    read_scene_text,
-)
+from .parameters import SceneError, check
+from .scene import PARAMETER_KEYS, SCHEMA, SPECIES_SCHEMA, parse_scene, read_scene_text
 
 VELOCITY, VELOCITY_SEM = "mean_velocity_um_per_s", "sem_um_per_s"
 PAUSED, PAUSED_SEM = "paused_fraction", "paused_fraction_sem"
@@ -212,7 +205,7 @@ def _settings(record, where, keys):
             continue
         number = _number(text, where, column, key.unit)
         try:
-            _check(column, key, number)
+            check(column, key, number)
         except SceneError as error:
             raise DataError(f"{where}, column {column}: {error}") from None
         settings.append((column, number))

@@ -32,14 +32,8 @@ import numpy as np
 
 from . import differentiable
 from .fitdata import FitData, check_columns_against, column_key, with_settings
-from .parameters import key_paths
-from .scene import (
-    SceneError,
-    TimeStepWarning,
-    _describe,
-    dt_above_rule,
-    parse_scene,
-)
+from .parameters import SceneError, describe, key_paths
+from .scene import TimeStepWarning, dt_above_rule, parse_scene
 from .state import SPECIES, Parameters, SpeciesParameters
 
 FITTABLE = key_paths(Parameters, fittable_only=True) + key_paths(SpeciesParameters,
@@ -222,7 +216,7 @@ class Problem:
                                                else parameter.low < key.low)
             if low_bad or (key.high is not None and parameter.high > key.high):
                 raise FitError(f"parameter {parameter.name}: box [{parameter.low:g}, "
-                               f"{parameter.high:g}] leaves its allowed range {_describe(key)}")
+                               f"{parameter.high:g}] leaves its allowed range {describe(key)}")
 
     def _exponents(self, case, base, static):
         """(leaves, parameters) exponents p with leaf ∝ θ_k^p (module docstring)."""

@@ -29,6 +29,7 @@ scene's values keep the declared scene quantity, and the field gets the derived 
 """
 
 import dataclasses
+import math
 from collections.abc import Callable, Iterator, Mapping
 
 import equinox as eqx
@@ -58,6 +59,57 @@ class Key:
     allowed: str | None = None
     """The allowed range in words, where `low`/`high` alone would misstate it (`scene.dt_s`,
     whose bounds depend on the integrator and are checked with the scene)."""
+
+
+class SceneError(ValueError):
+    """A scene key is unknown, mistyped or out of its allowed range."""
+
+
+def _bound(value, missing):
+    if value is None:
+        return missing
+    return str(value) if isinstance(value, int) else f"{value:g}"
+
+
+def describe(key: Key) -> str:
+    """`key`'s allowed values in words: its `allowed` text, its choices, or its range with
+    unit, e.g. "(0, 100000] 1/s"."""
+    if key.allowed is not None:
+        return key.allowed
+    if key.choices is not None:
+        return "one of " + ", ".join(repr(c) for c in key.choices)
+    low, high = _bound(key.low, "-inf"), _bound(key.high, "inf")
+    return f"{'(' if key.low_open else '['}{low}, {high}]" + (f" {key.unit}" if key.unit else "")
+
+
+def check(path: str, key: Key, value):
+    """Validate one value of scene key `path` against its `Key`; returns it (converted to float
+    where numeric), or raises `SceneError` naming the key and its allowed values."""
+    if key.choices is not None:
+        if isinstance(key.default, list):
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                raise SceneError(f"{path} must be a list of strings, {describe(key)}")
+            for item in value:
+                if item not in key.choices:
+                    raise SceneError(f"{path}: unknown effect {item!r}; allowed: "
+                                     + ", ".join(key.choices))
+            return value
+        if value not in key.choices:
+            raise SceneError(f"{path} = {value!r} is not allowed; it must be {describe(key)}")
+        return value
+    integer = isinstance(key.default, int) and not isinstance(key.default, bool)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+        integer and not isinstance(value, int)
+    ):
+        kind = "an integer" if integer else "a number"
+        raise SceneError(f"{path} must be {kind} in {describe(key)}, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SceneError(f"{path} = {value} is not finite; allowed range {describe(key)}")
+    too_low = key.low is not None and (value <= key.low if key.low_open else value < key.low)
+    too_high = key.high is not None and value > key.high
+    if too_low or too_high:
+        raise SceneError(f"{path} = {value!r} is out of range; allowed {describe(key)}")
+    return value if integer else float(value)
 
 
 @dataclasses.dataclass(frozen=True)

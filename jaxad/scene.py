@@ -34,7 +34,6 @@ run as given, with a `TimeStepWarning`. The contract:
 
 import dataclasses
 import difflib
-import math
 import warnings
 from pathlib import Path
 
@@ -42,78 +41,27 @@ import jax.numpy as jnp
 import tomllib
 
 from . import parameters as declared
-from .parameters import NONNEGATIVE, POSITIVE, SPECIES_TABLE, Key
-from .physics import kinetics
+from .parameters import NONNEGATIVE, POSITIVE, SPECIES_TABLE, Key, SceneError
+from .parameters import check as _check
+from .parameters import describe as _describe
+from .presets import (  # noqa: F401  (re-exported: the model conventions of the scene keys)
+    CALIBRATED_BOND_STIFFNESS_DYN_PER_CM,
+    CALIBRATED_SPECIES,
+    CAPTURE_LIMITS,
+    DEFAULT_EFFECTS,
+    DEFAULT_PRESET,
+    DEPLETION_RULES,
+    EFFECTS,
+    KINETICS_MODES,
+    ON_RATE_CONVENTIONS,
+    PRESET_CONVENTIONS,
+    PRESETS,
+    PREVIOUS_SPECIES,
+    SLIP_FORMS,
+    preset_species,
+    with_preset,
+)
 from .state import SPECIES, Parameters, SpeciesParameters, make_parameters
-
-EFFECTS = ("gravity", "repulsion", "slip_on_rate", "tether_extraction", "trajectory")
-"""Optional effects a scene may enable. Each adds its terms to the compiled step, or nothing."""
-
-DEFAULT_EFFECTS = ("gravity", "repulsion", "slip_on_rate")
-"""Effects of the calibrated model when a scene names none (the literal preset drops slip)."""
-
-DEPLETION_RULES = ("contact_disk", "both_sides", "all_bonds")
-"""Which bonds deplete the contact disk's free molecules: those whose wall anchors lie in the
-disk (the classic algorithm's "unbound molecules in the contact area"); the same and, on the
-excess side, those whose sphere anchors lie over it, so that a finite excess-side density caps
-the bonds ("both_sides"); or every bond of the species (jaxad's first reading, which capped
-bonds at ρ·A_c). docs/design/model.md."""
-
-ON_RATE_CONVENTIONS = ("per_molecule", "per_pair")
-"""What k_f0 is per: one limiting molecule, or one receptor–ligand pair (times the partners
-within reach). `jaxad.state.SpeciesParameters.on_rate_per_limiting_molecule`."""
-
-SLIP_FORMS = kinetics.SLIP_FORMS
-
-CAPTURE_LIMITS = ("none", "swept_flux")
-"""Bound on the formation rate of a moving cell: none, or the flux of fresh molecules its
-contact disk sweeps (each wall molecule passing under the disk binds at most once;
-`jaxad.physics.formation.swept_capture_rate`, docs/design/model.md)."""
-
-KINETICS_MODES = ("exact", "smoothed")
-"""Bond kinetics: hard thresholds on integrated hazards, or sigmoid-weighted slots whose
-forward statistics approach the exact mode as the smoothing temperature goes to 0 and whose
-gradients flow through event timing (`jaxad.step.SmoothedKinetics`, docs/results/gradients.md)."""
-
-CALIBRATED_SPECIES = {
-    "selectin": {"bond_stiffness_dyn_per_cm": 0.4, "max_enhancement": 12.0},
-    "integrin": {"bond_stiffness_dyn_per_cm": 1.0, "max_enhancement": 1.1},
-}
-"""Each species' two constants in the calibrated model: the force law's stiffness σ_b (dyn/cm
-= pN/nm; plausible 0.04–5) and E, the intrinsic reaction rate of the encounter complex over k_f0
-(in_series; plausible 1–100). Chosen by the model search (`experiments/model_search.py`)
-against the fidelity scorecard (`experiments/fidelity.py`), with the shared slip constants
-D = 0.003 µm²/s and ℓ = 10 nm (docs/design/model.md, "Calibration")."""
-
-PREVIOUS_SPECIES = {name: {"bond_stiffness_dyn_per_cm": 0.73, "max_enhancement": 20.0}
-                    for name in ("selectin", "integrin")}
-"""The previous calibrated model's constants: one fitted stiffness, σ_b 0.73 dyn/cm, for both
-species, and the shared E 20."""
-
-PRESETS = {
-    "calibrated": dict(depletion="contact_disk", on_rate="per_molecule",
-                       slip_form="in_series", capture_limit="swept_flux",
-                       effects=list(DEFAULT_EFFECTS), species=CALIBRATED_SPECIES),
-    "literal": dict(depletion="all_bonds", on_rate="per_molecule",
-                    slip_form="one_plus_peclet", capture_limit="none",
-                    effects=["gravity", "repulsion"]),
-    "previous": dict(depletion="contact_disk", on_rate="per_molecule",
-                     slip_form="saturating", capture_limit="none",
-                     effects=list(DEFAULT_EFFECTS), species=PREVIOUS_SPECIES,
-                     tables={"slip_on_rate": {"diffusivity_um2_per_s": 0.01,
-                                              "max_enhancement": 20.0}}),
-}
-"""Model presets (`[model] preset`): the defaults of the convention keys, the effects, table
-keys (`tables`), and each species' two constants (`species`; for "literal", the source read
-literally, the on rate's σ as the bond's stiffness). "previous" is the calibrated model before
-the diagram-shape search (saturating slip, D 0.01 µm²/s, E 20, σ_b 0.73 dyn/cm for both
-species), kept to reproduce results made with it. Keys a scene sets explicitly win."""
-
-PRESET_CONVENTIONS = ("depletion", "on_rate", "slip_form", "capture_limit")
-"""The `[model]` keys every preset gives a default."""
-
-CALIBRATED_BOND_STIFFNESS_DYN_PER_CM = {name: constants["bond_stiffness_dyn_per_cm"]
-                                        for name, constants in CALIBRATED_SPECIES.items()}
 
 DT_LIMIT_S = {"explicit": 1e-6, "implicit": 1e-4}
 """Largest dt (s) each integrator accepts.
@@ -201,10 +149,6 @@ def dt_above_rule(dt_s, shear_rate_per_s, stacklevel=2):
     return True
 
 
-class SceneError(ValueError):
-    """A scene key is unknown, mistyped or out of its allowed range."""
-
-
 SETTINGS = {
     "scene": {
         "duration_s": Key(10.0, high=1e5, unit="s", doc="simulated time per run", **POSITIVE),
@@ -230,7 +174,7 @@ SETTINGS = {
     "cell": {},
     "wall": {},
     "model": {
-        "preset": Key("calibrated", choices=tuple(PRESETS),
+        "preset": Key(DEFAULT_PRESET, choices=tuple(PRESETS),
                       doc="model conventions: calibrated, the source read literally, or the "
                           "previous calibrated model"),
         "depletion": Key(None, choices=DEPLETION_RULES,
@@ -387,50 +331,6 @@ class Scene:
         return dataclasses.replace(self, static=dataclasses.replace(self.static, **changes))
 
 
-def _bound(value, missing):
-    if value is None:
-        return missing
-    return str(value) if isinstance(value, int) else f"{value:g}"
-
-
-def _describe(key):
-    if key.allowed is not None:
-        return key.allowed
-    if key.choices is not None:
-        return "one of " + ", ".join(repr(c) for c in key.choices)
-    low, high = _bound(key.low, "-inf"), _bound(key.high, "inf")
-    return f"{'(' if key.low_open else '['}{low}, {high}]" + (f" {key.unit}" if key.unit else "")
-
-
-def _check(path, key, value):
-    """Validate one value against its Key; returns it (converted to float where numeric)."""
-    if key.choices is not None:
-        if isinstance(key.default, list):
-            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-                raise SceneError(f"{path} must be a list of strings, {_describe(key)}")
-            for item in value:
-                if item not in key.choices:
-                    raise SceneError(f"{path}: unknown effect {item!r}; allowed: "
-                                     + ", ".join(key.choices))
-            return value
-        if value not in key.choices:
-            raise SceneError(f"{path} = {value!r} is not allowed; it must be {_describe(key)}")
-        return value
-    integer = isinstance(key.default, int) and not isinstance(key.default, bool)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or (
-        integer and not isinstance(value, int)
-    ):
-        kind = "an integer" if integer else "a number"
-        raise SceneError(f"{path} must be {kind} in {_describe(key)}, got {value!r}")
-    if isinstance(value, float) and not math.isfinite(value):
-        raise SceneError(f"{path} = {value} is not finite; allowed range {_describe(key)}")
-    too_low = key.low is not None and (value <= key.low if key.low_open else value < key.low)
-    too_high = key.high is not None and value > key.high
-    if too_low or too_high:
-        raise SceneError(f"{path} = {value!r} is out of range; allowed {_describe(key)}")
-    return value if integer else float(value)
-
-
 def _section(path, given, schema):
     if not isinstance(given, dict):
         raise SceneError(f"[{path}] must be a table")
@@ -463,7 +363,7 @@ def parse_scene(document, source="<string>"):
     if unknown:
         raise SceneError(f"unknown table [{unknown[0]}]; allowed: "
                          + ", ".join([*SCHEMA, "species", "sweep"]))
-    document = _with_preset(document)
+    document = with_preset(document)
     sections = {name: _section(name, document.get(name, {}), schema)
                 for name, schema in SCHEMA.items()}
     species = _species_sections(document.get("species", {}), sections, document)
@@ -472,21 +372,6 @@ def parse_scene(document, source="<string>"):
     values = _physical_values(sections) + (("species", _species_values(species)),)
     return Scene(duration_s=run["duration_s"], seed=run["seed"],
                  static=_static_config(sections, species), values=values, source=source)
-
-
-def _preset_species(name, sections, document):
-    """Species `name`'s two constants from the preset (`PRESETS[...]["species"]`), or for
-    "literal" the on rate's σ as the bond stiffness; a scene (or preset) that
-    sets `[slip_on_rate] max_enhancement` gives that E to every species that sets none."""
-    preset = PRESETS[sections["model"]["preset"]]
-    if "species" in preset:
-        constants = dict(preset["species"][name])
-    else:
-        constants = {"bond_stiffness_dyn_per_cm": sections["bonds"]["spring_constant_dyn_per_cm"],
-                     "max_enhancement": sections["slip_on_rate"]["max_enhancement"]}
-    if "max_enhancement" in document.get("slip_on_rate", {}):
-        constants["max_enhancement"] = sections["slip_on_rate"]["max_enhancement"]
-    return constants
 
 
 def _species_sections(species_tables, sections, document):
@@ -503,7 +388,7 @@ def _species_sections(species_tables, sections, document):
             if not isinstance(species_tables[name], dict):
                 raise SceneError(f"[species.{name}] must be a table; allowed keys: "
                                  + ", ".join(SPECIES_SCHEMA))
-            fields = {**SPECIES_DEFAULTS[name], **_preset_species(name, sections, document),
+            fields = {**SPECIES_DEFAULTS[name], **preset_species(name, sections, document),
                       **species_tables[name]}
             species[name] = _section(f"species.{name}", fields, SPECIES_SCHEMA)
     return species
@@ -584,28 +469,6 @@ def check_total_steps(duration_s: float, dt_s: float, error=SceneError) -> int:
             f"[{duration_s / MAX_TOTAL_STEPS:.3g}, {DT_LIMIT_S['implicit']:g}] s at this "
             f"duration, or scene.duration_s ≤ {MAX_TOTAL_STEPS * dt_s:.3g} s at this dt")
     return steps
-
-
-def _with_preset(document):
-    """The document with its preset's defaults filled in where it sets nothing (`PRESETS`)."""
-    model = document.get("model", {})
-    if not isinstance(model, dict):
-        raise SceneError("[model] must be a table")
-    preset_name = model.get("preset", SCHEMA["model"]["preset"].default)
-    preset = PRESETS.get(preset_name) if isinstance(preset_name, str) else None
-    if preset is None:
-        raise SceneError(f"model.preset = {preset_name!r} is not allowed; it must be one of "
-                         + ", ".join(repr(name) for name in PRESETS))
-    filled = dict(document)
-    filled["model"] = {**{key: preset[key] for key in PRESET_CONVENTIONS}, **model}
-    scene_table = document.get("scene", {})
-    if isinstance(scene_table, dict) and "effects" not in scene_table:
-        filled["scene"] = {**scene_table, "effects": list(preset["effects"])}
-    for table, keys in preset.get("tables", {}).items():
-        given = document.get(table, {})
-        if isinstance(given, dict):
-            filled[table] = {**keys, **given}
-    return filled
 
 
 def load_scene(path):

@@ -36,7 +36,7 @@ class SpeciesParameters(eqx.Module):
     - `bond_spring_constant` (pN/µm): the stiffness of the bond's force law σ(L − λ), the
       complex with its linkers. Dembo et al. (1988) distinguish it from the transition-state
       stiffness σ_ts of the on rate (`Parameters.spring_constant`); docs/design/model.md. Its
-      default comes from the preset (`jaxad.scene.PRESETS`);
+      default comes from the preset (`jaxad.presets.PRESETS`);
     - `reach_area_um2` (µm²): the area within which one limiting molecule finds partners of
       the excess side, used only by the "per_pair" on-rate convention (docs/design/model.md);
       its default π λ² = 1257 nm² is a disk of one rest length's radius;

@@ -22,8 +22,8 @@ import dataclasses
 import jax
 import numpy as np
 
-from .parameters import Key, code_ranges
-from .scene import DT_LIMIT_S, DT_MIN_S, SCHEMA, SceneError, _describe, check_total_steps
+from .parameters import Key, SceneError, code_ranges, describe
+from .scene import DT_LIMIT_S, DT_MIN_S, SCHEMA, check_total_steps
 from .state import Parameters, SpeciesParameters
 
 ROUNDING_TOLERANCE = 1e-6
@@ -65,7 +65,7 @@ def _check_leaf(path, leaf, key):
                                                                     np.complexfloating):
         raise ParameterError(f"{path} must hold real numbers, got dtype {values.dtype}")
     values = np.atleast_1d(values).astype(np.float64)
-    allowed = _describe(key) + (f" ({key.doc})" if key.doc else "") if key else "finite values"
+    allowed = describe(key) + (f" ({key.doc})" if key.doc else "") if key else "finite values"
     bad = ~np.isfinite(values)
     if key is not None:
         bad |= _outside(values, key)
@@ -106,10 +106,10 @@ def validate_scene(scene):
     run = SCHEMA["scene"]
     if static.integrator not in DT_LIMIT_S:
         raise ParameterError(f"scene integrator {static.integrator!r} is not allowed; it must "
-                             f"be {_describe(run['integrator'])}")
+                             f"be {describe(run['integrator'])}")
     if static.precision not in run["precision"].choices:
         raise ParameterError(f"scene precision {static.precision!r} is not allowed; it must "
-                             f"be {_describe(run['precision'])}")
+                             f"be {describe(run['precision'])}")
     limit = DT_LIMIT_S[static.integrator]
     checks = [
         ("scene.dt_s", static.dt_s, Key(None, low=DT_MIN_S, high=limit, unit="s",
@@ -123,7 +123,7 @@ def validate_scene(scene):
     for path, value, key in checks:
         integer = isinstance(key.default, int) and not isinstance(key.default, bool)
         if integer and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
-            raise ParameterError(f"{path} must be an integer in {_describe(key)}, got {value!r}")
+            raise ParameterError(f"{path} must be an integer in {describe(key)}, got {value!r}")
         _check_leaf(path, value, key)
     check_total_steps(scene.duration_s, static.dt_s, error=ParameterError)
     return scene
