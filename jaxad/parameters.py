@@ -14,11 +14,11 @@ Everything else reads the declarations through the functions below:
 
 - `scene_keys`: the scene keys (`Key`) per table, which `jaxad.scene.SCHEMA` and
   `jaxad.scene.SPECIES_SCHEMA` are made of, and `jaxad scene-keys` prints;
+- `schema`: those keys merged with the scene's other keys (`jaxad.scene.SCHEMA`);
 - `code_values`: a checked scene table's values in code units, the (name, value) pairs of
   `jaxad.scene.Scene.values`;
 - `build`: the Module from those values (`jaxad.state.make_parameters`);
 - `code_ranges`: each field's allowed range in code units (`jaxad.validation`);
-- `schema`: those keys merged with the scene's other keys (`jaxad.scene.SCHEMA`);
 - `key_paths`: the declared scene keys, or those a fit may vary (`jaxad.fitproblem.FITTABLE`).
 
 Conversions. A scene value x becomes the code value x · `scale`, or 1 / (x · `scale`) with
@@ -26,6 +26,9 @@ Conversions. A scene value x becomes the code value x · `scale`, or 1 / (x · `
 `inputs` (kT of the temperature; the buoyant weight of radius and density difference): the
 scene's values keep the declared scene quantity, and the field gets the derived one.
 `docs/design/overview.md`, "Adding a parameter", walks through one declaration.
+
+Every scene key, a parameter's or a setting's, is a `Key`; `check` validates one value against
+it and raises `SceneError` naming the key and its allowed values (`describe`).
 """
 
 import dataclasses
