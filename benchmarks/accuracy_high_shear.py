@@ -33,6 +33,8 @@ def main(argv=None):
     parser.add_argument("--shear-rate", type=float, default=1000.0, help="G (1/s)")
     parser.add_argument("--time-steps", type=float, nargs="+", default=TIME_STEPS_S,
                         help="dts (s), the first the paired reference")
+    parser.add_argument("--integrator", default="implicit", choices=("implicit", "pade"),
+                        help="the integrator of every dt, the reference's too")
     arguments = parser.parse_args(argv)
     runner = accuracy_cost.Runner(arguments.seeds,
                                   lambda message: print(message, file=sys.stderr))
@@ -41,10 +43,12 @@ def main(argv=None):
         scene = dataclasses.replace(
             scene, name=f"shear_{arguments.shear_rate:g}", shear_rate_per_s=arguments.shear_rate,
             description=f"selectin {scene.selectin:g} /µm², G {arguments.shear_rate:g} 1/s")
-    records = {dt: runner.run(scene, accuracy_cost.Setting(dt_s=dt), 1.0)
+    records = {dt: runner.run(scene, accuracy_cost.Setting(dt_s=dt,
+                                                           integrator=arguments.integrator), 1.0)
                for dt in arguments.time_steps}
     accuracy_cost.print_json(
-        {"scene": scene.description, "reference_dt_s": arguments.time_steps[0],
+        {"scene": scene.description, "integrator": arguments.integrator,
+         "reference_dt_s": arguments.time_steps[0],
          "seeds": arguments.seeds, "duration_s": 1.0,
          "by_dt_s": accuracy_cost.bias_by_dt(records, STATISTICS)}, arguments.out)
 

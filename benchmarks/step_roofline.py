@@ -6,16 +6,17 @@ multiply-adds per slot, like a bond-slot
 update. It is run in the same process, interleaved with the engine, so that both see the same
 machine load; the figure to compare across code versions is the *fraction*.
 
-Prints one JSON object: per model preset (`--presets`, default the calibrated model and the
-previous one, at the same 64 slots), the engine's cell-steps per second (`jaxad.simulate`, a
-second, compiled call) and its fraction of the probe's cell-steps per second at the same batch
-and capacity, best of `--repeats` rounds that alternate every preset with the probe; and the
-first preset's cost per cell-step over each other's (`cost_ratio`, best against best, > 1: the
-first is dearer; `cost_ratio_median_of_rounds`, the median of the rounds' own ratios, steadier
-under load).
+Prints one JSON object: per variant (each model preset of `--presets`, default the calibrated
+model and the previous one, at the same 64 slots; with several `--integrators`, each preset
+with each), the engine's cell-steps per second (`jaxad.simulate`, a second, compiled call) and
+its fraction of the probe's cell-steps per second at the same batch and capacity, best of
+`--repeats` rounds that alternate every variant with the probe; and the first variant's cost per
+cell-step over each other's (`cost_ratio`, best against best, > 1: the first is dearer;
+`cost_ratio_median_of_rounds`, the median of the rounds' own ratios, steadier under load).
 
     python benchmarks/step_roofline.py [--batch 256] [--steps 2000] [--repeats 3]
                                        [--presets calibrated,previous]
+    python benchmarks/step_roofline.py --presets calibrated --integrators implicit,pade
 """
 
 import argparse
@@ -36,6 +37,7 @@ preset = "{preset}"
 [scene]
 duration_s = {duration}
 dt_s = 1e-7
+integrator = "{integrator}"
 capacity = 64
 chunk_steps = {steps}
 [species.selectin]
@@ -75,10 +77,19 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--presets", default="calibrated,previous",
                         help="comma-separated `[model] preset` names, compared at equal slots")
+    parser.add_argument("--integrators", default="implicit",
+                        help="comma-separated `[scene] integrator` names; with more than one, "
+                        "each preset runs each (named preset/integrator)")
     arguments = parser.parse_args(argv)
-    presets = arguments.presets.split(",")
-    scenes = {name: parse_scene(SCENE.format(preset=name, duration=arguments.steps * 1e-7,
-                                             steps=arguments.steps)) for name in presets}
+    integrators = arguments.integrators.split(",")
+    variants = {(f"{preset}/{integrator}" if len(integrators) > 1 else preset):
+                (preset, integrator) for preset in arguments.presets.split(",")
+                for integrator in integrators}
+    presets = list(variants)
+    scenes = {name: parse_scene(SCENE.format(preset=preset, integrator=integrator,
+                                             duration=arguments.steps * 1e-7,
+                                             steps=arguments.steps))
+              for name, (preset, integrator) in variants.items()}
     seeds = np.arange(arguments.batch)
     capacities = {name: int(simulate(scene, seeds=seeds).capacity.max())  # compiles
                   for name, scene in scenes.items()}

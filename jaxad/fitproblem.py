@@ -160,7 +160,8 @@ class Problem:
         chosen_by_jaxad = settings.dt_s is not None and not getattr(settings, "warn_dt", True)
         for static in dict.fromkeys(scene.static for scene in scenes):  # one warning at most
             rates = [dict(s.values)["shear_rate_per_s"] for s in scenes if s.static == static]
-            if not chosen_by_jaxad and dt_above_rule(static.dt_s, max(rates), stacklevel=2):
+            if not chosen_by_jaxad and dt_above_rule(static.dt_s, max(rates), stacklevel=2,
+                                                        integrator=static.integrator):
                 break
         self.groups = []
         for static in dict.fromkeys(scene.static for scene in scenes):

@@ -177,6 +177,28 @@ def _scaled_cholesky(matrix, xp):
     return factor, scale
 
 
+def whitened_columns(matrix, columns):
+    """W = L⁻¹ D B for a small symmetric positive-definite A = D⁻¹ L Lᵀ D⁻¹ (`matrix`, n × n,
+    Jacobi-scaled Cholesky as in `solve_symmetric_positive_definite`) and the columns of B
+    (`columns`, a list of length-n vectors): the list of W's columns, each a list of n scalars.
+    Then Bᵀ A⁻¹ C = Wᵀ V for V = L⁻¹ D C, symmetric by construction for B = C. Forward
+    substitution only, unrolled over scalars (no batched small matrix products, which XLA's
+    CPU backend runs far slower under `vmap`); works on NumPy and JAX arrays."""
+    xp = namespace(matrix)
+    factor, scale = _scaled_cholesky(matrix, xp)
+    size = len(factor)
+    whitened = []
+    for column in columns:
+        forward = []
+        for row in range(size):
+            value = scale[..., row] * column[row]
+            for k in range(row):
+                value = value - factor[row][k] * forward[k]
+            forward.append(value / factor[row][row])
+        whitened.append(forward)
+    return whitened
+
+
 def _substitute(factor, scale, rhs, xp):
     """x = D (L Lᵀ)⁻¹ D b by forward and back substitution with `_scaled_cholesky`'s factor."""
     size = len(factor)

@@ -10,11 +10,11 @@ values become dynamic arrays through `Scene.parameters`.
 Keys, units and defaults (defaults are the table of docs/design/overview.md; `jaxad scene-keys`
 prints this table): see `SCHEMA` below, made of the run settings (`SETTINGS`) and the physical
 parameters, each declared once on `jaxad.state.Parameters` (`jaxad.parameters`).
-`scene.dt_s` has no fixed default: a scene without it gets `default_dt_s(G)` = min(5e-5 s,
-5e-3 / G), the measured 2% rule (docs/results/accuracy.md); an explicit dt_s above the rule is
-run as given, with a `TimeStepWarning`. The contract:
+`scene.dt_s` has no fixed default: a scene without it gets `default_dt_s(G, integrator)` =
+min(5e-5 s, 5e-3 / G), 1.5e-2 / G for "pade", the measured 2% rule (docs/results/accuracy.md);
+an explicit dt_s above the rule is run as given, with a `TimeStepWarning`. The contract:
 
-    [scene]   duration_s, dt_s, integrator ("implicit" | "explicit"), seed, precision
+    [scene]   duration_s, dt_s, integrator ("implicit" | "pade" | "explicit"), seed, precision
               ("float32" | "float64"), effects (list of EFFECTS), capacity, chunk_steps,
               trajectory_interval_s, kinetics ("exact" | "smoothed"), smoothing_temperature
     [flow]    shear_rate_per_s, viscosity_poise, temperature_kelvin
@@ -63,7 +63,7 @@ from .presets import (  # noqa: F401  (re-exported: the model conventions of the
 )
 from .state import SPECIES, Parameters, SpeciesParameters, make_parameters
 
-DT_LIMIT_S = {"explicit": 1e-6, "implicit": 1e-4}
+DT_LIMIT_S = {"explicit": 1e-6, "implicit": 1e-4, "pade": 1e-4}
 """Largest dt (s) each integrator accepts.
 
 - explicit Euler (the classic reference) is stable only for dt ≲ 2e-6 s / bonds (the contact
@@ -72,9 +72,10 @@ DT_LIMIT_S = {"explicit": 1e-6, "implicit": 1e-4}
   (repulsion stiffness F0/ε² at ε ≈ 0.05 nm times the normal mobility 0.5 µm/(pN·s)). The limit
   1e-6 s admits runs with at most two bonds; use 1e-7 s with more. Beyond stability the gap guard
   (`jaxad.step.FLAG_GAP_GUARD`) flags the run, and its result is invalid.
-- the linearly implicit scheme is stable at any dt; 1e-4 s keeps k_r dt ≤ 0.01 for the default
-  off rates under load and the free sphere's motion per step below 0.05 µm, the scale over
-  which the formation annulus and bond forces change (docs/results/accuracy.md).
+- the linearly implicit schemes (`implicit`, `pade`) are stable at any dt; 1e-4 s keeps
+  k_r dt ≤ 0.01 for the default off rates under load and the free sphere's motion per step
+  below 0.05 µm, the scale over which the formation annulus and bond forces change
+  (docs/results/accuracy.md).
 """
 
 DEFAULT_DT_S = 5e-5
@@ -105,12 +106,29 @@ BIAS_PER_SHEAR_PRODUCT = 0.015
 at 1e-4 s, 2 units), so it is a guide to the order of the bias, not a correction."""
 
 
-def default_dt_s(shear_rate_per_s):
-    """The default time step (s) at wall shear rate G (1/s): min(`DEFAULT_DT_S`,
-    `DEFAULT_DT_SHEAR_PRODUCT` / G), the measured rule keeping every statistic's bias under 2%
-    with its CI (5e-5 s up to G = 100 1/s, 2.5e-5 s at 200, 5e-6 s at 1000 1/s).
-    docs/results/accuracy.md, "Defaults"."""
-    return min(DEFAULT_DT_S, DEFAULT_DT_SHEAR_PRODUCT / shear_rate_per_s)
+PADE_DT_SHEAR_PRODUCT = 1.5e-2
+"""Default dt × G (dimensionless) above 100 1/s for the second-order `pade` integrator
+(`jaxad.step.Pade`): 3× `DEFAULT_DT_SHEAR_PRODUCT`, 1.5e-5 s at G = 1000 1/s, where every
+statistic's |bias| + CI stayed within 2% (V/V_H −1.48 ± 0.29%, 1.76% at most; 2e-5 s read
+−1.95 ± 0.38%; selectin 100 /µm², 64 seeds × 1 s against pade at dt 1e-6 s;
+docs/results/accuracy.md, "A second-order step at high shear"; reproduce with `python
+benchmarks/accuracy_high_shear.py --integrator pade --seeds 64 --time-steps 1e-6 5e-6 1e-5
+1.5e-5 2e-5`). Up to 300 1/s the rule is capped at `DEFAULT_DT_S`, the cap measured with
+`implicit` at 100 1/s."""
+
+
+def dt_shear_product(integrator="implicit"):
+    """The default dt × G above 100 1/s of `integrator`: `PADE_DT_SHEAR_PRODUCT` for "pade",
+    `DEFAULT_DT_SHEAR_PRODUCT` for the first-order steps."""
+    return PADE_DT_SHEAR_PRODUCT if integrator == "pade" else DEFAULT_DT_SHEAR_PRODUCT
+
+
+def default_dt_s(shear_rate_per_s, integrator="implicit"):
+    """The default time step (s) at wall shear rate G (1/s) for `integrator`: min(`DEFAULT_DT_S`,
+    `dt_shear_product(integrator)` / G), the measured rule keeping every statistic's bias under
+    2% with its CI. implicit: 5e-5 s up to G = 100 1/s, 2.5e-5 s at 200, 5e-6 s at 1000 1/s;
+    pade: 5e-5 s up to 300 1/s, 1.5e-5 s at 1000 1/s. docs/results/accuracy.md, "Defaults"."""
+    return min(DEFAULT_DT_S, dt_shear_product(integrator) / shear_rate_per_s)
 
 
 DT_MIN_S = 1e-9
@@ -132,19 +150,20 @@ class TimeStepWarning(UserWarning):
     """An explicit `scene.dt_s` is larger than the measured 2% rule's (`default_dt_s`)."""
 
 
-def dt_above_rule(dt_s, shear_rate_per_s, stacklevel=2):
-    """Warn (`TimeStepWarning`) if `dt_s` (s) exceeds `default_dt_s(shear_rate_per_s)`, naming
-    both and the expected bias; returns whether it did. The run is allowed: the integrator's
-    limit (`DT_LIMIT_S`) is the only hard bound."""
-    rule = default_dt_s(shear_rate_per_s)
+def dt_above_rule(dt_s, shear_rate_per_s, stacklevel=2, integrator="implicit"):
+    """Warn (`TimeStepWarning`) if `dt_s` (s) exceeds `default_dt_s(shear_rate_per_s,
+    integrator)`, naming both and the expected bias; returns whether it did. The run is
+    allowed: the integrator's limit (`DT_LIMIT_S`) is the only hard bound."""
+    rule = default_dt_s(shear_rate_per_s, integrator)
     if dt_s <= rule * (1 + 1e-9):
         return False
-    bias = BIAS_PER_SHEAR_PRODUCT * dt_s * shear_rate_per_s / DEFAULT_DT_SHEAR_PRODUCT
+    product = dt_shear_product(integrator)
+    bias = BIAS_PER_SHEAR_PRODUCT * dt_s * shear_rate_per_s / product
     warnings.warn(
         f"scene.dt_s = {dt_s:g} s is above the measured 2% rule at G = {shear_rate_per_s:g} 1/s: "
-        f"min({DEFAULT_DT_S:g} s, {DEFAULT_DT_SHEAR_PRODUCT:g} / G) = {rule:g} s. Expect a V/V_H "
-        f"bias of order −{100 * bias:.2g}% (first order in dt·G; docs/results/accuracy.md, "
-        "\"Defaults\"); leave dt_s out to get the rule's value",
+        f"min({DEFAULT_DT_S:g} s, {product:g} / G) = {rule:g} s ({integrator}). Expect a V/V_H "
+        f"bias of order −{100 * bias:.2g}% (docs/results/accuracy.md, \"Defaults\"); leave "
+        "dt_s out to get the rule's value",
         TimeStepWarning, stacklevel=stacklevel + 1)
     return True
 
@@ -157,7 +176,9 @@ SETTINGS = {
                     allowed=", ".join(f"[{DT_MIN_S:g}, {limit:g}] s ({integrator})"
                                       for integrator, limit in reversed(DT_LIMIT_S.items())),
                     **POSITIVE),
-        "integrator": Key("implicit", choices=("implicit", "explicit"), doc="time integrator"),
+        "integrator": Key("implicit", choices=("implicit", "explicit", "pade"),
+                          doc="time integrator: implicit Euler, explicit Euler, or the "
+                          "second-order L-stable pade (its own dt rule, 1.5e-2 / G)"),
         "seed": Key(0, low=0, high=2**31 - 1, doc="random seed (see jaxad.simulate)"),
         "precision": Key("float32", choices=("float32", "float64"), doc="floating point type"),
         "effects": Key(list(DEFAULT_EFFECTS), choices=EFFECTS, doc="optional effects"),
@@ -439,7 +460,7 @@ def _time_step(run, shear_rate_per_s):
     """The run's dt (s): `run`'s (the checked [scene] table) dt_s, with a `TimeStepWarning`
     above the rule, else `default_dt_s(shear_rate_per_s)`. `SceneError` beyond the integrator's
     limit or the duration."""
-    dt = run.get("dt_s", default_dt_s(shear_rate_per_s))
+    dt = run.get("dt_s", default_dt_s(shear_rate_per_s, run["integrator"]))
     limit = DT_LIMIT_S[run["integrator"]]
     if dt > limit:
         raise SceneError(f"scene.dt_s = {dt:g} s exceeds the {run['integrator']} "
@@ -452,7 +473,7 @@ def _time_step(run, shear_rate_per_s):
                          f"scene.dt_s; allowed [{dt:g}, 1e5] s")
     check_total_steps(run["duration_s"], dt)
     if "dt_s" in run:
-        dt_above_rule(dt, shear_rate_per_s, stacklevel=3)
+        dt_above_rule(dt, shear_rate_per_s, stacklevel=3, integrator=run["integrator"])
     return dt
 
 

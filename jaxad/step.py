@@ -9,7 +9,8 @@ One step of length dt, in order:
 1. forces and 6×6 stiffness of the current bonds (each species with its own force-law
    stiffness), repulsion and gravity, and the sphere–wall resistance at the current gap
    (`_mechanics`);
-2. the displacement Δq = (Δx, Δy, Δz, Δθ) from the integrator (`Explicit` or `Implicit`);
+2. the displacement Δq = (Δx, Δy, Δz, Δθ) from the integrator (`Explicit`, `Implicit` or
+   `Pade`);
 3. the move: the gap (`moved_gap` of the integrator: in ln ε for the implicit step, guarded
    for the explicit one), the compensated distance, the wall anchors
    shifted by −Δx, −Δy and the sphere anchors turned by Δθ, and the on rate's slip factor from
@@ -41,6 +42,7 @@ from .numerics import (
     running_count,
     safe_sqrt,
     solve_symmetric_positive_definite,
+    whitened_columns,
 )
 from .physics import forces, formation, hydrodynamics, kinetics
 from .state import SPECIES
@@ -153,7 +155,41 @@ class Implicit(eqx.Module):
         return jnp.maximum(stepped, floor), limited
 
 
-INTEGRATORS = {"explicit": Explicit(), "implicit": Implicit()}
+class Pade(Implicit):
+    """Linearly implicit with the L-stable [1/2] Padé approximant: second order in dt.
+
+    The implicit Euler step Δq = (R − dt K)⁻¹ dt F approximates φ₁(z) = (eᶻ − 1)/z, z = dt R⁻¹K,
+    by 1/(1 − z), which is first order: it damps the bonds' relaxation by O(dt), and the V/V_H
+    bias grows with the per-step motion (docs/results/accuracy.md). Here φ₁ is approximated by
+    (1 − z/6)/(1 − 2z/3 + z²/6), exact to O(z²), whose stability function (1 + z/3)/(1 − 2z/3
+    + z²/6) is the [1/2] Padé approximant of eᶻ (that of the 2-stage Radau IIA method; Hairer &
+    Wanner 1996, IV.3–IV.4): stiff modes land on their equilibrium in one step, as with
+    implicit Euler, rather than ringing as with the trapezoidal rule. Multiplied through by R,
+    the system is symmetric positive definite (K is negative semi-definite):
+
+        (R − ⅔ dt K + ⅙ dt² K R⁻¹ K) Δq = dt (F − ⅙ dt K R⁻¹ F),
+
+    with K R⁻¹ K = Wᵀ W and K R⁻¹ F = Wᵀ w from R's Cholesky factor (W = L⁻¹ D K, w = L⁻¹ D F;
+    `jaxad.numerics.whitened_columns`), then one more unrolled Cholesky solve. The extra work
+    is per cell, not per slot: at 64 selectin slots the step costs 1.1–1.2× `Implicit`'s
+    (docs/results/accuracy.md, "A second-order step at high shear"). The gap is stepped as in
+    `Implicit.moved_gap`."""
+
+    def displacement(self, resistance, stiffness, load, dt):
+        size = resistance.shape[-1]
+        # R = D⁻¹ L Lᵀ D⁻¹: K R⁻¹ K = Wᵀ W and K R⁻¹ F = Wᵀ w, W = L⁻¹ D K, w = L⁻¹ D F
+        *whitened, whitened_load = whitened_columns(
+            resistance, [stiffness[:, j] for j in range(size)] + [load])
+        coupling = jnp.stack([jnp.stack([
+            sum(whitened[i][k] * whitened[j][k] for k in range(size)) for j in range(size)])
+            for i in range(size)])
+        coupled_load = jnp.stack([sum(whitened[i][k] * whitened_load[k] for k in range(size))
+                                  for i in range(size)])
+        system = resistance - (2.0 / 3.0) * dt * stiffness + (dt * dt / 6.0) * coupling
+        return solve_symmetric_positive_definite(system, dt * (load - (dt / 6.0) * coupled_load))
+
+
+INTEGRATORS = {"explicit": Explicit(), "implicit": Implicit(), "pade": Pade()}
 
 
 class ExactKinetics(eqx.Module):

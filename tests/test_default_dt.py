@@ -187,3 +187,32 @@ def test_fit_scenes_take_the_default_dt():
     with pytest.warns(TimeStepWarning, match="above the measured 2% rule"):
         fit.Problem(fit.from_genotype_rows(rows[:1]), (),
                     fit.Settings(duration_s=0.01, dt_s=1e-5))
+
+
+@pytest.mark.parametrize("shear_rate, expected", [
+    (100.0, 5e-5), (300.0, 5e-5), (400.0, 3.75e-5), (1000.0, 1.5e-5)])
+def test_pade_has_its_own_rule_three_times_implicits_dt_above_300_per_s(shear_rate, expected):
+    """The second-order step's rule: 1.5e-2 / G, capped at 5e-5 s (PADE_DT_SHEAR_PRODUCT)."""
+    text = scene_at(shear_rate).replace("[scene]\n", '[scene]\nintegrator = "pade"\n')
+    scene, caught = parse_quietly(text)
+    assert scene.static.integrator == "pade" and not caught
+    assert scene.static.dt_s == pytest.approx(expected, rel=1e-12)
+    assert default_dt_s(shear_rate, "pade") == pytest.approx(expected, rel=1e-12)
+    # implicit Euler's dt at the same G is never larger, 3× smaller where both are uncapped
+    assert default_dt_s(shear_rate) <= expected
+    # and a dt above pade's rule warns, naming pade's rule
+    _, caught = parse_quietly(text.replace("[scene]\n", f"[scene]\ndt_s = {2 * expected}\n"))
+    assert len(caught) == 1 and "(pade)" in str(caught[0].message)
+
+
+def test_pade_sweep_over_shear_runs_pades_rule_at_each_point():
+    text = SHEAR_SWEEP.format(dt='integrator = "pade"\n')
+    parsed, caught = sweep_quietly(text)
+    assert parsed.time_step_by_shear_rate and not caught
+    rules = [5e-5, 3.75e-5, 1.5e-5]  # min(5e-5, 1.5e-2 / G) at G = 100, 400, 1000 1/s
+    np.testing.assert_allclose(parsed.point_time_steps(), rules, rtol=1e-12)
+    assert parsed.scene.static.dt_s == pytest.approx(1.5e-5, rel=1e-12)
+    for point, rule in enumerate(rules):
+        point_scene = parse_scene(parsed.point_document(point))
+        assert point_scene.static.integrator == "pade"
+        assert point_scene.static.dt_s == pytest.approx(rule, rel=1e-12)

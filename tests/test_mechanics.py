@@ -15,7 +15,7 @@ from conftest import run_steps, tethered
 from jaxad.physics import forces, hydrodynamics
 from jaxad.scene import parse_scene
 from jaxad.simulate import simulate
-from jaxad.step import FLAG_GAP_GUARD, make_step
+from jaxad.step import FLAG_GAP_GUARD, INTEGRATORS, make_step
 
 
 def scene_text(integrator="implicit", precision="float64", dt=1e-6):
@@ -175,3 +175,52 @@ kf0_per_s = 0.0
     velocity, _ = hydrodynamics.free_motion(
         0.225 + float(scene.parameters().equilibrium_tip_gap_um()), 5.0, 1e-3, 100.0)
     assert result.mean_velocity_um_per_s[0] == pytest.approx(float(velocity), rel=1e-5)
+
+
+def _linear_problem(seed=0):
+    """A random 6-coordinate linear system R dq/dt = F + K q: R symmetric positive definite
+    (the resistance's role), K symmetric negative definite (bond stiffness), F a load; scaled
+    so that the relaxation rates of R⁻¹K span about 1e4–1e6 1/s, as bonds do."""
+    generator = np.random.default_rng(seed)
+    basis = np.linalg.qr(generator.normal(size=(6, 6)))[0]
+    resistance = basis @ np.diag(generator.uniform(0.5, 2.0, 6)) @ basis.T
+    basis = np.linalg.qr(generator.normal(size=(6, 6)))[0]
+    stiffness = -basis @ np.diag(10.0 ** generator.uniform(4, 6, 6)) @ basis.T
+    return resistance, stiffness, generator.normal(size=6)
+
+
+def _exact_linear_displacement(resistance, stiffness, load, dt):
+    """q(dt) of R dq/dt = F + K q from q = 0: dt φ₁(dt R⁻¹K) R⁻¹F, from the exponential of the
+    augmented matrix [[A, b], [0, 0]] (Van Loan 1978), independent of any integrator."""
+    from scipy.linalg import expm
+
+    augmented = np.zeros((7, 7))
+    augmented[:6, :6] = np.linalg.solve(resistance, stiffness) * dt
+    augmented[:6, 6] = np.linalg.solve(resistance, load) * dt
+    return expm(augmented)[:6, 6]
+
+
+@pytest.mark.parametrize("integrator", ["implicit", "pade"])
+def test_linear_step_error_has_the_schemes_order(integrator, float64):
+    """One step on a linear system against its exact solution: implicit Euler approximates
+    φ₁(z) by 1/(1 − z), a relative error O(z) (halving dt halves it); the [1/2] Padé step
+    matches φ₁ to O(z²), a relative error O(z³) (halving dt divides it by ~8). In the stiff
+    limit (dt ≫ every relaxation time) both land on the equilibrium displacement −K⁻¹F."""
+    resistance, stiffness, load = _linear_problem()
+    scheme = INTEGRATORS[integrator]
+
+    def error(dt):
+        approximate = np.asarray(scheme.displacement(jnp.asarray(resistance),
+                                                     jnp.asarray(stiffness),
+                                                     jnp.asarray(load), dt))
+        exact = _exact_linear_displacement(resistance, stiffness, load, dt)
+        return np.max(np.abs(approximate - exact)) / np.max(np.abs(exact))
+
+    # dt·rate from ~0.01 to ~1 at 1e-6 s: the regime of a bond's relaxation at the defaults
+    ratios = [error(dt) / error(dt / 2) for dt in (4e-7, 2e-7)]
+    low, high = (1.6, 2.4) if integrator == "implicit" else (6.0, 10.0)
+    assert all(low < ratio < high for ratio in ratios), ratios
+    stiff = np.asarray(scheme.displacement(jnp.asarray(resistance), jnp.asarray(stiffness),
+                                           jnp.asarray(load), 10.0))
+    equilibrium = -np.linalg.solve(stiffness, load)
+    assert np.allclose(stiff, equilibrium, rtol=1e-3, atol=1e-3 * np.abs(equilibrium).max())

@@ -442,12 +442,13 @@ def test_range_texts():
     describe = scene_module._describe
     assert describe(SCHEMA["scene"]["duration_s"]) == "(0, 100000] s"
     assert describe(SCHEMA["flow"]["shear_rate_per_s"]) == "(0, 100000] 1/s"
-    assert describe(SCHEMA["scene"]["integrator"]) == "one of 'implicit', 'explicit'"
+    assert describe(SCHEMA["scene"]["integrator"]) == "one of 'implicit', 'explicit', 'pade'"
 
 
 def test_dt_limits_are_the_documented_ones():
-    assert DT_LIMIT_S == {"explicit": 1e-6, "implicit": 1e-4}
+    assert DT_LIMIT_S == {"explicit": 1e-6, "implicit": 1e-4, "pade": 1e-4}
     assert parse_scene('[scene]\nintegrator = "explicit"\ndt_s = 1e-6\n').static.dt_s == 1e-6
+    assert parse_scene('[scene]\nintegrator = "pade"\ndt_s = 1e-4\n').static.dt_s == 1e-4
     assert parse_scene('[scene]\nintegrator = "implicit"\ndt_s = 1e-4\n').static.dt_s == 1e-4
     assert parse_scene('[scene]\nintegrator = "explicit"\ndt_s = 5e-7\n').static.dt_s == 5e-7
 

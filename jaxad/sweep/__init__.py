@@ -19,7 +19,8 @@ out of the key's range, and keys that would change the compiled program (`[scene
 
 Time step. dt is static (part of the compiled program). A scene that sets `scene.dt_s` keeps
 it at every point. One that does not, with a `flow.shear_rate_per_s` axis, runs each shear rate
-at the measured rule's dt for that rate (`jaxad.scene.default_dt_s`, min(5e-5 s, 5e-3 s / G)):
+at the measured rule's dt for that rate and the scene's integrator (`jaxad.scene.default_dt_s`,
+min(5e-5 s, 5e-3 s / G); 1.5e-2 s / G for "pade"):
 the per-step motion, and with it the bias, grows with G·dt, so every point stays within the
 measured 2% rule exactly as if it were run alone. The points of one dt form a time-step group
 with programs of its own (`Sweep.time_step_by_shear_rate`, `Sweep.point_time_steps`); a point

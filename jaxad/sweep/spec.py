@@ -13,6 +13,8 @@ import tomllib
 from .. import __version__
 from ..checkpoint import canonical_json
 from ..scene import (
+    DT_LIMIT_S,
+    SCHEMA,
     Key,
     SceneError,
     _check,
@@ -109,14 +111,16 @@ class Sweep:
         for path, value in values.items():
             set_path(document, path, value)
         if self.time_step_by_shear_rate:
-            document["scene"]["dt_s"] = default_dt_s(values[SHEAR_RATE_PATH])
+            document["scene"]["dt_s"] = default_dt_s(values[SHEAR_RATE_PATH],
+                                                      self.scene.static.integrator)
         return document
 
     def point_time_steps(self):
         """The time step (s) every grid point runs, C order over the axes."""
         if not self.time_step_by_shear_rate:
             return np.full(self.points, self.scene.static.dt_s)
-        return np.array([default_dt_s(self.point_values(point)[SHEAR_RATE_PATH])
+        return np.array([default_dt_s(self.point_values(point)[SHEAR_RATE_PATH],
+                                      self.scene.static.integrator)
                          for point in range(self.points)])
 
     def scene_at(self, dt_s):
@@ -197,7 +201,7 @@ def parse_sweep(text: str, source: str = "<string>") -> "Sweep":
     rates = [value for point in range(math.prod(len(axis.values) for axis in axes))
              for path, value in point_settings(axes, point).items() if path == SHEAR_RATE_PATH]
     dt_above_rule(scene.static.dt_s, max(rates or [scene.value_dict()["shear_rate_per_s"]]),
-                  stacklevel=2)
+                  stacklevel=2, integrator=scene.static.integrator)
     parsed = Sweep(scene=scene, document=document, text=text, axes=axes,
                    time_step_by_shear_rate=by_shear_rate, adaptive=tuple(adaptive.items()),
                    **options)
@@ -222,4 +226,7 @@ def _with_sweep_time_step(document, shear_rates):
         return document
     if largest <= 0:  # out of range: left to the point checks, which name the bad value
         return document
-    return {**document, "scene": {**scene_table, "dt_s": default_dt_s(largest)}}
+    integrator = scene_table.get("integrator", SCHEMA["scene"]["integrator"].default)
+    if integrator not in DT_LIMIT_S:  # left to the scene checks, which name it
+        return document
+    return {**document, "scene": {**scene_table, "dt_s": default_dt_s(largest, integrator)}}
