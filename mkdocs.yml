@@ -89,6 +89,8 @@ nav:
           - jaxad.parameters: reference/api/parameters.md
           - jaxad.state: reference/api/state.md
           - jaxad.step: reference/api/step.md
+          - jaxad.integrators: reference/api/integrators.md
+          - jaxad.kinetics_modes: reference/api/kinetics_modes.md
           - jaxad.validation: reference/api/validation.md
           - jaxad.checkpoint: reference/api/checkpoint.md
           - jaxad.reference: reference/api/reference.md

@@ -13,7 +13,7 @@ parameters through every step:
   steps inside a segment (Griewank & Walther 2000, ch. 12; memory ∝ steps / segment + segment
   instead of ∝ steps). The pre-drawn formation events stay outside the scanned carry, so they
   are stored once, not once per segment;
-- the kinetics is `jaxad.step.SmoothedKinetics(temperature)` for pathwise gradients, or
+- the kinetics is `jaxad.kinetics_modes.SmoothedKinetics(temperature)` for pathwise gradients, or
   `ExactKinetics()` for the exact forward (finite differences and SPSA with common random
   numbers: a cell's events are keyed by its seed and event number, `jaxad.simulate`).
 
@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import kinetics_modes
 from . import simulate as simulate_module
 from . import step as step_module
 
@@ -177,8 +178,8 @@ class DifferentiableRun(eqx.Module):
 def kinetics_rule(run_plan, temperature):
     """The step's kinetics for `run_plan`: smoothed at `temperature`, or exact."""
     if run_plan.static.kinetics == "smoothed":
-        return step_module.SmoothedKinetics(jnp.asarray(temperature, run_plan.static.dtype))
-    return step_module.ExactKinetics()
+        return kinetics_modes.SmoothedKinetics(jnp.asarray(temperature, run_plan.static.dtype))
+    return kinetics_modes.ExactKinetics()
 
 
 DEFAULT_TEMPERATURE = 0.1

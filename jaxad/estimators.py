@@ -1,7 +1,7 @@
 """Gradient estimators of a fit's loss (layer 8), each a jitted (ln θ, key, T) → (loss, ∇ loss,
 overflowed) for `jaxad.fit`'s optimiser.
 
-The model a user runs is the exact one (`jaxad.step.ExactKinetics`); the smoothed one
+The model a user runs is the exact one (`jaxad.kinetics_modes.ExactKinetics`); the smoothed one
 (`SmoothedKinetics(T)`) exists for its pathwise derivatives, and at T = 0.1 it rolls
 integrin-held cells faster than the exact model does (docs/results/gradients.md). So the
 estimators differ in which model's loss they descend:

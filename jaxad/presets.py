@@ -38,7 +38,8 @@ contact disk sweeps (each wall molecule passing under the disk binds at most onc
 KINETICS_MODES = ("exact", "smoothed")
 """Bond kinetics: hard thresholds on integrated hazards, or sigmoid-weighted slots whose
 forward statistics approach the exact mode as the smoothing temperature goes to 0 and whose
-gradients flow through event timing (`jaxad.step.SmoothedKinetics`, docs/results/gradients.md)."""
+gradients flow through event timing (`jaxad.kinetics_modes.SmoothedKinetics`,
+docs/results/gradients.md)."""
 
 CALIBRATED_SPECIES = {
     "selectin": {"bond_stiffness_dyn_per_cm": 0.4, "max_enhancement": 12.0},

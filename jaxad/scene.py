@@ -108,7 +108,7 @@ at 1e-4 s, 2 units), so it is a guide to the order of the bias, not a correction
 
 PADE_DT_SHEAR_PRODUCT = 1.5e-2
 """Default dt × G (dimensionless) above 100 1/s for the second-order `pade` integrator
-(`jaxad.step.Pade`): 3× `DEFAULT_DT_SHEAR_PRODUCT`, 1.5e-5 s at G = 1000 1/s, where every
+(`jaxad.integrators.Pade`): 3× `DEFAULT_DT_SHEAR_PRODUCT`, 1.5e-5 s at G = 1000 1/s, where every
 statistic's |bias| + CI stayed within 2% (V/V_H −1.48 ± 0.29%, 1.76% at most; 2e-5 s read
 −1.95 ± 0.38%; selectin 100 /µm², 64 seeds × 1 s against pade at dt 1e-6 s;
 docs/results/accuracy.md, "A second-order step at high shear"; reproduce with `python

@@ -229,8 +229,8 @@ class BondArrays(eqx.Module):
     - `age_steps` (C,) int32: steps since formation (age = age_steps · dt), for lifetime
       statistics; an integer, so that ages stay exact over any number of steps;
     - `formation_progress` (C,) or None: under smoothed kinetics, the formation hazard a bond
-      has accumulated past its event's gap (`jaxad.step.SmoothedKinetics`); None (no array)
-      in the exact mode;
+      has accumulated past its event's gap (`jaxad.kinetics_modes.SmoothedKinetics`); None
+      (no array) in the exact mode;
     - `tether_length_um` (C,) or None: the membrane tether each bond has extruded from the cell
       (µm; its rest length is λ + ℓ), under the effect "tether_extraction"; None otherwise.
     """

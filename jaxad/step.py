@@ -9,8 +9,8 @@ One step of length dt, in order:
 1. forces and 6×6 stiffness of the current bonds (each species with its own force-law
    stiffness), repulsion and gravity, and the sphere–wall resistance at the current gap
    (`_mechanics`);
-2. the displacement Δq = (Δx, Δy, Δz, Δθ) from the integrator (`Explicit`, `Implicit` or
-   `Pade`);
+2. the displacement Δq = (Δx, Δy, Δz, Δθ) from the integrator (`jaxad.integrators`:
+   `Explicit`, `Implicit` or `Pade`);
 3. the move: the gap (`moved_gap` of the integrator: in ln ε for the implicit step, guarded
    for the explicit one), the compensated distance, the wall anchors
    shifted by −Δx, −Δy and the sphere anchors turned by Δθ, and the on rate's slip factor from
@@ -36,13 +36,13 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from .integrators import INTEGRATORS, balance_gap
+from .kinetics_modes import kinetics_for
 from .numerics import (
     kahan_add,
     materialized,
     running_count,
     safe_sqrt,
-    solve_symmetric_positive_definite,
-    whitened_columns,
 )
 from .physics import forces, formation, hydrodynamics, kinetics
 from .state import SPECIES
@@ -62,13 +62,6 @@ FLAG_GAP_GUARD = 1 << 7
 """The step's change of the tip gap was limited: explicit Euler would have closed more than
 `GAP_GUARD_FRACTION` of it (dt beyond explicit stability), or the implicit step's change of
 ln ε exceeded `MAX_LOG_GAP_CHANGE` (never seen in valid scenes, docs/design/stability.md)."""
-
-GAP_GUARD_FRACTION = 0.9
-"""Largest fraction of the tip gap one explicit step may close. The repulsion diverges as F0/ε,
-so the true motion never reaches ε = 0; the guard stops a too-large step from jumping past it."""
-
-MAX_LOG_GAP_CHANGE = 5.0
-"""Largest |Δ ln ε| of one implicit step (the gap may change by e⁵ ≈ 150× at most)."""
 
 MAX_HAZARD_INCREMENT = 1e6
 """Cap on k_r dt in one step: enough to break any bond, finite so that no Inf or NaN appears."""
@@ -106,181 +99,6 @@ def undersized_flags(static):
     for name in static.species_names:
         bits |= capacity_flag(name)
     return bits
-
-
-class Explicit(eqx.Module):
-    """Explicit Euler: Δq = dt · M (F + F_shear), M = R⁻¹. Stable for dt ≲ 2e-6 s / bonds.
-
-    The classic adhesive-dynamics integrator (Hammer & Apte 1992), kept as the accuracy
-    reference."""
-
-    def displacement(self, resistance, stiffness, load, dt):
-        del stiffness
-        return solve_symmetric_positive_definite(resistance, dt * load)
-
-    def moved_gap(self, gap, normal_displacement, floor):
-        """(ε + Δz, limited so that it closes at most `GAP_GUARD_FRACTION` of ε; whether it was).
-        `floor` is not used: the classic scheme, as `jaxad.reference` runs it."""
-        del floor
-        proposed = gap + normal_displacement
-        guarded = proposed < (1.0 - GAP_GUARD_FRACTION) * gap
-        return jnp.where(guarded, (1.0 - GAP_GUARD_FRACTION) * gap, proposed), guarded
-
-
-class Implicit(eqx.Module):
-    """Linearly implicit Euler: (R − dt K) Δq = dt (F + F_shear), K = ∂F/∂q.
-
-    Equivalent to (I − dt M K) Δq = dt (M F + u_shear) (cytosim's Meca::solve, Nedelec & Foethke
-    2007); R − dt K is symmetric positive definite (K is negative semi-definite by construction,
-    `jaxad.physics.forces.bond_load_and_stiffness`), so an unrolled Cholesky solves it. Stable
-    at any dt; dt is limited by accuracy only."""
-
-    def displacement(self, resistance, stiffness, load, dt):
-        return solve_symmetric_positive_definite(resistance - dt * stiffness, dt * load)
-
-    def moved_gap(self, gap, normal_displacement, floor):
-        """ε' = max(ε exp(Δz/ε), floor): the normal coordinate stepped in ln ε, never below
-        `floor` (and whether the change was limited to `MAX_LOG_GAP_CHANGE`).
-
-        The same linear solve gives Δ ln ε = Δz/ε (the z row and column scale by ε), so to
-        first order this is the z step. But the repulsion F0/ε is convex: its linearization
-        in z jumps past ε = 0 whenever the load exceeds twice the current repulsion (bonds
-        pulling with ~1e3 pN at a gap of 0.1 nm; docs/design/stability.md). In ln ε the step stays
-        positive, and `floor`, the gap where the repulsion balances the step's downward load
-        (`_balance_gap`), stops it where the true motion would stop."""
-        change = normal_displacement / gap
-        clipped = jnp.clip(change, -MAX_LOG_GAP_CHANGE, MAX_LOG_GAP_CHANGE)
-        stepped = gap + gap * jnp.expm1(clipped)
-        limited = (jnp.abs(change) > MAX_LOG_GAP_CHANGE) & (stepped > floor)
-        return jnp.maximum(stepped, floor), limited
-
-
-class Pade(Implicit):
-    """Linearly implicit with the L-stable [1/2] Padé approximant: second order in dt.
-
-    The implicit Euler step Δq = (R − dt K)⁻¹ dt F approximates φ₁(z) = (eᶻ − 1)/z, z = dt R⁻¹K,
-    by 1/(1 − z), which is first order: it damps the bonds' relaxation by O(dt), and the V/V_H
-    bias grows with the per-step motion (docs/results/accuracy.md). Here φ₁ is approximated by
-    (1 − z/6)/(1 − 2z/3 + z²/6), exact to O(z²), whose stability function (1 + z/3)/(1 − 2z/3
-    + z²/6) is the [1/2] Padé approximant of eᶻ (that of the 2-stage Radau IIA method; Hairer &
-    Wanner 1996, IV.3–IV.4): stiff modes land on their equilibrium in one step, as with
-    implicit Euler, rather than ringing as with the trapezoidal rule. Multiplied through by R,
-    the system is symmetric positive definite (K is negative semi-definite):
-
-        (R − ⅔ dt K + ⅙ dt² K R⁻¹ K) Δq = dt (F − ⅙ dt K R⁻¹ F),
-
-    with K R⁻¹ K = Wᵀ W and K R⁻¹ F = Wᵀ w from R's Cholesky factor (W = L⁻¹ D K, w = L⁻¹ D F;
-    `jaxad.numerics.whitened_columns`), then one more unrolled Cholesky solve. The extra work
-    is per cell, not per slot: at 64 selectin slots the step costs 1.1–1.2× `Implicit`'s
-    (docs/results/accuracy.md, "A second-order step at high shear"). The gap is stepped as in
-    `Implicit.moved_gap`."""
-
-    def displacement(self, resistance, stiffness, load, dt):
-        size = resistance.shape[-1]
-        # R = D⁻¹ L Lᵀ D⁻¹: K R⁻¹ K = Wᵀ W and K R⁻¹ F = Wᵀ w, W = L⁻¹ D K, w = L⁻¹ D F
-        *whitened, whitened_load = whitened_columns(
-            resistance, [stiffness[:, j] for j in range(size)] + [load])
-        coupling = jnp.stack([jnp.stack([
-            sum(whitened[i][k] * whitened[j][k] for k in range(size)) for j in range(size)])
-            for i in range(size)])
-        coupled_load = jnp.stack([sum(whitened[i][k] * whitened_load[k] for k in range(size))
-                                  for i in range(size)])
-        system = resistance - (2.0 / 3.0) * dt * stiffness + (dt * dt / 6.0) * coupling
-        return solve_symmetric_positive_definite(system, dt * (load - (dt / 6.0) * coupled_load))
-
-
-INTEGRATORS = {"explicit": Explicit(), "implicit": Implicit(), "pade": Pade()}
-
-
-class ExactKinetics(eqx.Module):
-    """Exact stochastic kinetics: hard thresholds on integrated hazards (docs/design/algorithms.md,
-    items 1–2).
-
-    Every bond has weight 1 while its slot is active; the strategy carries no per-slot state
-    (`formation_progress` is None), so the exact step traces no smoothing at all."""
-
-    def breaks(self, hazard, threshold):
-        return hazard >= threshold
-
-    def fires(self, hazard, gap_to_event):
-        # strict: an Exp(1) gap of exactly 0 (u = 0) must not fire on a zero rate
-        return hazard > gap_to_event
-
-    def slot_weight(self, bonds):
-        """None: the active mask alone weights the bonds."""
-        del bonds
-
-    def formation_weight(self, bonds):
-        """None: a bond is fully formed from its first step."""
-        del bonds
-
-
-SMOOTHING_CUTOFF = 8.0
-"""Smoothed kinetics frees a slot `SMOOTHING_CUTOFF` temperatures past its breakage threshold
-and allocates one that many temperatures before its formation event, where the sigmoid weight
-is σ(−8) = 3.4e-4: the hard decisions happen where the weight is already ≈ 0."""
-
-
-class SmoothedKinetics(eqx.Module):
-    """Smoothed kinetics: each slot carries a continuous weight w ∈ [0, 1]
-    (docs/results/gradients.md).
-
-    w = σ(progress / T) · σ((threshold − hazard) / T), T = `temperature` in units of integrated
-    hazard (dimensionless), multiplies the bond's force-law stiffness (so its force and
-    stiffness). The breakage hazard and the formation clock are integrated exactly as in
-    `ExactKinetics`; only the step function at each threshold becomes a sigmoid, so gradients
-    flow pathwise through event timing (Jang et al. 2017 and Maddison et al. 2017 relax discrete
-    events the same way):
-
-    - breakage: the slot is freed once the hazard passes threshold + c·T (c =
-      `SMOOTHING_CUTOFF`); the weight falls smoothly through 1/2 at the threshold. The off
-      rate uses the bond's own tension σ(L − λ), not the weighted one, so a fading bond's
-      hazard keeps its exact pace;
-    - formation: a slot is allocated once the formation clock passes the event's gap − c·T;
-      its `formation_progress` starts at clock − gap and then integrates the species'
-      formation rate × dt, so the formation weight w_f = σ(progress / T) rises through 1/2
-      where the exact mode would form the bond. The bond's stretch (the sphere's move added to
-      its extension) and its breakage hazard accrue at the rate w_f, so a bond formed earlier
-      is stretched more: ∂(force)/∂(k_f0, density, γ) follows the formation hazard.
-
-    As T → 0 every weight becomes the exact step function and the slot decisions coincide with
-    the exact mode's (tests/test_smoothed_kinetics.py). The slot decisions themselves stay
-    discrete (they carry no gradient). `temperature` may be a Python float or a traced array.
-    """
-
-    temperature: jax.Array
-
-    def breaks(self, hazard, threshold):
-        return hazard >= threshold + SMOOTHING_CUTOFF * self.temperature
-
-    def fires(self, hazard, gap_to_event):
-        return hazard > gap_to_event - SMOOTHING_CUTOFF * self.temperature
-
-    def formation_weight(self, bonds):
-        """σ(progress / T) (C,): how far each slot's bond has formed."""
-        return jax.nn.sigmoid(bonds.formation_progress / self.temperature)
-
-    def slot_weight(self, bonds):
-        """Weight (C,) of each slot: formation sigmoid × survival sigmoid, 0 where inactive."""
-        surviving = jax.nn.sigmoid((bonds.threshold - bonds.hazard) / self.temperature)
-        return jnp.where(bonds.active, self.formation_weight(bonds) * surviving, 0.0)
-
-    def advance_progress(self, progress, active, increment):
-        """Integrate the formation rate × dt into the progress of active slots, capped where the
-        sigmoid is flat (2c·T) so that it stays bounded over long runs."""
-        grown = jnp.minimum(progress + increment, 2.0 * SMOOTHING_CUTOFF * self.temperature)
-        return jnp.where(active, grown, progress)
-
-    def place_progress(self, progress, slot, overshoot):
-        """A new slot's progress: the formation clock minus the event's gap (≥ −c·T)."""
-        return jnp.where(slot, overshoot, progress)
-
-
-def kinetics_for(static):
-    """The kinetics strategy a scene selects (`[scene] kinetics`, `smoothing_temperature`)."""
-    if static.kinetics == "smoothed":
-        return SmoothedKinetics(static.smoothing_temperature)
-    return ExactKinetics()
 
 
 def exponential_from_uniform(uniform):
@@ -738,20 +556,7 @@ def _gap_floor(static, state, p, load):
         return jnp.zeros((), gap.dtype)
     repulsion = forces.repulsion_force(gap, p.repulsion_force_scale_pn_um,
                                        p.repulsion_decay_per_um)
-    return _balance_gap(gap, repulsion - load[2], p)
-
-
-def _balance_gap(gap, downward_load_pn, parameters):
-    """Gap (µm) where the repulsion balances `downward_load_pn` (bonds and gravity, pN), when
-    that lies below the current `gap`; else 0. The true normal motion of a step slows to a
-    stop there (the bonds' pull only weakens as the gap closes), so no step may pass it."""
-    pulled = downward_load_pn > 0
-    # double where: an unpulled step evaluates the closed form at 1 pN, not at the tiny load
-    # whose F0 τ / W overflows, so that its (discarded) branch has a finite gradient
-    load = jnp.where(pulled, jnp.maximum(downward_load_pn, jnp.finfo(gap.dtype).tiny), 1.0)
-    balance = forces.repulsion_equilibrium_gap(load, parameters.repulsion_force_scale_pn_um,
-                                               parameters.repulsion_decay_per_um)
-    return jnp.where(pulled & (balance < gap), balance, 0.0).astype(gap.dtype)
+    return balance_gap(gap, repulsion - load[2], p)
 
 
 @_phase

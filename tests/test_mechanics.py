@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 from conftest import run_steps, tethered
 
+from jaxad.integrators import INTEGRATORS
 from jaxad.physics import forces, hydrodynamics
 from jaxad.scene import parse_scene
 from jaxad.simulate import simulate
-from jaxad.step import FLAG_GAP_GUARD, INTEGRATORS, make_step
+from jaxad.step import FLAG_GAP_GUARD, make_step
 
 
 def scene_text(integrator="implicit", precision="float64", dt=1e-6):

@@ -545,9 +545,9 @@ def test_gap_guard_keeps_the_gap_open_and_counts():
 
 
 def test_gap_guard_fraction_is_the_fast_paths():
-    from jaxad import step
+    from jaxad import integrators
 
-    assert reference.GAP_GUARD_FRACTION == step.GAP_GUARD_FRACTION
+    assert reference.GAP_GUARD_FRACTION == integrators.GAP_GUARD_FRACTION
 
 
 def test_rotation_from_vector_is_exact():

@@ -1,4 +1,4 @@
-"""Smoothed kinetics (`jaxad.step.SmoothedKinetics`) and differentiable runs
+"""Smoothed kinetics (`jaxad.kinetics_modes.SmoothedKinetics`) and differentiable runs
 (`jaxad.differentiable`):
 
 - the exact step traces no smoothing (no sigmoid, no per-slot formation progress), so its
@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 
 from jaxad import differentiable
+from jaxad.kinetics_modes import ExactKinetics, SmoothedKinetics
 from jaxad.scene import example_scene_path, load_scene, parse_scene
 from jaxad.simulate import initial_state, simulate
-from jaxad.step import ExactKinetics, SmoothedKinetics, make_step
+from jaxad.step import make_step
 
 SEEDS = np.arange(4)
 

@@ -10,8 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxad import integrators
 from jaxad import simulate as simulate_module
-from jaxad import step as step_module
 from jaxad.scene import TimeStepWarning, parse_scene
 from jaxad.simulate import simulate
 from jaxad.step import FLAG_GAP_GUARD, FLAG_NONFINITE, capacity_flag
@@ -152,10 +152,10 @@ the gap recorded every step."""
 
 
 def _corner_with_log_gap_limit(limit, seeds):
-    """The corner run with `jaxad.step.MAX_LOG_GAP_CHANGE` = `limit` (read when the step is
+    """The corner run with `jaxad.integrators.MAX_LOG_GAP_CHANGE` = `limit` (read when the step is
     traced: the compile caches are cleared before, and after the shipped limit is back)."""
-    shipped = step_module.MAX_LOG_GAP_CHANGE
-    step_module.MAX_LOG_GAP_CHANGE = limit
+    shipped = integrators.MAX_LOG_GAP_CHANGE
+    integrators.MAX_LOG_GAP_CHANGE = limit
     jax.clear_caches()
     try:
         with warnings.catch_warnings():  # dt is far above the rule on purpose
@@ -163,7 +163,7 @@ def _corner_with_log_gap_limit(limit, seeds):
             return simulate(parse_scene(GAP_GUARD_CORNER), seeds=np.arange(seeds),
                             progress=False)
     finally:
-        step_module.MAX_LOG_GAP_CHANGE = shipped
+        integrators.MAX_LOG_GAP_CHANGE = shipped
         jax.clear_caches()
 
 
@@ -175,7 +175,7 @@ def test_gap_guard_corner_limit_leaves_the_flagged_cells_results():
     cells travel the same distance: the balance floor and the next step finish the collapse.
     1e-5 relative is 100× float32 rounding of a distance of about 0.5 µm over 60 steps
     (measured: 4e-7; docs/design/stability.md, section 5)."""
-    shipped = _corner_with_log_gap_limit(step_module.MAX_LOG_GAP_CHANGE, 32)
+    shipped = _corner_with_log_gap_limit(integrators.MAX_LOG_GAP_CHANGE, 32)
     unlimited = _corner_with_log_gap_limit(50.0, 32)
     flagged = (shipped.flags & FLAG_GAP_GUARD) != 0
     assert flagged.sum() >= 1
