@@ -184,31 +184,27 @@ def whitened_columns(matrix, columns):
     Then Bᵀ A⁻¹ C = Wᵀ V for V = L⁻¹ D C, symmetric by construction for B = C. Forward
     substitution only, unrolled over scalars (no batched small matrix products, which XLA's
     CPU backend runs far slower under `vmap`); works on NumPy and JAX arrays."""
-    xp = namespace(matrix)
-    factor, scale = _scaled_cholesky(matrix, xp)
-    size = len(factor)
-    whitened = []
-    for column in columns:
-        forward = []
-        for row in range(size):
-            value = scale[..., row] * column[row]
-            for k in range(row):
-                value = value - factor[row][k] * forward[k]
-            forward.append(value / factor[row][row])
-        whitened.append(forward)
-    return whitened
+    factor, scale = _scaled_cholesky(matrix, namespace(matrix))
+    return [_forward_substitute(factor, [scale[..., row] * column[row]
+                                         for row in range(len(factor))])
+            for column in columns]
+
+
+def _forward_substitute(factor, values):
+    """y = L⁻¹ v for `_scaled_cholesky`'s lower factor L and v as a list of n scalars."""
+    forward = []
+    for row, value in enumerate(values):
+        for k in range(row):
+            value = value - factor[row][k] * forward[k]
+        forward.append(value / factor[row][row])
+    return forward
 
 
 def _substitute(factor, scale, rhs, xp):
     """x = D (L Lᵀ)⁻¹ D b by forward and back substitution with `_scaled_cholesky`'s factor."""
     size = len(factor)
     scaled_rhs = rhs * scale
-    forward = []
-    for row in range(size):
-        value = scaled_rhs[..., row]
-        for k in range(row):
-            value = value - factor[row][k] * forward[k]
-        forward.append(value / factor[row][row])
+    forward = _forward_substitute(factor, [scaled_rhs[..., row] for row in range(size)])
     solution = [None] * size
     for row in reversed(range(size)):
         value = forward[row]
