@@ -141,14 +141,21 @@ def make_axis(path: str, value, document: dict, scene) -> Axis:
     base = without_sweep(document)
     for number in values:  # every value through the scene's own checks, before anything runs
         set_path(base, path, number)
-        try:
-            point = parse_point(base)
-        except SceneError as error:
-            raise SceneError(f"[sweep] axis {path}: {error}") from None
-        if point.static != scene.static:
-            raise SceneError(f"[sweep] {path} changes the compiled program; it cannot be swept")
+        refuse_unless_same_program(base, scene, f"axis {path}",
+                                   f"{path} changes the compiled program; it cannot be swept")
     return Axis(path=path, values=tuple(values), log=log, unit=key.unit, doc=key.doc)
 
+
+def refuse_unless_same_program(point_document: dict, scene, where: str, changed: str) -> None:
+    """Parse one point's document with the scene's own checks (a `SceneError` prefixed by
+    `[sweep] where`), and refuse it (`[sweep] changed`) if it would compile another program
+    than the base `scene`'s."""
+    try:
+        point = parse_point(point_document)
+    except SceneError as error:
+        raise SceneError(f"[sweep] {where}: {error}") from None
+    if point.static != scene.static:
+        raise SceneError(f"[sweep] {changed}")
 
 
 def case_axis(value, document: dict, scene) -> CaseAxis:
@@ -182,12 +189,8 @@ def case_axis(value, document: dict, scene) -> CaseAxis:
         point = json.loads(json.dumps(base))
         for path, v in fields.items():
             set_path(point, path, float(v))
-        try:
-            parsed = parse_point(point)
-        except SceneError as error:
-            raise SceneError(f"[sweep] case {number}: {error}") from None
-        if parsed.static != scene.static:
-            raise SceneError(f"[sweep] case {number} changes the compiled program")
+        refuse_unless_same_program(point, scene, f"case {number}",
+                                   f"case {number} changes the compiled program")
     keys = [axis_key(path, scene) for path in paths]
     return CaseAxis(paths=paths,
                     values=tuple(tuple(float(f[path]) for path in paths) for f in settings),
