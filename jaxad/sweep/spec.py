@@ -13,7 +13,6 @@ import tomllib
 from .. import __version__
 from ..checkpoint import canonical_json
 from ..scene import (
-    DT_LIMIT_S,
     SCHEMA,
     Key,
     SceneError,
@@ -227,6 +226,4 @@ def _with_sweep_time_step(document, shear_rates):
     if largest <= 0:  # out of range: left to the point checks, which name the bad value
         return document
     integrator = scene_table.get("integrator", SCHEMA["scene"]["integrator"].default)
-    if integrator not in DT_LIMIT_S:  # left to the scene checks, which name it
-        return document
     return {**document, "scene": {**scene_table, "dt_s": default_dt_s(largest, integrator)}}
