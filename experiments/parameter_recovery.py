@@ -90,6 +90,7 @@ def summary(report, case):
         inside = {level: entry[f"interval_{level}"][0] <= truth <= entry[f"interval_{level}"][1]
                   for level in ("68", "95")}
         out[name] = {"truth": truth, "start": start, "fitted": entry["value"],
+                     "optimiser_point": report["optimiser_point"][name],
                      "interval_68": entry["interval_68"], "interval_95": entry["interval_95"],
                      "bootstrap_95": entry["bootstrap_95"], "relative_error": error,
                      "within_tolerance": abs(error) <= RECOVERY_TOLERANCE,
@@ -129,7 +130,11 @@ def figure(result, out):
     report, names = result["fit"], list(CASES[result["case"]])
     panels = plt.subplots(1, len(names) + 1, figsize=(4.6 * (len(names) + 1), 4))[1]
     for panel, name in zip(panels, names, strict=False):
-        panel.plot(report["parameter_history"][name], marker="o", label="fit (best start)")
+        history = report["parameter_history"][name]
+        panel.plot(history, marker="o", label="Adam (best start)")
+        panel.plot([len(history)], [report["fitted"][name]["value"]], marker="*",
+                   markersize=12, color="C3", linestyle="none",
+                   label=f"after {len(report['polish'])} Gauss–Newton polish step(s)")
         panel.axhline(TRUTH[name], color="k", linestyle="--", label="truth")
         low, high = report["fitted"][name]["interval_95"]
         panel.axhspan(low, high, color="C0", alpha=0.15, label="95% interval")

@@ -11,8 +11,9 @@
   the exact model within 15%; docs/guide/fitting.md, "Choosing the estimator").
 - Optimiser: optax Adam in ln θ, clipped to each parameter's box, from `restarts` starts (the
   first at the given start, the others log-uniform in the box, seeded); its step cosine-decayed
-  from `learning_rate` to `final_learning_rate`. The reported point is the start and step of
-  lowest estimator loss.
+  from `learning_rate` to `final_learning_rate`. The start and step of lowest estimator loss
+  are then polished by up to `polish_steps` Gauss–Newton steps, each kept only where it lowers
+  the model's loss on the fit's seeds (`polish`); the result is the reported point.
 - Uncertainty (`jaxad.uncertainty`): Gauss–Newton intervals of the estimator's model (exact for
   every estimator but "pathwise" and "annealed"), identified combinations, and a linearised
   bootstrap over seeds and measurements.
@@ -55,6 +56,7 @@ from .fitproblem import (  # noqa: F401  (re-exported)
     FitError,
     FitParameter,
     Problem,
+    statistics,
 )
 
 DEFAULT_ESTIMATOR = "differences"
@@ -72,7 +74,8 @@ class Settings:
     unit ln θ, cosine-decayed to `final_learning_rate` at the last step (None: constant);
     `temperature` the smoothed model's T (units of integrated hazard), cooled to
     `final_temperature` by "annealed"; `estimator` one of `jaxad.estimators.ESTIMATORS`;
-    `perturbation` the exact-model differences' ± step in ln θ; `control_seeds` the control
+    `perturbation` the exact-model differences' ± step in ln θ; `polish_steps` the most
+    Gauss–Newton steps after the optimiser (`polish`, 0: none); `control_seeds` the control
     variate's CRN seeds (None: a quarter of `seeds`, at least 2); `bootstrap` replicates of the
     bootstrap interval; `start_seed` the random seed of the starts and of the bootstrap.
 
@@ -92,6 +95,7 @@ class Settings:
     perturbation: float = 0.1
     control_seeds: int | None = None
     bootstrap: int = 200
+    polish_steps: int = 3
     start_seed: int = 0
     warn_dt: bool = True
     """Whether a `dt_s` above the measured 2% rule gives a `jaxad.scene.TimeStepWarning`:
@@ -107,9 +111,10 @@ class Settings:
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise FitError(f"fit setting {name} must be an integer ≥ 1, got "
                                f"{getattr(self, name)!r}")
-        if not (isinstance(self.bootstrap, int) and self.bootstrap >= 0):
-            raise FitError(f"fit setting bootstrap must be an integer ≥ 0, got "
-                           f"{self.bootstrap!r}")
+        for name in ("bootstrap", "polish_steps"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 0):
+                raise FitError(f"fit setting {name} must be an integer ≥ 0, got "
+                               f"{getattr(self, name)!r}")
         if self.estimator not in ESTIMATORS:
             raise FitError(f"estimator {self.estimator!r} is not one of "
                            + ", ".join(ESTIMATORS))
@@ -135,7 +140,8 @@ class Settings:
 
 
 QUICK = Settings(duration_s=0.1, dt_s=1e-5, seeds=(0, 1), steps=8, restarts=2,
-                 learning_rate=0.25, final_learning_rate=None, bootstrap=50, warn_dt=False)
+                 learning_rate=0.25, final_learning_rate=None, bootstrap=50, polish_steps=1,
+                 warn_dt=False)
 """A smoke test of the fitting pipeline (`jaxad fit --quick`) on this project's 2-core CI, not
 a fit: 8 steps on 0.1-s runs over 2 seeds are too few and too short for the optimiser to
 settle. Its dt is 1e-5 s, 2× the measured 2% rule's 5e-6 s at E10's 1000 1/s (a V/V_H bias of
@@ -157,6 +163,8 @@ SETTINGS_OPTIONS = {
     "final_temperature": ("final_temperature", float, "T at the last step (annealed)"),
     "control_seeds": ("control_seeds", int, "seeds of the control variate's CRN differences"),
     "bootstrap": ("bootstrap", int, "bootstrap replicates of the intervals (0: none)"),
+    "polish_steps": ("polish_steps", int, "most Gauss–Newton steps after the optimiser "
+                                          "(0: none)"),
 }
 """Command-line options of a fit's `Settings` (option dest → field, type, help)."""
 
@@ -250,6 +258,81 @@ def _optimise(problem, gradient, start, key, progress):
     return (best, history, path), gradient
 
 
+POLISH_MAX_LOG_STEP = 1.0
+"""Largest Gauss–Newton step of `polish` in any ln θ (a factor e): the linear model is trusted
+no further than that."""
+
+POLISH_TOLERANCE = 0.01
+"""`polish` stops when its Gauss–Newton step is below this in every ln θ (1%)."""
+
+
+def _sensitivities(problem, log_values, temperature):
+    """`uncertainty.cell_sensitivities` at ln θ in the fit's model, the plans grown while a
+    run overflows."""
+    for _ in range(MAX_PLAN_GROWTHS + 1):
+        found = uncertainty.cell_sensitivities(problem, log_values, problem.settings.model,
+                                               temperature)
+        if not found[3]:
+            return found
+        problem.grow()
+    raise FitError(f"a fit run overflowed its capacity even after {MAX_PLAN_GROWTHS} growths; "
+                   "narrow the parameter box")
+
+
+def losses_at(problem, points, temperature):
+    """The model's loss (each point weighed by its own simulated sems) at `points` (n, P)."""
+    run = problem.compiled_cells(problem.settings.model, len(points))
+    for _ in range(MAX_PLAN_GROWTHS + 1):
+        velocity, paused, overflowed = run(jnp.asarray(points, jnp.float32),
+                                           jnp.float32(temperature))
+        if not bool(overflowed):
+            return np.array([float(problem.residual_loss(statistics(v, p)))
+                             for v, p in zip(velocity, paused, strict=True)])
+        problem.grow()
+        run = problem.compiled_cells(problem.settings.model, len(points))
+    raise FitError(f"a fit run overflowed its capacity even after {MAX_PLAN_GROWTHS} growths")
+
+
+def polish(problem, log_values, temperature):
+    """Gauss–Newton steps from the optimiser's point ln θ = `log_values`, on the fit's seeds
+    (common random numbers, so the loss is one function of θ).
+
+    Each step δ = −(JᵀJ)⁺Jᵀr (`jaxad.uncertainty`), shortened to `POLISH_MAX_LOG_STEP`, is
+    tried at 2P fractions 1, ½, ¼, … of itself in one batch (the batch size of the
+    sensitivities' runs, so no new program is compiled), clipped to the box; the lowest loss
+    is taken if it is below the point's, else polishing stops. It also stops after
+    `Settings.polish_steps` steps or when δ is below `POLISH_TOLERANCE`. Adam with a decaying
+    step stops short of the optimum along a shallow direction; this finishes the descent where
+    the χ² is nearly quadratic.
+
+    Returns: (ln θ, its `cell_sensitivities`, one record per step tried: the loss before and
+    after, the fraction taken (0: none), and the step in ln θ)."""
+    low, high = problem.box
+    point = np.asarray(log_values, np.float64)
+    found = _sensitivities(problem, point, temperature)
+    fractions = 0.5 ** np.arange(2 * len(point))
+    records = []
+    for _ in range(problem.settings.polish_steps):
+        jacobian, residuals, simulated, _, _ = uncertainty.linearised(problem, found)
+        step = uncertainty.gauss_newton_step(jacobian, residuals)
+        step *= min(1.0, POLISH_MAX_LOG_STEP / max(np.max(np.abs(step)), 1e-30))
+        if np.max(np.abs(step)) < POLISH_TOLERANCE:
+            break
+        loss = float(problem.residual_loss(simulated))
+        trials = np.clip(point + fractions[:, None] * step, low, high)
+        losses = losses_at(problem, trials, temperature)
+        best = int(np.argmin(losses))
+        taken = losses[best] < loss
+        records.append({"loss_before": loss, "loss_after": float(min(losses[best], loss)),
+                        "fraction": float(fractions[best]) if taken else 0.0,
+                        "log_step": [float(x) for x in step]})
+        if not taken:
+            break
+        point = trials[best]
+        found = _sensitivities(problem, point, temperature)
+    return point, found, records
+
+
 def measurement_report(problem, simulated) -> list:
     """Per measurement: where it came from, its scene keys, measured and simulated values."""
     out = []
@@ -303,8 +386,9 @@ def fit(data, fit_parameters=E10_PARAMETERS, settings=Settings(), species_values
         outcomes.append(outcome)
     (best_loss, best_log, best_step), history, path = min(outcomes, key=lambda o: o[0][0])
     final_temperature = temperature_at(settings, settings.steps - 1)
-    analysis = uncertainty.analyse(problem, best_log, settings.model, final_temperature,
-                                   settings.bootstrap, settings.start_seed)
+    polished, sensitivities, polish_record = polish(problem, best_log, final_temperature)
+    analysis = uncertainty.analyse(problem, polished, settings.model, final_temperature,
+                                   settings.bootstrap, settings.start_seed, sensitivities)
     simulated = analysis.pop("simulated")
     return {
         **analysis,
@@ -313,6 +397,9 @@ def fit(data, fit_parameters=E10_PARAMETERS, settings=Settings(), species_values
         "loss": float(problem.residual_loss(simulated)),
         "optimiser_loss": float(best_loss),
         "best_step": int(best_step),
+        "polish": polish_record,
+        "optimiser_point": {p.name: float(np.exp(v)) for p, v in zip(
+            problem.fit_parameters, best_log, strict=True)},
         "loss_history": history,
         "parameter_history": {p.name: [float(np.exp(v[i])) for v in path]
                               for i, p in enumerate(problem.fit_parameters)},

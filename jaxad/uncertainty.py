@@ -77,10 +77,6 @@ def _linear_map(problem, noise):
     return np.asarray(coefficients.velocity), np.asarray(coefficients.paused)
 
 
-def _gauss_newton_step(jacobian, residuals):
-    return -np.linalg.pinv(jacobian.T @ jacobian, rcond=1e-10) @ jacobian.T @ residuals
-
-
 def combinations(information, names):
     """The identified and unidentified combinations Π θ_k^{e_k} of `information` (JᵀJ)."""
     eigenvalues, vectors = np.linalg.eigh(information)
@@ -107,22 +103,39 @@ def _percentiles(samples, low, high):
             np.exp(np.percentile(clipped, [2.5, 97.5], axis=0)).T)
 
 
-def analyse(problem, log_values, model, temperature, replicates=200, seed=0):
-    """The uncertainty of ln θ* = `log_values` (module docstring): a dict with per-parameter
-    entries ("fitted"), the combinations, the eigenvalues, whether every direction is
-    identified, and the simulated `Statistics` at θ* (under "simulated")."""
-    velocity, paused, (d_velocity, d_paused), _ = cell_sensitivities(
-        problem, log_values, model, temperature)
+def linearised(problem, sensitivities):
+    """The χ²'s Gauss–Newton model at a point from its `cell_sensitivities`: (J (residuals, P),
+    residuals r, the simulated `Statistics`, ∂r/∂velocity, ∂r/∂paused); χ² ≈ |r + J δ|² for a
+    step δ in ln θ."""
+    velocity, paused, (d_velocity, d_paused), _ = sensitivities
     simulated = statistics(jnp.asarray(velocity), jnp.asarray(paused))
     to_velocity, to_paused = _linear_map(problem, simulated)
     jacobian = to_velocity @ d_velocity.mean(1) + to_paused @ d_paused.mean(1)
-    residuals = np.asarray(problem.residuals(simulated))
+    return (jacobian, np.asarray(problem.residuals(simulated)), simulated, to_velocity,
+            to_paused)
+
+
+def gauss_newton_step(jacobian, residuals):
+    """The step δ = −(JᵀJ)⁺ Jᵀ r in ln θ that minimises |r + J δ|²."""
+    return -np.linalg.pinv(jacobian.T @ jacobian, rcond=1e-10) @ jacobian.T @ residuals
+
+
+def analyse(problem, log_values, model, temperature, replicates=200, seed=0,
+            sensitivities=None):
+    """The uncertainty of ln θ* = `log_values` (module docstring): a dict with per-parameter
+    entries ("fitted"), the combinations, the eigenvalues, whether every direction is
+    identified, and the simulated `Statistics` at θ* (under "simulated"). `sensitivities`:
+    `cell_sensitivities` at θ* if already computed."""
+    if sensitivities is None:
+        sensitivities = cell_sensitivities(problem, log_values, model, temperature)
+    velocity, paused, (d_velocity, d_paused), _ = sensitivities
+    jacobian, residuals, simulated, to_velocity, to_paused = linearised(problem, sensitivities)
     information = jacobian.T @ jacobian
     eigenvalues, vectors = np.linalg.eigh(information)
     covariance = (vectors / np.maximum(eigenvalues, EIGENVALUE_FLOOR)) @ vectors.T
     log_sigma = np.sqrt(np.diag(covariance))
     low, high = problem.box
-    step0 = _gauss_newton_step(jacobian, residuals)
+    step0 = gauss_newton_step(jacobian, residuals)
     # the measured side's noise in residual units: √w ε/σ with ε ~ N(0, sem²)
     rows = np.flatnonzero(problem.has_paused)
     sigma_velocity = np.sqrt(problem.velocity_sem**2 + np.asarray(
@@ -141,7 +154,7 @@ def analyse(problem, log_values, model, temperature, replicates=200, seed=0):
         r = np.asarray(problem.residuals(resampled, simulated))
         r = r - data_scale * generator.standard_normal(r.shape)
         j = to_velocity @ d_velocity[:, pick].mean(1) + to_paused @ d_paused[:, pick].mean(1)
-        samples.append(np.asarray(log_values) + _gauss_newton_step(j, r) - step0)
+        samples.append(np.asarray(log_values) + gauss_newton_step(j, r) - step0)
     samples = np.array(samples).reshape(replicates, len(log_values))
     boot_68, boot_95 = _percentiles(samples, low, high) if replicates else (None, None)
     names = [p.name for p in problem.fit_parameters]

@@ -103,6 +103,35 @@ def test_default_estimator_moves_towards_the_truth_from_ten_times_off():
     assert abs(math.log(estimate / truth)) < 0.5 * math.log(truth / start)
 
 
+def test_gauss_newton_polish_lowers_the_loss_and_finishes_a_short_descent():
+    """`jaxad.fit.polish` on the small recovery above, from 3× too low: every step it keeps
+    lowers the exact loss on the fit's seeds (each checked against an independent evaluation
+    of the loss at the step's point), and three steps bring the estimate more than half of the
+    way to the truth in ln k_f0."""
+    name, truth, start = "species.selectin.kf0_per_s", 84.0, 28.0
+    settings = fit.Settings(duration_s=0.1, seeds=(0, 1, 2, 3), polish_steps=3)
+    parameter = fit.FitParameter(name, start, 1.0, 1000.0)
+    rows = [(((DENSITY, density),), 1.0, 1.0) for density in (3.0, 10.0)]
+    problem = fit.Problem(_data(rows), (parameter,), settings)
+    targets = problem.compiled_cells("exact", 2, seeds=(100, 101, 102, 103))(
+        jnp.log(jnp.full((2, 1), truth)), jnp.float32(0.1))
+    simulated = statistics(targets[0][0], targets[1][0])
+    measured = _data([(((DENSITY, density),), float(v), float(s)) for density, v, s in zip(
+        (3.0, 10.0), simulated.velocity, simulated.velocity_sem, strict=True)])
+    problem = fit.Problem(measured, (parameter,), settings)
+    point, _, records = fit.polish(problem, np.log([start]), settings.temperature)
+    assert records and records[0]["fraction"] > 0
+    for record in records:
+        assert record["loss_after"] <= record["loss_before"]
+    # the same compiled batch (2 points) evaluates the start and the result independently
+    start_loss, final_loss = fit.losses_at(problem, np.array([np.log([start]), point]),
+                                           settings.temperature)
+    assert records[0]["loss_before"] == pytest.approx(start_loss, rel=1e-5)
+    assert final_loss == pytest.approx(records[-1]["loss_after"], rel=1e-5)
+    assert final_loss < start_loss
+    assert abs(math.log(math.exp(point[0]) / truth)) < 0.5 * math.log(truth / start)
+
+
 def test_exact_estimators_agree_where_one_parameter_matters_and_differences_do_not_leak():
     """Facts of the exact-model estimators (`jaxad.estimators`), on the same seeds, for two
     parameters of which the loss depends on one only (the integrin k_f0 where ICAM-1 is 0, so
