@@ -20,7 +20,14 @@ fitter; both are reported). The fitted values, intervals, relative errors and ve
 printed as JSON and written to `parameter_recovery_CASE.json` with a figure of the parameter
 paths (`parameter_recovery_CASE.png`) under `--out`.
 
+Before the fit it reports the design's precision (`design_precision`): σ of each ln θ at the
+truth, from the exact model's sensitivities on the fit's seeds and the targets' sems, and the
+chance that even a perfect fitter lands within the tolerance. `--design-only` stops there
+(minutes, not hours), and `--icam` moves the wild-type condition, to choose a design that can
+meet the criterion before running one that cannot.
+
     python experiments/parameter_recovery.py [--case two|kf0] [--quick] [--target-seeds 32]
+        [--icam 2] [--design-only]
         [--out jaxad-output/parameter_recovery] [fit settings: --estimator E --duration 2
         --seeds 16 --steps 30 --learning-rate 0.2 --final-learning-rate 0.02 …]
 """
@@ -28,10 +35,11 @@ paths (`parameter_recovery_CASE.png`) under `--out`.
 import argparse
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 
-from jaxad import fit
+from jaxad import fit, uncertainty
 
 SHEAR_RATE_PER_S = 100.0
 ICAM_PER_UM2 = 2.0
@@ -64,16 +72,21 @@ def document(values):
                                      "kf0_per_s": values[KF0]}}}
 
 
-CONDITIONS = (("ICAM-1 0 (selectin only)", 0.0), ("ICAM-1 2 (wild-type)", ICAM_PER_UM2))
+def conditions(icam=ICAM_PER_UM2):
+    """(label, ICAM-1 /µm²) of each condition: selectin only, and wild-type at `icam`."""
+    return (("ICAM-1 0 (selectin only)", 0.0), (f"ICAM-1 {icam:g} (wild-type)", icam))
 
 
-def targets(settings, seeds):
+CONDITIONS = conditions()
+
+
+def targets(settings, seeds, icam=ICAM_PER_UM2):
     """Each condition's exact-model mean velocity and sem (µm/s) at `TRUTH` over `seeds`: a
     `FitData` on the base scene at the truth, its measured values the simulated ones."""
     placeholders = tuple(fit.Measurement(
-        settings=(("species.integrin.wall_density_per_um2", icam),), velocity_um_per_s=1.0,
+        settings=(("species.integrin.wall_density_per_um2", density),), velocity_um_per_s=1.0,
         velocity_sem_um_per_s=1.0, label=label, row=row)
-        for row, (label, icam) in enumerate(CONDITIONS, start=1))
+        for row, (label, density) in enumerate(conditions(icam), start=1))
     data = fit.FitData(document(TRUTH), placeholders, "<exact model at the truth>")
     predicted = fit.predict(data, dataclasses.replace(settings, seeds=tuple(seeds)))
     return tuple(dataclasses.replace(m, velocity_um_per_s=p["simulated_um_per_s"],
@@ -98,23 +111,53 @@ def summary(report, case):
     return out
 
 
-def recover(case="two", settings=None, target_seeds=32, progress=None):
-    """Targets at the truth, then the fit of `case` with `settings` (default
-    `jaxad.fit.Settings()`): the JSON-ready result."""
+def design_precision(case, settings, measured):
+    """How closely the targets `measured` can pin each parameter of `case`, before any fit: the
+    exact model's Gauss–Newton σ of ln θ at the truth on the fit's seeds
+    (`jaxad.uncertainty.analyse`), and the chance that a fitter which finds the χ² minimum
+    lands within `RECOVERY_TOLERANCE` of the truth, Φ(ln 1.15 / σ) − Φ(ln 0.85 / σ) (the error
+    in ln θ taken as N(0, σ²)). Returns {parameter: {log_sigma_at_truth,
+    chance_within_tolerance}}."""
+    names = list(CASES[case])
+    parameters = tuple(fit.FitParameter(name, TRUTH[name], *BOX[name]) for name in names)
+    problem = fit.Problem(fit.FitData(document(TRUTH), measured, "<exact-model targets>"),
+                          parameters, settings)
+    analysis = uncertainty.analyse(problem, problem.log_start, "exact", settings.temperature,
+                                   replicates=0)
+    out = {}
+    for name in names:
+        sigma = analysis["fitted"][name]["log_sigma"]
+        normal = [0.5 * (1 + math.erf(math.log(1 + sign * RECOVERY_TOLERANCE)
+                                      / (sigma * math.sqrt(2)))) for sign in (1, -1)]
+        out[name] = {"log_sigma_at_truth": sigma,
+                     "chance_within_tolerance": normal[0] - normal[1]}
+    return out
+
+
+def recover(case="two", settings=None, target_seeds=32, progress=None, icam=ICAM_PER_UM2,
+            design_only=False):
+    """Targets at the truth (wild-type at ICAM-1 `icam`), then the fit of `case` with
+    `settings` (default `jaxad.fit.Settings()`): the JSON-ready result, with the design's
+    precision at the truth (`design_precision`). `design_only`: no fit, only that."""
     settings = fit.Settings() if settings is None else settings
     started = time.perf_counter()
-    measured = targets(settings, range(TARGET_SEED_OFFSET, TARGET_SEED_OFFSET + target_seeds))
+    measured = targets(settings, range(TARGET_SEED_OFFSET, TARGET_SEED_OFFSET + target_seeds),
+                       icam)
+    design = design_precision(case, settings, measured)
+    header = {"case": case, "icam_per_um2": icam, "target_seeds": target_seeds,
+              "targets": [{"label": m.label, "mean_um_per_s": m.velocity_um_per_s,
+                           "sem_um_per_s": m.velocity_sem_um_per_s} for m in measured],
+              "design": design}
+    if design_only:
+        return {**header, "wall_s": time.perf_counter() - started}
     starts = CASES[case]
     parameters = tuple(fit.FitParameter(name, start, *BOX[name])
                        for name, start in starts.items())
     data = fit.FitData(document({**TRUTH, **starts}), measured, "<exact-model targets>")
     report = fit.fit(data, parameters, settings, progress=progress)
     verdicts = summary(report, case)
-    return {"case": case, "estimator": settings.estimator,
-            "shear_rate_per_s": SHEAR_RATE_PER_S, "icam_per_um2": ICAM_PER_UM2,
-            "targets": [{"label": m.label, "mean_um_per_s": m.velocity_um_per_s,
-                         "sem_um_per_s": m.velocity_sem_um_per_s} for m in measured],
-            "target_seeds": target_seeds, "recovery": verdicts,
+    return {**header, "estimator": settings.estimator, "shear_rate_per_s": SHEAR_RATE_PER_S,
+            "recovery": verdicts,
             "recovered": all(v["within_tolerance"] and v["truth_in_interval_95"]
                              for v in verdicts.values()),
             "tolerance": RECOVERY_TOLERANCE, "wall_s": time.perf_counter() - started,
@@ -159,6 +202,10 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="a pipeline check (a minute)")
     parser.add_argument("--target-seeds", type=int, default=32)
     parser.add_argument("--out", default="jaxad-output/parameter_recovery")
+    parser.add_argument("--icam", type=float, default=ICAM_PER_UM2,
+                        help=f"the wild-type condition's ICAM-1 /µm² (default {ICAM_PER_UM2:g})")
+    parser.add_argument("--design-only", action="store_true",
+                        help="only the targets and the design's precision at the truth, no fit")
     fit.add_settings_options(parser, fit.Settings())
     arguments = parser.parse_args(argv)
     settings = fit.settings_from_options(arguments, QUICK if arguments.quick else fit.Settings())
@@ -166,11 +213,16 @@ def main(argv=None):
     out = Path(arguments.out)
     out.mkdir(parents=True, exist_ok=True)
     result = recover(arguments.case, settings, target_seeds, progress=fit.progress_printer(
-        f"parameter recovery ({arguments.case})", settings, time.perf_counter()))
-    (out / f"parameter_recovery_{arguments.case}.json").write_text(json.dumps(result, indent=2))
+        f"parameter recovery ({arguments.case})", settings, time.perf_counter()),
+        icam=arguments.icam, design_only=arguments.design_only)
+    name = f"parameter_recovery_{arguments.case}" + ("_design" if arguments.design_only else "")
+    (out / f"{name}.json").write_text(json.dumps(result, indent=2))
+    if arguments.design_only:
+        print(json.dumps(result, indent=2))
+        return result
     figure(result, out)
     print(json.dumps({key: result[key] for key in ("recovery", "recovered", "targets",
-                                                   "wall_s")}, indent=2))
+                                                   "design", "wall_s")}, indent=2))
     return result
 
 

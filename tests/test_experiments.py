@@ -485,6 +485,9 @@ def test_parameter_recovery_quick_writes_report_and_figure(tmp_path, saved_figur
         label for label, _ in module.CONDITIONS]
     for target in result["targets"]:
         assert 0 < target["mean_um_per_s"] and target["sem_um_per_s"] >= 0
+    for entry in result["design"].values():  # a σ at the truth, and a probability
+        assert entry["log_sigma_at_truth"] > 0
+        assert 0.0 <= entry["chance_within_tolerance"] <= 1.0
     for name, entry in result["recovery"].items():
         low, high = module.BOX[name]
         assert low <= entry["fitted"] <= high
