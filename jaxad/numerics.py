@@ -6,12 +6,19 @@ argument is a JAX array or tracer and NumPy otherwise (the array-API idiom).
 """
 
 import functools
+from collections.abc import Sequence
+from types import ModuleType
 
 import numpy as np
+from jax.typing import ArrayLike
+from jaxtyping import Bool, Float, Int, PyTree
 
 
-def namespace(*arrays):
-    """`jax.numpy` if any of `arrays` is a JAX array (or tracer), else `numpy`."""
+def namespace(*arrays: object) -> ModuleType:
+    """The array namespace of some arrays.
+
+    Arguments: `arrays` any values (arrays, scalars, tracers).
+    Returns: `jax.numpy` if any of `arrays` is a JAX array (or tracer), else `numpy`."""
     for array in arrays:
         if type(array).__module__.startswith("jax"):
             import jax.numpy as jnp
@@ -20,30 +27,35 @@ def namespace(*arrays):
     return np
 
 
-def safe_sqrt(x):
+def safe_sqrt(x: ArrayLike) -> ArrayLike:
     """sqrt(x) for x > 0 and 0 for x ≤ 0, with a finite derivative everywhere (0 at x ≤ 0).
 
     Double where (the JAX FAQ's pattern): where x ≤ 0 the root is taken of 1, not of 0, so
     sqrt's infinite derivative at 0 never meets a zero cotangent as 0 × ∞ = NaN, e.g. in a
     masked slot or a discarded `where` branch (docs/results/gradients.md, "The NaN gradient"). Its
-    values are those of sqrt(max(x, 0)), so forward results do not change."""
+    values are those of sqrt(max(x, 0)), so forward results do not change.
+
+    Arguments: `x` an array of any shape and unit.
+    Returns: the root, in the square root of `x`'s unit, in `x`'s namespace."""
     xp = namespace(x)
     positive = x > 0.0
     return xp.where(positive, xp.sqrt(xp.where(positive, x, 1.0)), 0.0)
 
 
-def materialized(tree):
+def materialized(tree: PyTree) -> PyTree:
     """The arrays of `tree`, unchanged in value, each computed once into memory (JAX only).
 
     XLA's CPU backend fuses elementwise producers into every consumer, so a per-cell value that
     several per-slot kernels read is recomputed in each of them, and with its small odd shapes
     ((cells, 2) Gaussian pieces, (cells, K) formation candidates) LLVM does not vectorize the
-    recomputation (docs/results/performance.md: the formation sampler's normal CDFs and quantile ran
-    four times per step). `lax.optimization_barrier` does not stop this on CPU, where it is
-    removed before fusion. A reduction is a kernel's root, written once: here a sum of x and
-    a zero, x + 0 = x exactly (XLA does not fold it, since −0 + 0 = +0: the sign of a zero is
-    the one thing that changes, besides subnormals, which XLA's CPU arithmetic flushes to 0
-    anyway)."""
+    recomputation (docs/results/performance.md). `lax.optimization_barrier` does not stop this
+    on CPU, where it is removed before fusion. A reduction is a kernel's root, written once:
+    here a sum of x and a zero, x + 0 = x exactly (XLA does not fold it, since −0 + 0 = +0: the
+    sign of a zero is the one thing that changes, besides subnormals, which XLA's CPU arithmetic
+    flushes to 0 anyway).
+
+    Arguments: `tree` a pytree of JAX arrays.
+    Returns: a pytree of the same structure and values (non-float leaves are passed through)."""
     import jax
     import jax.numpy as jnp
 
@@ -55,15 +67,20 @@ def materialized(tree):
     return jax.tree_util.tree_map(once, tree)
 
 
-def kahan_add(total, compensation, increment):
+def kahan_add(total: ArrayLike, compensation: ArrayLike, increment: ArrayLike
+              ) -> tuple[ArrayLike, ArrayLike]:
     """One step of Kahan compensated summation (Kahan 1965).
 
-    Returns the new `(total, compensation)`. The rounding error of each addition is carried in
+    The rounding error of each addition is carried in
     `compensation` and fed back into the next one, so the error of a sum of n terms is O(ε)
     instead of O(nε). jaxad uses it for integrated bond hazards and travelled distance, which
     add increments of 1e-6 of the running sum for 1e6 steps (docs/design/algorithms.md, items 2 and
     5). XLA does not reassociate floating-point additions, so the compensation survives jit
     (tests/test_kinetics.py checks it).
+
+    Arguments: `total` the running sum, `compensation` its carried rounding error, `increment`
+    the term to add (one unit, broadcastable shapes).
+    Returns: the new `(total, compensation)`.
     """
     corrected = increment - compensation
     new_total = total + corrected
@@ -71,14 +88,17 @@ def kahan_add(total, compensation, increment):
     return new_total, new_compensation
 
 
-def sums_over_last_axis(arrays):
+def sums_over_last_axis(arrays: Sequence[ArrayLike]) -> tuple[ArrayLike, ...]:
     """The sums over the last axis of several arrays of one shape, as a tuple.
 
     Under JAX it is one variadic `lax.reduce`, which XLA compiles into a single pass that
     computes every sum, with the arrays' elementwise producers fused in; separate `sum`s would
     each be a kernel that reads its inputs again (the 6×6 bond stiffness needs 37 sums over the
     slots: docs/results/performance.md). Its derivative is declared (`_variadic_sums`): a sum is
-    linear, so the tangents are summed the same way. NumPy sums each array."""
+    linear, so the tangents are summed the same way. NumPy sums each array.
+
+    Arguments: `arrays` arrays of one shape (…, n) and one namespace.
+    Returns: their sums over the last axis, a tuple of (…) arrays in the same order."""
     xp = namespace(*arrays)
     if xp is np:
         return tuple(np.sum(array, axis=-1) for array in arrays)
@@ -90,8 +110,8 @@ def _variadic_sums():
     """The variadic reduction with a declared JVP (built on first use; jax is imported lazily).
 
     JAX differentiates a general `lax.reduce` through a pairwise tree of the reducer over the
-    axis, log₂(slots) levels of kernels for each of the 37 sums, and transposes that too: 40%
-    of a reverse-mode gradient's kernel time went there (docs/results/gradients.md). Declared
+    axis, log₂(slots) levels of kernels for each of the 37 sums, and transposes that too
+    (docs/results/gradients.md, "What keeps the gradient cheap"). Declared
     linear, the tangents are plain sums, and their transposes broadcasts."""
     import jax
     import jax.numpy as jnp
@@ -117,12 +137,15 @@ RUNNING_COUNT_PRODUCT_UP_TO = 128
 memory); beyond, it uses `cumsum`."""
 
 
-def running_count(mask):
-    """Inclusive running count of true entries along the last axis (int32), exact.
+def running_count(mask: Bool[ArrayLike, "*batch n"]) -> Int[ArrayLike, "*batch n"]:
+    """Inclusive running count of true entries along the last axis, exact.
 
     For up to `RUNNING_COUNT_PRODUCT_UP_TO` entries it is a product with an upper-triangular
-    matrix of ones in float32 (exact below 2²⁴), which XLA's CPU backend runs 2–3× faster than
-    `cumsum`'s reduce-window at 64 slots (docs/results/performance.md); longer axes use `cumsum`."""
+    matrix of ones in float32 (exact below 2²⁴), which XLA's CPU backend runs faster than
+    `cumsum`'s reduce-window (docs/results/performance.md); longer axes use `cumsum`.
+
+    Arguments: `mask` a boolean array (…, n).
+    Returns: the int32 count (…, n) of true entries up to and including each one."""
     xp = namespace(mask)
     size = mask.shape[-1]
     if size > RUNNING_COUNT_PRODUCT_UP_TO:
@@ -131,7 +154,9 @@ def running_count(mask):
     return xp.matmul(mask.astype(xp.float32), upper).astype(xp.int32)
 
 
-def solve_symmetric_positive_definite(matrix, rhs):
+def solve_symmetric_positive_definite(matrix: Float[ArrayLike, "*batch n n"],
+                                      rhs: Float[ArrayLike, "*batch n"]
+                                      ) -> Float[ArrayLike, "*batch n"]:
     """Solve A x = b for a small symmetric positive-definite A (n ≤ ~8) by unrolled Cholesky.
 
     The rows and columns are first scaled by 1/sqrt(diag A) (Jacobi scaling), which makes the
@@ -142,9 +167,11 @@ def solve_symmetric_positive_definite(matrix, rhs):
 
     Under JAX the solve is a `jax.lax.custom_linear_solve`: its derivative is that of the
     linear system (∂x = A⁻¹(∂b − ∂A x), and the transpose solves with the same factor, A being
-    symmetric), not the derivative of each unrolled factorisation step, which made the
-    gradient's kernels for the motion several times the forward's (docs/results/gradients.md). The
-    forward values are the same operations either way."""
+    symmetric), not the derivative of each unrolled factorisation step, which is several times
+    dearer (docs/results/gradients.md). The forward values are the same operations either way.
+
+    Arguments: `matrix` A (…, n, n), symmetric positive definite; `rhs` b (…, n).
+    Returns: x (…, n), in the unit of b over A's."""
     xp = namespace(matrix, rhs)
     factor, scale = _scaled_cholesky(matrix, xp)
     if xp is np:
@@ -177,13 +204,17 @@ def _scaled_cholesky(matrix, xp):
     return factor, scale
 
 
-def whitened_columns(matrix, columns):
-    """W = L⁻¹ D B for a small symmetric positive-definite A = D⁻¹ L Lᵀ D⁻¹ (`matrix`, n × n,
-    Jacobi-scaled Cholesky as in `solve_symmetric_positive_definite`) and the columns of B
-    (`columns`, a list of length-n vectors): the list of W's columns, each a list of n scalars.
-    Then Bᵀ A⁻¹ C = Wᵀ V for V = L⁻¹ D C, symmetric by construction for B = C. Forward
-    substitution only, unrolled over scalars (no batched small matrix products, which XLA's
-    CPU backend runs far slower under `vmap`); works on NumPy and JAX arrays."""
+def whitened_columns(matrix: Float[ArrayLike, "*batch n n"],
+                     columns: Sequence[Float[ArrayLike, "*batch n"]]
+                     ) -> list[list[ArrayLike]]:
+    """W = L⁻¹ D B for a small symmetric positive-definite A = D⁻¹ L Lᵀ D⁻¹ (Jacobi-scaled
+    Cholesky as in `solve_symmetric_positive_definite`). Then Bᵀ A⁻¹ C = Wᵀ V for
+    V = L⁻¹ D C, symmetric by construction for B = C. Forward substitution only, unrolled over
+    scalars (no batched small matrix products, which XLA's CPU backend runs far slower under
+    `vmap`); works on NumPy and JAX arrays.
+
+    Arguments: `matrix` A (…, n, n); `columns` the columns of B, each a (…, n) vector.
+    Returns: the list of W's columns, each a list of n (…) arrays."""
     factor, scale = _scaled_cholesky(matrix, namespace(matrix))
     return [_forward_substitute(factor, [scale[..., row] * column[row]
                                          for row in range(len(factor))])

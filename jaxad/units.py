@@ -9,6 +9,8 @@ In these units no quantity of the model is near float32's limits (kT = 4.11e-3 p
 4.11e-21 J), which is the point of the choice (docs/design/model.md).
 """
 
+from jax.typing import ArrayLike
+
 # --- conversions into code units -------------------------------------------------------------
 ANGSTROM = 1e-4
 """One ångström in µm."""
@@ -30,6 +32,9 @@ BOLTZMANN_PN_UM_PER_K = 1.380649e-23 * 1e18
 """Boltzmann's constant in pN·µm/K (CODATA 2018, exact: 1.380649e-23 J/K)."""
 
 
-def thermal_energy(temperature_kelvin):
-    """kT in pN·µm at `temperature_kelvin` (K). At 298 K this is 4.114e-3 pN·µm."""
+def thermal_energy(temperature_kelvin: ArrayLike) -> ArrayLike:
+    """kT, the thermal energy (4.114e-3 pN·µm at 298 K).
+
+    Arguments: `temperature_kelvin` the absolute temperature T (K).
+    Returns: kT in pN·µm."""
     return BOLTZMANN_PN_UM_PER_K * temperature_kelvin

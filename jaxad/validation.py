@@ -23,7 +23,7 @@ import jax
 import numpy as np
 
 from .parameters import Key, SceneError, code_ranges, describe
-from .scene import DT_LIMIT_S, DT_MIN_S, SCHEMA, check_total_steps
+from .scene import DT_LIMIT_S, DT_MIN_S, SCHEMA, Scene, check_total_steps
 from .state import Parameters, SpeciesParameters
 
 ROUNDING_TOLERANCE = 1e-6
@@ -77,12 +77,16 @@ def _check_leaf(path, leaf, key):
         raise ParameterError(f"{path} = {value:g}{where} {problem}; allowed {allowed}")
 
 
-def validate_parameters(parameters):
+def validate_parameters(parameters: Parameters) -> Parameters:
     """Raise `ParameterError` unless every leaf of `parameters` is finite and in its range.
 
-    `parameters` is a `jaxad.state.Parameters` (leaves scalars or one value per cell); ranges
-    are `PARAMETER_RANGES` and `SPECIES_PARAMETER_RANGES` (a field missing there must be finite).
-    Traced leaves (under jit or grad) are skipped. Returns `parameters`.
+    Ranges are `PARAMETER_RANGES` and `SPECIES_PARAMETER_RANGES` (a field missing there must be
+    finite). Traced leaves (under jit or grad) are skipped.
+
+    Arguments: `parameters` a `jaxad.state.Parameters` in code units (leaves scalars or one
+    value per cell).
+    Returns: `parameters`, unchanged.
+    Raises: `ParameterError` naming the field, the cell and the allowed range.
     """
     if not dataclasses.is_dataclass(parameters) or not hasattr(parameters, "species"):
         raise ParameterError(f"parameters must be a jaxad.state.Parameters, got "
@@ -99,9 +103,13 @@ def validate_parameters(parameters):
     return parameters
 
 
-def validate_scene(scene):
-    """Raise `ParameterError` unless the run settings of `scene` (a `jaxad.scene.Scene`, maybe
-    changed in Python) are in the ranges a scene file allows. Returns `scene`."""
+def validate_scene(scene: Scene) -> Scene:
+    """Raise `ParameterError` unless the run settings of `scene` are in the ranges a scene file
+    allows.
+
+    Arguments: `scene` a `jaxad.scene.Scene`, maybe changed in Python.
+    Returns: `scene`, unchanged.
+    Raises: `ParameterError` naming the setting and its allowed range."""
     static = scene.static
     run = SCHEMA["scene"]
     if static.integrator not in DT_LIMIT_S:

@@ -7,7 +7,7 @@ Every function runs on NumPy arrays (for `jaxad.reference`) and on JAX arrays (f
 import sys as _sys
 
 
-def imported_jaxad():
+def imported_jaxad() -> str:
     """Where the `jaxad` being imported comes from, in words (for error messages).
 
     A folder named `jaxad` without `__init__.py` (a clone of the repository, say) beside a script

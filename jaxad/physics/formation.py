@@ -35,6 +35,9 @@ import functools
 import math
 from typing import NamedTuple
 
+from jax.typing import ArrayLike
+from jaxtyping import Bool, Float
+
 from ..numerics import namespace, safe_sqrt
 
 CUTOFF_WIDTHS = 5.0
@@ -91,13 +94,21 @@ def _jax_normal_quantile():
     return quantile
 
 
-def gaussian_width(spring_constant, thermal_energy):
-    """Width w = sqrt(kT/σ) of the on rate's Gaussian in µm (0.2 nm for 100 dyn/cm at 298 K)."""
+def gaussian_width(spring_constant: ArrayLike, thermal_energy: ArrayLike) -> ArrayLike:
+    """Width w = sqrt(kT/σ) of the on rate's Gaussian (0.2 nm for 100 dyn/cm at 298 K).
+
+    Arguments: `spring_constant` σ (pN/µm); `thermal_energy` kT (pN·µm).
+    Returns: w in µm."""
     return (thermal_energy / spring_constant) ** 0.5
 
 
-def cutoff_separation(rest_length_um, reactive_compliance_um, spring_constant, thermal_energy):
-    """Separation s_c (µm) at the rim of the contact disk: λ + |γ| + CUTOFF_WIDTHS · w."""
+def cutoff_separation(rest_length_um: ArrayLike, reactive_compliance_um: ArrayLike,
+                      spring_constant: ArrayLike, thermal_energy: ArrayLike) -> ArrayLike:
+    """Separation s_c at the rim of the contact disk: λ + |γ| + CUTOFF_WIDTHS · w.
+
+    Arguments: `rest_length_um` λ (µm); `reactive_compliance_um` γ (µm); `spring_constant` σ
+    (pN/µm); `thermal_energy` kT (pN·µm).
+    Returns: s_c in µm."""
     xp = namespace(rest_length_um, reactive_compliance_um)
     return (
         rest_length_um
@@ -106,26 +117,40 @@ def cutoff_separation(rest_length_um, reactive_compliance_um, spring_constant, t
     )
 
 
-def contact_disk_area(tip_gap_um, tip_radius_um, cutoff_um):
-    """Area A_c = 2π a_tip (s_c − ε) of the contact disk in µm² (0 when ε ≥ s_c)."""
+def contact_disk_area(tip_gap_um: ArrayLike, tip_radius_um: ArrayLike, cutoff_um: ArrayLike
+                      ) -> ArrayLike:
+    """Area A_c = 2π a_tip (s_c − ε) of the contact disk.
+
+    Arguments: `tip_gap_um` ε, `tip_radius_um` a_tip, `cutoff_um` s_c (µm).
+    Returns: A_c in µm² (0 when ε ≥ s_c)."""
     xp = namespace(tip_gap_um, tip_radius_um, cutoff_um)
     return 2.0 * math.pi * tip_radius_um * xp.maximum(cutoff_um - tip_gap_um, 0.0)
 
 
-def contact_disk_radius_squared(tip_gap_um, tip_radius_um, cutoff_um):
-    """Squared radius r_c² (µm²) of the contact disk on the wall, where the tip sphere's local
-    separation from the wall is below s_c: r_c² = h (2 a_tip − h), h = max(s_c − ε, 0)."""
+def contact_disk_radius_squared(tip_gap_um: ArrayLike, tip_radius_um: ArrayLike,
+                                cutoff_um: ArrayLike) -> ArrayLike:
+    """Squared radius r_c² of the contact disk on the wall, where the tip sphere's local
+    separation from the wall is below s_c: r_c² = h (2 a_tip − h), h = max(s_c − ε, 0).
+
+    Arguments: `tip_gap_um` ε, `tip_radius_um` a_tip, `cutoff_um` s_c (µm).
+    Returns: r_c² in µm²."""
     xp = namespace(tip_gap_um, tip_radius_um, cutoff_um)
     height = xp.maximum(cutoff_um - tip_gap_um, 0.0)
     return height * (2.0 * tip_radius_um - height)
 
 
-def bonds_in_contact_disk(wall_anchor_x, wall_anchor_y, active, disk_radius_squared):
-    """Number of active bonds whose wall anchors (µm, relative to the sphere centre) lie in the
-    contact disk of squared radius `disk_radius_squared`: the molecules they hold are not free
-    to bind again (the classic algorithm tests the unbound molecules *in the contact area*,
-    Hammer & Apte 1992). Bonds left behind a moving cell, or loaded bonds whose wall anchors
-    trail the centre by more than r_c, do not deplete the disk."""
+def bonds_in_contact_disk(wall_anchor_x: Float[ArrayLike, "*batch slots"],
+                          wall_anchor_y: Float[ArrayLike, "*batch slots"],
+                          active: Bool[ArrayLike, "*batch slots"],
+                          disk_radius_squared: ArrayLike) -> ArrayLike:
+    """Number of active bonds whose wall anchors lie in the contact disk: the molecules they
+    hold are not free to bind again (the classic algorithm tests the unbound molecules *in the
+    contact area*, Hammer & Apte 1992). Bonds left behind a moving cell, or loaded bonds whose
+    wall anchors trail the centre by more than r_c, do not deplete the disk.
+
+    Arguments: `wall_anchor_x`, `wall_anchor_y` the wall anchors relative to the sphere centre
+    (µm, (…, slots)); `active` the bound slots; `disk_radius_squared` r_c² (µm²).
+    Returns: the count (an integer array of shape (…,))."""
     xp = namespace(wall_anchor_x, wall_anchor_y)
     inside = active & (wall_anchor_x**2 + wall_anchor_y**2 < disk_radius_squared)
     return xp.sum(inside, axis=-1)
@@ -137,19 +162,24 @@ class GaussianPieces(NamedTuple):
     on their reflected lower tail; `cdf_lower` and `probability` are standard normal values on
     that tail; `width` is w = sqrt(kT/σ) (µm)."""
 
-    lower: object
-    upper: object
-    centres: object
-    mirrored: object
-    cdf_lower: object
-    probability: object
-    width: object
+    lower: Float[ArrayLike, "*batch 2"]
+    upper: Float[ArrayLike, "*batch 2"]
+    centres: Float[ArrayLike, "*batch 2"]
+    mirrored: Bool[ArrayLike, "*batch 2"]
+    cdf_lower: Float[ArrayLike, "*batch 2"]
+    probability: Float[ArrayLike, "*batch 2"]
+    width: ArrayLike
 
 
-def gaussian_pieces(tip_gap_um, reactive_compliance_um, spring_constant, rest_length_um,
-                    thermal_energy):
+def gaussian_pieces(tip_gap_um: ArrayLike, reactive_compliance_um: ArrayLike,
+                    spring_constant: ArrayLike, rest_length_um: ArrayLike,
+                    thermal_energy: ArrayLike) -> GaussianPieces:
     """`GaussianPieces` at tip gap ε: computed once per step and shared by the rate integral and
-    the sampler (`formation_rate_integral`, `sample_separation` take it as `pieces`)."""
+    the sampler (`formation_rate_integral`, `sample_separation` take it as `pieces`).
+
+    Arguments: `tip_gap_um` ε (µm, shape (…)); `reactive_compliance_um` γ (µm);
+    `spring_constant` σ (pN/µm); `rest_length_um` λ (µm); `thermal_energy` kT (pN·µm).
+    Returns: the pieces, each field (…, 2)."""
     xp = namespace(tip_gap_um, rest_length_um)
     width_um = gaussian_width(spring_constant, thermal_energy)
     cutoff_um = cutoff_separation(rest_length_um, reactive_compliance_um, spring_constant,
@@ -184,13 +214,19 @@ def gaussian_pieces(tip_gap_um, reactive_compliance_um, spring_constant, rest_le
 
 
 def formation_rate_integral(
-    tip_gap_um, tip_radius_um, unstressed_on_rate_per_s, reactive_compliance_um,
-    spring_constant, rest_length_um, thermal_energy, pieces=None,
-):
-    """∫ k_f dA over the contact disk, in µm²/s, in closed form (module docstring).
+    tip_gap_um: ArrayLike, tip_radius_um: ArrayLike, unstressed_on_rate_per_s: ArrayLike,
+    reactive_compliance_um: ArrayLike, spring_constant: ArrayLike, rest_length_um: ArrayLike,
+    thermal_energy: ArrayLike, pieces: GaussianPieces | None = None,
+) -> ArrayLike:
+    """∫ k_f dA over the contact disk in closed form (module docstring).
 
     Multiplied by a density of free molecules (1/µm²) it gives bonds formed per second.
-    `pieces`: the `gaussian_pieces` at this gap, if already computed.
+
+    Arguments: `tip_gap_um` ε, `tip_radius_um` a_tip (µm); `unstressed_on_rate_per_s` k_f0
+    (1/s); `reactive_compliance_um` γ (µm); `spring_constant` σ (pN/µm); `rest_length_um` λ
+    (µm); `thermal_energy` kT (pN·µm); `pieces` the `gaussian_pieces` at this gap, if already
+    computed.
+    Returns: the integral in µm²/s.
     """
     xp = namespace(tip_gap_um, rest_length_um)
     if pieces is None:
@@ -204,26 +240,35 @@ def formation_rate_integral(
     )
 
 
-def formation_rate(density_per_um2, bound_count, rate_integral, disk_area_um2):
+def formation_rate(density_per_um2: ArrayLike, bound_count: ArrayLike,
+                   rate_integral: ArrayLike, disk_area_um2: ArrayLike) -> ArrayLike:
     """Bonds formed per second, (ρ − n_bound / A_c) · ∫ k_f dA, clipped at 0 (module docstring).
 
-    `density_per_um2` ρ of the limiting side, `bound_count` the bonds that hold molecules of
-    the disk (`bonds_in_contact_disk`; all of the species' bonds in the "all_bonds" reading),
-    `rate_integral` from `formation_rate_integral` (µm²/s), `disk_area_um2` A_c.
+    Arguments: `density_per_um2` ρ of the limiting side (1/µm²); `bound_count` the bonds that
+    hold molecules of the disk (`bonds_in_contact_disk`; all of the species' bonds in the
+    "all_bonds" reading); `rate_integral` from `formation_rate_integral` (µm²/s);
+    `disk_area_um2` A_c (µm²).
+    Returns: the rate in bonds/s (≥ 0).
     """
     xp = namespace(rate_integral, disk_area_um2)
     mean_rate_per_molecule = rate_integral / xp.maximum(disk_area_um2, 1e-30)
     return xp.maximum(density_per_um2 * rate_integral - bound_count * mean_rate_per_molecule, 0.0)
 
 
-def swept_flux(density_per_um2, disk_radius_squared, slip_speed_um_per_s):
-    """Wall molecules per second that enter the contact disk of a moving cell, ρ · 2 r_c · v
-    (1/s): the disk's width across its motion times its speed over the wall, at the density ρ
-    (1/µm²) of fresh molecules ahead of it."""
+def swept_flux(density_per_um2: ArrayLike, disk_radius_squared: ArrayLike,
+               slip_speed_um_per_s: ArrayLike) -> ArrayLike:
+    """Wall molecules per second that enter the contact disk of a moving cell, ρ · 2 r_c · v:
+    the disk's width across its motion times its speed over the wall, at the density of fresh
+    molecules ahead of it.
+
+    Arguments: `density_per_um2` ρ (1/µm²); `disk_radius_squared` r_c² (µm²);
+    `slip_speed_um_per_s` v (µm/s).
+    Returns: the flux in 1/s."""
     return density_per_um2 * 2.0 * safe_sqrt(disk_radius_squared) * slip_speed_um_per_s
 
 
-def swept_capture_rate(rest_rate, uncapped_rate, flux):
+def swept_capture_rate(rest_rate: ArrayLike, uncapped_rate: ArrayLike, flux: ArrayLike
+                       ) -> ArrayLike:
     """Formation rate (1/s) of a moving cell when each molecule swept into its disk binds at
     most once: the rate at rest R₀ plus the slip-enhanced excess R − R₀ as captures of the
     swept flux F, R₀ + F · (1 − exp(−(R − R₀)/F)).
@@ -234,6 +279,10 @@ def swept_capture_rate(rest_rate, uncapped_rate, flux):
     reactions (R − R₀ ≪ F) are unchanged; fast ones bind every swept molecule and the rate is
     the flux, whatever k_f0 (docs/design/model.md, "Capture of swept molecules"). At rest
     (F = 0) the excess is 0 too, and the rate is R₀.
+
+    Arguments: `rest_rate` R₀ and `uncapped_rate` R, the formation rates without and with the
+    slip enhancement (1/s); `flux` F from `swept_flux` (1/s).
+    Returns: the capped formation rate in 1/s.
     """
     xp = namespace(rest_rate, flux)
     excess = xp.maximum(uncapped_rate - rest_rate, 0.0)
@@ -244,13 +293,17 @@ def swept_capture_rate(rest_rate, uncapped_rate, flux):
 
 
 def sample_separation(
-    piece_uniform, position_uniform, tip_gap_um, reactive_compliance_um, spring_constant,
-    rest_length_um, thermal_energy, pieces=None,
-):
-    """Tip separation s (µm) of a new bond, distributed ∝ k_f(s) on [ε, s_c] (exact inversion).
+    piece_uniform: ArrayLike, position_uniform: ArrayLike, tip_gap_um: ArrayLike,
+    reactive_compliance_um: ArrayLike, spring_constant: ArrayLike, rest_length_um: ArrayLike,
+    thermal_energy: ArrayLike, pieces: GaussianPieces | None = None,
+) -> ArrayLike:
+    """Tip separation s of a new bond, distributed ∝ k_f(s) on [ε, s_c] (exact inversion).
 
-    `piece_uniform` chooses the Gaussian piece, `position_uniform` the place within it; both
-    are uniforms on [0, 1). `pieces`: the `gaussian_pieces` at this gap, if already computed.
+    Arguments: `piece_uniform` chooses the Gaussian piece, `position_uniform` the place within
+    it (both uniforms on [0, 1)); `tip_gap_um` ε (µm); `reactive_compliance_um` γ (µm);
+    `spring_constant` σ (pN/µm); `rest_length_um` λ (µm); `thermal_energy` kT (pN·µm);
+    `pieces` the `gaussian_pieces` at this gap, if already computed.
+    Returns: s in µm, in [ε, s_c].
     """
     xp = namespace(tip_gap_um, piece_uniform)
     if pieces is None:
@@ -265,12 +318,18 @@ def sample_separation(
     return xp.clip(separation, pick(lower), pick(upper))
 
 
-def anchor_from_separation(separation_um, tip_gap_um, tip_radius_um, angle_uniform):
-    """(x, y) in µm, relative to the centre, of a vertical bond of length `separation_um`.
+def anchor_from_separation(separation_um: ArrayLike, tip_gap_um: ArrayLike,
+                           tip_radius_um: ArrayLike, angle_uniform: ArrayLike
+                           ) -> tuple[ArrayLike, ArrayLike]:
+    """Position relative to the centre of the anchors of a vertical bond of length s.
 
     The anchor sits where the tip sphere's height above its lowest point, a_tip − sqrt(a_tip²
     − r²), equals s − ε: r² = (s − ε)(2 a_tip − (s − ε)). Its polar angle is 2π·`angle_uniform`.
     A separation clipped to the gap (s = ε) gives r = 0 with a finite derivative (`safe_sqrt`).
+
+    Arguments: `separation_um` s, `tip_gap_um` ε, `tip_radius_um` a_tip (µm); `angle_uniform` a
+    uniform on [0, 1).
+    Returns: `(x, y)` in µm.
     """
     xp = namespace(separation_um, angle_uniform)
     height = xp.maximum(separation_um - tip_gap_um, 0.0)

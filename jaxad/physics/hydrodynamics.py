@@ -83,6 +83,8 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from jax.typing import ArrayLike
+from jaxtyping import Float
 
 from ..numerics import namespace
 from . import imported_jaxad
@@ -97,14 +99,14 @@ ZETA_3 = 1.2020569031595942
 class ResistanceFunctions(NamedTuple):
     """Dimensionless sphere–wall resistance functions of δ/a (definitions in the module doc)."""
 
-    f_t: object
-    f_r: object
-    t_t: object
-    t_r: object
-    f_s: object
-    t_s: object
-    normal: object
-    twist: object
+    f_t: ArrayLike
+    f_r: ArrayLike
+    t_t: ArrayLike
+    t_r: ArrayLike
+    f_s: ArrayLike
+    t_s: ArrayLike
+    normal: ArrayLike
+    twist: ArrayLike
 
 
 # --------------------------------------------------------------------------------------------
@@ -112,8 +114,12 @@ class ResistanceFunctions(NamedTuple):
 # --------------------------------------------------------------------------------------------
 
 
-def read_package_data(name):
-    """Text of jaxad's data file `jaxad/data/NAME`, located beside this code."""
+def read_package_data(name: str) -> str:
+    """Text of jaxad's data file `jaxad/data/NAME`, located beside this code.
+
+    Arguments: `name` the file's name in `jaxad/data/`.
+    Returns: the file's text (UTF-8).
+    Raises: FileNotFoundError, saying which jaxad was imported, when the file is missing."""
     path = Path(__file__).resolve().parent.parent / "data" / name
     try:
         return path.read_text(encoding="utf-8")
@@ -453,10 +459,12 @@ def _near_contact(x, join_x, join, xp, dtype):
     )
 
 
-def resistance_functions(gap_over_radius):
+def resistance_functions(gap_over_radius: ArrayLike) -> ResistanceFunctions:
     """Dimensionless sphere–wall resistance functions at δ/a = `gap_over_radius`.
 
-    Returns `ResistanceFunctions(f_t, f_r, t_t, t_r, f_s, t_s, normal, twist)`, each an array
+    Arguments: `gap_over_radius` δ/a (dimensionless, any shape; values below
+    `SMALLEST_GAP_OVER_RADIUS` are evaluated there).
+    Returns: `ResistanceFunctions(f_t, f_r, t_t, t_r, f_s, t_s, normal, twist)`, each an array
     of the input's shape: the Goldman, Cox & Brenner (1967a, Chem Eng Sci 22:637; 1967b,
     22:653) functions in the conventions of `jaxad/data/gcb_resistance.csv`, Brenner's (1961,
     Chem Eng Sci 16:242) normal factor λ (F_z = −6πμa U_z λ; near contact Cox & Brenner 1967,
@@ -502,14 +510,16 @@ def resistance_functions(gap_over_radius):
     )
 
 
-def sphere_wall_resistance(gap_um, radius_um, viscosity, shear_rate_per_s):
+def sphere_wall_resistance(gap_um: ArrayLike, radius_um: ArrayLike, viscosity: ArrayLike,
+                           shear_rate_per_s: ArrayLike
+                           ) -> tuple[Float[ArrayLike, "*batch 6 6"], Float[ArrayLike, "*batch 6"]]:
     """Resistance matrix and shear load of a sphere above the wall z = 0 in the flow u = G z x̂.
 
     Arguments (broadcast together; scalars under `jax.vmap`): smooth-surface gap δ `gap_um`
     (µm), radius a `radius_um` (µm), `viscosity` μ (pN·s/µm², water 1e-3), wall shear rate G
     `shear_rate_per_s` (1/s).
 
-    Returns `(resistance, shear_load)`: the force and torque exerted BY THE FLUID on the sphere
+    Returns: `(resistance, shear_load)`: the force and torque exerted BY THE FLUID on the sphere
     moving with generalized velocity V = (U_x, U_y, U_z, Ω_x, Ω_y, Ω_z) (µm/s, 1/s) is
     −resistance @ V + shear_load.
 
@@ -552,15 +562,17 @@ def sphere_wall_resistance(gap_um, radius_um, viscosity, shear_rate_per_s):
     return resistance, shear_load
 
 
-def free_motion(gap_um, radius_um, viscosity, shear_rate_per_s):
-    """Velocity of a force- and torque-free sphere in the shear flow at a fixed gap.
+def free_motion(gap_um: ArrayLike, radius_um: ArrayLike, viscosity: ArrayLike,
+                shear_rate_per_s: ArrayLike) -> tuple[ArrayLike, ArrayLike]:
+    """Velocity of a force- and torque-free sphere in the shear flow at a fixed gap, from the
+    x/θy block, f_t U + a f_r Ω + h G f_s = 0 and t_t U + a t_r Ω + (a/2) G t_s = 0 (Goldman,
+    Cox & Brenner 1967b). Far from the wall U → G h and Ω → G/2; near contact it lags the flow
+    and slips: at δ/a = 0.0453 (a table point) U/(G h) = 0.654 and aΩ/U = 0.49; at
+    δ/a = 0.01, U/(G h) = 0.52. μ cancels.
 
-    Arguments as `sphere_wall_resistance` (µm, µm, pN·s/µm², 1/s). Returns
-    `(velocity_um_per_s, angular_velocity_per_s)`: U_x (µm/s) and Ω_y (1/s, positive for
-    forward rolling) from the x/θy block, f_t U + a f_r Ω + h G f_s = 0 and
-    t_t U + a t_r Ω + (a/2) G t_s = 0 (Goldman, Cox & Brenner 1967b). Far from the wall U → G h
-    and Ω → G/2; near contact it lags the flow and slips: at δ/a = 0.0453 (a table point)
-    U/(G h) = 0.654 and aΩ/U = 0.49; at δ/a = 0.01, U/(G h) = 0.52. μ cancels.
+    Arguments: as `sphere_wall_resistance` (µm, µm, pN·s/µm², 1/s).
+    Returns: `(velocity_um_per_s, angular_velocity_per_s)`: U_x (µm/s) and Ω_y (1/s, positive
+    for forward rolling).
     """
     xp = namespace(gap_um, radius_um, viscosity, shear_rate_per_s)
     dtype = _float_dtype(xp, gap_um, radius_um, viscosity, shear_rate_per_s)

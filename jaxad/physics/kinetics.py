@@ -3,17 +3,23 @@
 Units: lengths µm, forces pN, spring constants pN/µm, energies pN·µm, rates 1/s.
 """
 
+from jax.typing import ArrayLike
+
 from ..numerics import namespace
 
 
-def bell_off_rate(unstressed_off_rate_per_s, reactive_compliance_um, force_pn, thermal_energy,
-                  max_exponent=None):
-    """Off rate k_r = k_r0 · exp(γ |F| / kT) (Bell 1978, Science 200:618), in 1/s.
+def bell_off_rate(unstressed_off_rate_per_s: ArrayLike, reactive_compliance_um: ArrayLike,
+                  force_pn: ArrayLike, thermal_energy: ArrayLike,
+                  max_exponent: float | None = None) -> ArrayLike:
+    """Off rate k_r = k_r0 · exp(γ |F| / kT) (Bell 1978, Science 200:618).
 
-    `reactive_compliance_um` γ in µm (0.39 Å = 3.9e-5 µm), `force_pn` the bond tension F in pN
-    (its magnitude is used: compressed bonds are also pushed apart), `thermal_energy` kT in
-    pN·µm. A 100 pN bond with γ = 0.39 Å at 298 K breaks e^0.95 times faster than at rest.
-    `max_exponent`, if given, caps γ|F|/kT (the step caps it below float32's exp overflow).
+    A 100 pN bond with γ = 0.39 Å at 298 K breaks e^0.95 times faster than at rest.
+
+    Arguments: `unstressed_off_rate_per_s` k_r0 (1/s); `reactive_compliance_um` γ (µm;
+    0.39 Å = 3.9e-5 µm); `force_pn` the bond tension F (pN; its magnitude is used: compressed
+    bonds are also pushed apart); `thermal_energy` kT (pN·µm); `max_exponent`, if given, a cap
+    on γ|F|/kT (dimensionless; the step caps it below float32's exp overflow).
+    Returns: k_r in 1/s, in the broadcast shape of the arguments.
     """
     xp = namespace(force_pn, reactive_compliance_um)
     exponent = (reactive_compliance_um / thermal_energy) * xp.abs(force_pn)
@@ -23,16 +29,21 @@ def bell_off_rate(unstressed_off_rate_per_s, reactive_compliance_um, force_pn, t
 
 
 def dembo_on_rate(
-    unstressed_on_rate_per_s, reactive_compliance_um, spring_constant, rest_length_um,
-    bond_length_um, thermal_energy,
-):
-    """On rate of a candidate bond of length L (Dembo et al. 1988, Proc R Soc B 234:55), in 1/s.
+    unstressed_on_rate_per_s: ArrayLike, reactive_compliance_um: ArrayLike,
+    spring_constant: ArrayLike, rest_length_um: ArrayLike, bond_length_um: ArrayLike,
+    thermal_energy: ArrayLike,
+) -> ArrayLike:
+    """On rate of a candidate bond of length L (Dembo et al. 1988, Proc R Soc B 234:55).
 
     k_f = k_f0 · exp[σ |L − λ| (γ − |L − λ| / 2) / kT], as in Hammer & Apte (1992, Biophys J
-    63:35) and Chang, Tees & Hammer (2000, PNAS 97:11262). σ is `spring_constant` (pN/µm), λ
-    `rest_length_um`, γ `reactive_compliance_um`, kT `thermal_energy` (pN·µm). The exponent is
-    quadratic in L − λ, so k_f is a Gaussian in L of width sqrt(kT/σ) ≈ 0.2 nm, split at λ and
-    shifted by ±γ; `jaxad.physics.formation` integrates it in closed form.
+    63:35) and Chang, Tees & Hammer (2000, PNAS 97:11262). The exponent is quadratic in L − λ,
+    so k_f is a Gaussian in L of width sqrt(kT/σ) ≈ 0.2 nm, split at λ and shifted by ±γ;
+    `jaxad.physics.formation` integrates it in closed form.
+
+    Arguments: `unstressed_on_rate_per_s` k_f0 (1/s); `reactive_compliance_um` γ (µm);
+    `spring_constant` σ (pN/µm); `rest_length_um` λ (µm); `bond_length_um` L (µm);
+    `thermal_energy` kT (pN·µm).
+    Returns: k_f in 1/s, in the broadcast shape of the arguments.
     """
     xp = namespace(bond_length_um, rest_length_um)
     stretch = xp.abs(bond_length_um - rest_length_um)
@@ -45,9 +56,11 @@ SLIP_FORMS = ("one_plus_peclet", "peclet", "saturating", "in_series")
 """Forms of the slip-dependent on-rate factor (`slip_on_rate_factor`)."""
 
 
-def slip_on_rate_factor(slip_speed_um_per_s, encounter_length_um, diffusivity_um2_per_s,
-                        form="one_plus_peclet", max_enhancement=None, rest_fraction=1.0,
-                        on_rate_per_s=None):
+def slip_on_rate_factor(slip_speed_um_per_s: ArrayLike, encounter_length_um: ArrayLike,
+                        diffusivity_um2_per_s: ArrayLike, form: str = "one_plus_peclet",
+                        max_enhancement: ArrayLike | None = None,
+                        rest_fraction: ArrayLike = 1.0,
+                        on_rate_per_s: ArrayLike | None = None) -> ArrayLike:
     """Enhancement of the on rate by relative motion of the surfaces, dimensionless: the
     factor that multiplies k_f0.
 
@@ -77,6 +90,13 @@ def slip_on_rate_factor(slip_speed_um_per_s, encounter_length_um, diffusivity_um
     `rest_fraction` ε (0–1) weighs the diffusive encounter rate beside convection's: 1 is the
     first-order form's own floor; below 1 a cell at rest forms bonds more slowly
     (docs/design/model.md, "Formation at rest").
+
+    Arguments: `slip_speed_um_per_s` |v| (µm/s); `encounter_length_um` ℓ (µm);
+    `diffusivity_um2_per_s` D (µm²/s); `form` one of `SLIP_FORMS` (static); `max_enhancement` E
+    (dimensionless; "saturating" and "in_series" only); `rest_fraction` ε (dimensionless);
+    `on_rate_per_s` k_f0 (1/s; "in_series" only).
+    Returns: the dimensionless factor, in the broadcast shape of the arguments.
+    Raises: ValueError for a `form` not in `SLIP_FORMS`.
     """
     peclet = slip_speed_um_per_s * encounter_length_um / diffusivity_um2_per_s
     if form == "one_plus_peclet":
