@@ -37,6 +37,7 @@ from collections.abc import Callable, Iterator, Mapping
 
 import equinox as eqx
 import jax.numpy as jnp
+from jax.typing import DTypeLike
 
 POSITIVE = dict(low=0.0, low_open=True)
 """Bounds of a key that must be > 0 (spread into `parameter` or `Key`)."""
@@ -52,12 +53,12 @@ SPECIES_TABLE = "species.NAME"
 class Key:
     """One scene key: its default, allowed range (inclusive unless open), unit and meaning."""
 
-    default: object
+    default: float | int | str | bool | list | None
     low: float | None = None
     high: float | None = None
     unit: str = ""
     doc: str = ""
-    choices: tuple | None = None
+    choices: tuple[str, ...] | None = None
     low_open: bool = False
     allowed: str | None = None
     """The allowed range in words, where `low`/`high` alone would misstate it (`scene.dt_s`,
@@ -75,8 +76,10 @@ def _bound(value, missing):
 
 
 def describe(key: Key) -> str:
-    """`key`'s allowed values in words: its `allowed` text, its choices, or its range with
-    unit, e.g. "(0, 100000] 1/s"."""
+    """A key's allowed values in words.
+
+    Arguments: `key` the scene key.
+    Returns: its `allowed` text, its choices, or its range with unit, e.g. "(0, 100000] 1/s"."""
     if key.allowed is not None:
         return key.allowed
     if key.choices is not None:
@@ -85,9 +88,13 @@ def describe(key: Key) -> str:
     return f"{'(' if key.low_open else '['}{low}, {high}]" + (f" {key.unit}" if key.unit else "")
 
 
-def check(path: str, key: Key, value):
-    """Validate one value of scene key `path` against its `Key`; returns it (converted to float
-    where numeric), or raises `SceneError` naming the key and its allowed values."""
+def check(path: str, key: Key, value: object) -> float | int | str | list:
+    """Validate one value of a scene key against its `Key`.
+
+    Arguments: `path` the key's name, "TABLE.NAME" (for messages); `key` its `Key`; `value` the
+    value read from the scene, in scene units.
+    Returns: the value, converted to float where the key is a real number.
+    Raises: `SceneError` naming the key and its allowed values."""
     if key.choices is not None:
         if isinstance(key.default, list):
             if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
@@ -157,23 +164,33 @@ class Declaration:
         return self.path.rpartition(".")[2]
 
     def to_code(self, scene_value: float) -> float:
-        """The code-unit value of `scene_value` (scene units)."""
+        """The code-unit value of a scene value.
+
+        Arguments: `scene_value` in the key's scene unit.
+        Returns: the value in `code_unit`."""
         value = scene_value * self.scale
         return 1.0 / value if self.inverse else value
 
 
 def parameter(path: str, default: float | None, *, unit: str, doc: str, low: float | None = None,
-              high: float | None = None, low_open: bool = False, **declared) -> object:
-    """A Module field declared as the physical parameter of scene key `path` (`Declaration`
-    lists the keyword arguments `declared`); `default`, the bounds, `unit` and `doc` make its
-    `Key`. Returns an `eqx.field` carrying the `Declaration` in its metadata."""
+              high: float | None = None, low_open: bool = False, **declared: object
+              ) -> dataclasses.Field:
+    """A Module field declared as the physical parameter of a scene key.
+
+    Arguments: `path` the scene key, "TABLE.NAME"; `default`, `low`, `high`, `low_open`,
+    `unit` and `doc` make its `Key` (scene units); `declared` the other `Declaration` fields
+    (`scale`, `code_unit`, `derive`, …).
+    Returns: an `eqx.field` carrying the `Declaration` in its metadata."""
     key = Key(default, low=low, high=high, unit=unit, doc=doc, low_open=low_open)
     return eqx.field(metadata={"declaration": Declaration(path, key, **declared)})
 
 
 def declarations(module: type) -> Iterator[tuple[str, Declaration]]:
-    """(field name, `Declaration`) of each declared field of the Module class `module`, in
-    field order; fields without a declaration (`Parameters.species`) are left out."""
+    """The declared fields of a Module class.
+
+    Arguments: `module` the class (`jaxad.state.Parameters`, `jaxad.state.SpeciesParameters`).
+    Returns: an iterator of (field name, `Declaration`) in field order, each declaration's
+    `value` filled in; fields without a declaration (`Parameters.species`) are left out."""
     for field in dataclasses.fields(module):
         declaration = field.metadata.get("declaration")
         if declaration is not None:
@@ -183,8 +200,11 @@ def declarations(module: type) -> Iterator[tuple[str, Declaration]]:
 
 
 def scene_keys(module: type) -> dict[str, dict[str, Key]]:
-    """The scene keys `module`'s declarations define: table → key name → `Key`, in field order
-    (a `shared` key comes after the species key it is the default of)."""
+    """The scene keys a Module class's declarations define.
+
+    Arguments: `module` the class.
+    Returns: table → key name → `Key`, in field order (a `shared` key comes after the species
+    key it is the default of)."""
     tables: dict[str, dict[str, Key]] = {}
     for _, declaration in declarations(module):
         tables.setdefault(declaration.table, {})[declaration.name] = declaration.key
@@ -196,19 +216,27 @@ def scene_keys(module: type) -> dict[str, dict[str, Key]]:
     return tables
 
 
-def code_values(module: type, tables: Mapping[str, Mapping[str, float]]) -> tuple:
-    """The code-unit values of `module`'s declared keys, as (value name, value) pairs in field
-    order, from checked scene tables `tables` (table → key name → value; a species' table as
-    `SPECIES_TABLE`)."""
+def code_values(module: type, tables: Mapping[str, Mapping[str, float]]
+                ) -> tuple[tuple[str, float], ...]:
+    """The code-unit values of a Module class's declared keys.
+
+    Arguments: `module` the class; `tables` checked scene tables, table → key name → value in
+    scene units (a species' table as `SPECIES_TABLE`).
+    Returns: (value name, value in code units) pairs in field order."""
     return tuple((declaration.value,
                   declaration.to_code(tables[declaration.table][declaration.name]))
                  for _, declaration in declarations(module))
 
 
-def build(module: type, values: Mapping, dtype, **undeclared):
-    """An instance of `module` from code-unit `values` (value name → float or array, as
-    `code_values` names them): each declared field as an array of `dtype`, derived where its
-    declaration says; `undeclared` gives the other fields (`Parameters.species`)."""
+def build(module: type, values: Mapping[str, object], dtype: DTypeLike,
+          **undeclared: object) -> eqx.Module:
+    """An instance of a Module class from code-unit values.
+
+    Arguments: `module` the class; `values` value name → float or array (code units, as
+    `code_values` names them); `dtype` the fields' float dtype; `undeclared` the other fields
+    (`Parameters.species`).
+    Returns: the instance, each declared field an array of `dtype`, derived where its
+    declaration says."""
     fields = {}
     for name, declaration in declarations(module):
         if declaration.derive is None:
@@ -244,17 +272,24 @@ def _field_range(declaration: Declaration, by_value: Mapping[str, Declaration]) 
 
 
 def code_ranges(module: type) -> dict[str, Key]:
-    """Field name → allowed range (`Key`, code units) of each declared field of `module`: the
-    scene key's range converted as its value is (a derived field's from its inputs', which are
-    values of `module`)."""
+    """The allowed range of each declared field of a Module class, in code units: the scene
+    key's range converted as its value is (a derived field's from its inputs', which are values
+    of `module`).
+
+    Arguments: `module` the class.
+    Returns: field name → `Key` (code units; its doc names the scene keys)."""
     by_value = {declaration.value: declaration for _, declaration in declarations(module)}
     return {name: _field_range(declaration, by_value)
             for name, declaration in declarations(module)}
 
 
 def key_paths(module: type, fittable_only: bool = False) -> tuple[str, ...]:
-    """The scene keys `module` declares (species keys as species.NAME.KEY), each followed by
-    its `shared` key; with `fittable_only`, those of the fittable declarations."""
+    """The scene keys a Module class declares.
+
+    Arguments: `module` the class; `fittable_only` whether to keep only the fittable
+    declarations.
+    Returns: the keys' paths (species keys as species.NAME.KEY), each followed by its `shared`
+    key."""
     paths = []
     for _, declaration in declarations(module):
         if declaration.fittable or not fittable_only:
@@ -264,11 +299,15 @@ def key_paths(module: type, fittable_only: bool = False) -> tuple[str, ...]:
     return tuple(paths)
 
 
-def schema(settings: Mapping[str, Mapping[str, Key]], *modules: type) -> dict:
-    """Table → key name → `Key` of every scene key: the `settings` (the keys that are no
-    physical parameter, table by table in the scene's table order) with the keys `modules`
-    declare added after each table's settings; a table that only declarations use comes last.
-    A key both set and declared raises `ValueError`."""
+def schema(settings: Mapping[str, Mapping[str, Key]], *modules: type
+           ) -> dict[str, dict[str, Key]]:
+    """Every scene key: the settings with the keys of the declarations added.
+
+    Arguments: `settings` the keys that are no physical parameter, table → key name → `Key`,
+    in the scene's table order; `modules` the Module classes whose declarations add keys.
+    Returns: table → key name → `Key`, each table's declared keys after its settings; a table
+    that only declarations use comes last.
+    Raises: `ValueError` for a key both set and declared."""
     tables = {table: dict(keys) for table, keys in settings.items()}
     for module in modules:
         for table, keys in scene_keys(module).items():
@@ -281,8 +320,12 @@ def schema(settings: Mapping[str, Mapping[str, Key]], *modules: type) -> dict:
 
 
 def species_defaults(module: type, species: tuple[str, ...]) -> dict[str, dict[str, float]]:
-    """Species name → key name → default (scene units) of the species keys that declare one
-    (`Declaration.species_defaults`)."""
+    """The per-species defaults of the species keys that declare one
+    (`Declaration.species_defaults`).
+
+    Arguments: `module` the class (`jaxad.state.SpeciesParameters`); `species` the species'
+    names.
+    Returns: species name → key name → default (scene units)."""
     return {name: {declaration.name: declaration.species_defaults[name]
                    for _, declaration in declarations(module)
                    if declaration.species_defaults is not None}

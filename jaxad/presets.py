@@ -7,6 +7,8 @@ in (`with_preset`) before it checks the keys, and takes each species' constants 
 (`preset_species`). docs/design/model.md explains the conventions and the calibration.
 """
 
+from collections.abc import Mapping
+
 from .parameters import SceneError
 from .physics import kinetics
 
@@ -86,11 +88,16 @@ CALIBRATED_BOND_STIFFNESS_DYN_PER_CM = {name: constants["bond_stiffness_dyn_per_
 """Each species' force-law stiffness σ_b (dyn/cm) in the calibrated model."""
 
 
-def preset_species(name, sections, document):
-    """Species `name`'s two constants (scene units) from the preset (`PRESETS[...]["species"]`),
-    or for "literal" the on rate's σ as the bond stiffness; a scene (or preset) that sets
-    `[slip_on_rate] max_enhancement` gives that E to every species that sets none. `sections`
-    are the scene's checked tables, `document` the scene as given (with its preset's tables)."""
+def preset_species(name: str, sections: Mapping[str, Mapping[str, object]],
+                   document: Mapping[str, object]) -> dict[str, float]:
+    """A species' two constants from the preset (`PRESETS[...]["species"]`), or for "literal"
+    the on rate's σ as the bond stiffness; a scene (or preset) that sets `[slip_on_rate]
+    max_enhancement` gives that E to every species that sets none.
+
+    Arguments: `name` the species ("selectin", "integrin"); `sections` the scene's checked
+    tables; `document` the scene as given (with its preset's tables).
+    Returns: {"bond_stiffness_dyn_per_cm": σ_b (dyn/cm), "max_enhancement": E
+    (dimensionless)}."""
     preset = PRESETS[sections["model"]["preset"]]
     if "species" in preset:
         constants = dict(preset["species"][name])
@@ -102,10 +109,12 @@ def preset_species(name, sections, document):
     return constants
 
 
+def with_preset(document: Mapping[str, object]) -> dict[str, object]:
+    """A scene with its preset's defaults (`PRESETS`) filled in where it sets nothing.
 
-def with_preset(document):
-    """The scene `document` (a parsed TOML dict) with its preset's defaults filled in where it
-    sets nothing (`PRESETS`); `SceneError` for an unknown preset."""
+    Arguments: `document` the scene as a parsed TOML dict.
+    Returns: a new dict; `document` is not changed.
+    Raises: `SceneError` for an unknown preset or a `[model]` that is not a table."""
     model = document.get("model", {})
     if not isinstance(model, dict):
         raise SceneError("[model] must be a table")

@@ -35,6 +35,7 @@ an explicit dt_s above the rule is run as given, with a `TimeStepWarning`. The c
 import dataclasses
 import difflib
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -79,55 +80,47 @@ DT_LIMIT_S = {"explicit": 1e-6, "implicit": 1e-4, "pade": 1e-4}
 """
 
 DEFAULT_DT_S = 5e-5
-"""Default time step (s) at wall shear rates up to 100 1/s: the cheapest dt measured with every
+"""Default time step (s) at wall shear rates up to 100 1/s: the cheapest dt with every
 statistic's bias under 2% with its 95% CI on the three G = 100 1/s reference scenes (rolling,
-the firm/rolling boundary, firm; paired against dt 1e-6 s). With 128 seeds × 1 s, 1e-5–3e-5 s
-pass everywhere and 5e-5 s passes on *boundary* and *firm* but left rolling's paused fraction
-unresolved (+0.76 ± 1.49%); with 128 seeds × 4 s it passes too (+0.78 ± 1.02%, |bias| + CI
-1.79%; V/V_H −0.66 ± 0.07%, mean bonds +0.32 ± 0.07%, lifetime +0.34 ± 0.08%). It is the rule
-dt·G = 5e-3 (`DEFAULT_DT_SHEAR_PRODUCT`) at 100 1/s, so one law covers 100–1000 1/s. Below
-100 1/s the dt stays at this measured value (no larger dt was measured). A millisecond is 20
-steps, so the default 1-ms trajectory is sampled exactly and a 10-s run is 200 000 steps.
-docs/results/accuracy.md, "Defaults"; reproduce with `python benchmarks/accuracy_low_shear.py
---seeds 128 --duration 4 --scenes rolling --time-steps 3e-5 5e-5`."""
+the firm/rolling boundary, firm; paired against dt 1e-6 s; the measurements are in
+docs/results/accuracy.md, "Defaults"). It is the rule dt·G = 5e-3 (`DEFAULT_DT_SHEAR_PRODUCT`)
+at 100 1/s, so one law covers 100–1000 1/s. Below 100 1/s the dt stays at this value (no
+larger dt was checked). A millisecond is 20 steps, so the default 1-ms trajectory is sampled
+exactly and a 10-s run is 200 000 steps."""
 
 DEFAULT_DT_SHEAR_PRODUCT = 5e-3
 """Default dt × G (dimensionless) above 100 1/s: the bias is first order in the per-step motion
-V_H·dt ∝ G·dt. At G = 1000 1/s (selectin 100 /µm², 64 seeds × 1 s against dt 1e-6 s) the V/V_H
-bias was −0.38 ± 0.37% at dt 2e-6 s, −0.65 ± 0.35% at 3e-6 s, −1.24 ± 0.42% at 5e-6 s =
-5e-3 / G (every statistic's |bias| + CI at most 1.66%) and −3.2 ± 0.6% at 1e-5 s. At 400 1/s
-1.5e-5 s passed, above the rule's 1.25e-5 s. docs/results/accuracy.md ("High shear with 64 seeds");
-reproduce with `python benchmarks/accuracy_high_shear.py --seeds 64`."""
+V_H·dt ∝ G·dt, and at G = 1000 1/s (selectin 100 /µm², 64 seeds × 1 s against dt 1e-6 s)
+5e-6 s = 5e-3 / G is the largest dt with every statistic's |bias| + CI within 2%
+(docs/results/accuracy.md, "High shear with 64 seeds")."""
 
 BIAS_PER_SHEAR_PRODUCT = 0.015
 """Rough size of the V/V_H bias (fraction) per unit of dt·G / `DEFAULT_DT_SHEAR_PRODUCT`, for
-`dt_above_rule`'s warning: at G = 1000 1/s, dt 1e-5 s is 2 units and read −3.2% (−1.24% at
-1 unit). At G = 100 1/s it overstates (−0.66 ± 0.07% measured at 5e-5 s, 1 unit; −1.2 ± 0.4%
-at 1e-4 s, 2 units), so it is a guide to the order of the bias, not a correction."""
+`dt_above_rule`'s warning, read from the G = 1000 1/s measurements; at G = 100 1/s it
+overstates (docs/results/accuracy.md, "Defaults"), so it is a guide to the order of the bias,
+not a correction."""
 
 
 PADE_DT_SHEAR_PRODUCT = 1.5e-2
 """Default dt × G (dimensionless) above 100 1/s for the second-order `pade` integrator
 (`jaxad.integrators.Pade`): 3× `DEFAULT_DT_SHEAR_PRODUCT`, 1.5e-5 s at G = 1000 1/s, where every
-statistic's |bias| + CI stayed within 2% (V/V_H −1.48 ± 0.29%, 1.76% at most; 2e-5 s read
-−1.95 ± 0.38%; selectin 100 /µm², 64 seeds × 1 s against pade at dt 1e-6 s;
-docs/results/accuracy.md, "A second-order step at high shear"; reproduce with `python
-benchmarks/accuracy_high_shear.py --integrator pade --seeds 64 --time-steps 1e-6 5e-6 1e-5
-1.5e-5 2e-5`). Up to 300 1/s the rule is capped at `DEFAULT_DT_S`, the cap measured with
-`implicit` at 100 1/s."""
+statistic's |bias| + CI stays within 2% (selectin 100 /µm², 64 seeds × 1 s against pade at
+dt 1e-6 s; docs/results/accuracy.md, "`pade` at high shear"). Up to 300 1/s the rule is capped
+at `DEFAULT_DT_S`, the cap chosen with `implicit` at 100 1/s."""
 
 
-def dt_shear_product(integrator="implicit"):
-    """The default dt × G above 100 1/s of `integrator`: `PADE_DT_SHEAR_PRODUCT` for "pade",
-    `DEFAULT_DT_SHEAR_PRODUCT` for the first-order steps."""
+def dt_shear_product(integrator: str = "implicit") -> float:
+    """The default dt × G above 100 1/s of `integrator` (a scene's `scene.integrator`):
+    `PADE_DT_SHEAR_PRODUCT` for "pade", else `DEFAULT_DT_SHEAR_PRODUCT`."""
     return PADE_DT_SHEAR_PRODUCT if integrator == "pade" else DEFAULT_DT_SHEAR_PRODUCT
 
 
-def default_dt_s(shear_rate_per_s, integrator="implicit"):
-    """The default time step (s) at wall shear rate G (1/s) for `integrator`: min(`DEFAULT_DT_S`,
-    `dt_shear_product(integrator)` / G), the measured rule keeping every statistic's bias under
-    2% with its CI. implicit: 5e-5 s up to G = 100 1/s, 2.5e-5 s at 200, 5e-6 s at 1000 1/s;
-    pade: 5e-5 s up to 300 1/s, 1.5e-5 s at 1000 1/s. docs/results/accuracy.md, "Defaults"."""
+def default_dt_s(shear_rate_per_s: float, integrator: str = "implicit") -> float:
+    """The default time step (s) at wall shear rate G = `shear_rate_per_s` (1/s) for
+    `integrator`: min(`DEFAULT_DT_S`, `dt_shear_product(integrator)` / G), the measured rule
+    keeping every statistic's bias under 2% with its CI. implicit: 5e-5 s up to G = 100 1/s,
+    2.5e-5 s at 200, 5e-6 s at 1000 1/s; pade: 5e-5 s up to 300 1/s, 1.5e-5 s at 1000 1/s
+    (docs/results/accuracy.md, "Defaults")."""
     return min(DEFAULT_DT_S, dt_shear_product(integrator) / shear_rate_per_s)
 
 
@@ -136,24 +129,24 @@ DT_MIN_S = 1e-9
 itself is 5e-8 s (the 2% rule, `default_dt_s`, at the largest allowed shear rate, 1e5 1/s),
 and the finest the model is known to need is the explicit integrator's ~2e-7 s with many bonds
 (`DT_LIMIT_S`); 1e-9 s is 50× below the former. A smaller dt resolves nothing more and only
-multiplies the steps: at 1e-10 s, 10 s of one cell is 1e11 steps, which the progress line
-estimated at 148 038 s (41 hours) in issue 33."""
+multiplies the steps: at 1e-10 s, 10 s of one cell is 1e11 steps."""
 
 MAX_TOTAL_STEPS = 2**31 - 1
 """Most steps one run may take, duration_s / dt_s: a cell's step counter is an int32
-(`jaxad.state`), and a longer run failed inside JAX instead of running (issue 33: dt 1e-15 s
-ended in an uncaught `OverflowError`). At the default dt 5e-5 s it allows 1e5 s, the longest
-duration_s."""
+(`jaxad.state`), and a longer run would fail inside JAX instead of running. At the default dt
+5e-5 s it allows 1e5 s, the longest duration_s."""
 
 
 class TimeStepWarning(UserWarning):
     """An explicit `scene.dt_s` is larger than the measured 2% rule's (`default_dt_s`)."""
 
 
-def dt_above_rule(dt_s, shear_rate_per_s, stacklevel=2, integrator="implicit"):
+def dt_above_rule(dt_s: float, shear_rate_per_s: float, stacklevel: int = 2,
+                  integrator: str = "implicit") -> bool:
     """Warn (`TimeStepWarning`) if `dt_s` (s) exceeds `default_dt_s(shear_rate_per_s,
-    integrator)`, naming both and the expected bias; returns whether it did. The run is
-    allowed: the integrator's limit (`DT_LIMIT_S`) is the only hard bound."""
+    integrator)` (G in 1/s), naming both and the expected bias; `stacklevel` counts from the
+    caller. The run is allowed: the integrator's limit (`DT_LIMIT_S`) is the only hard bound.
+    Returns: whether it warned."""
     rule = default_dt_s(shear_rate_per_s, integrator)
     if dt_s <= rule * (1 + 1e-9):
         return False
@@ -323,32 +316,39 @@ class StaticConfig:
 class Scene:
     """A validated scene: run settings, the static config, and the physical values.
 
-    `values` is a hashable tuple of (name, value) pairs in code units (µm, s, pN);
-    `parameters()` turns them into the dynamic `jaxad.state.Parameters`.
+    `duration_s` (s); `seed` the base seed; `values` a hashable tuple of (name, value) pairs in
+    code units (µm, s, pN), which `parameters()` turns into the dynamic `jaxad.state.Parameters`;
+    `source` where the scene came from.
     """
 
     duration_s: float
     seed: int
     static: StaticConfig
-    values: tuple
+    values: tuple[tuple[str, object], ...]
     source: str = "<defaults>"
 
     @property
-    def total_steps(self):
+    def total_steps(self) -> int:
+        """Steps of one run, duration_s / dt_s rounded (at least 1)."""
         return max(1, round(self.duration_s / self.static.dt_s))
 
-    def value_dict(self):
+    def value_dict(self) -> dict[str, object]:
+        """`values` as a dict (code units), "species" as name → {name: value}."""
         values = dict(self.values)
         values["species"] = {name: dict(fields) for name, fields in values["species"]}
         return values
 
-    def parameters(self):
+    def parameters(self) -> Parameters:
+        """The dynamic `jaxad.state.Parameters` of the values, in the scene's precision."""
         return make_parameters(self.value_dict(), self.static.dtype)
 
-    def replace(self, **changes):
+    def replace(self, **changes: object) -> "Scene":
+        """A new `Scene` with the fields `changes` names replaced (not validated:
+        `jaxad.validation.validate_scene` checks it)."""
         return dataclasses.replace(self, **changes)
 
-    def with_static(self, **changes):
+    def with_static(self, **changes: object) -> "Scene":
+        """A new `Scene` with the `StaticConfig` fields `changes` names replaced."""
         return dataclasses.replace(self, static=dataclasses.replace(self.static, **changes))
 
 
@@ -366,8 +366,9 @@ def _section(path, given, schema):
     }
 
 
-def parse_scene(document, source="<string>"):
-    """Validate a scene given as a TOML string or an already parsed dict; returns a `Scene`."""
+def parse_scene(document: str | Mapping[str, object], source: str = "<string>") -> Scene:
+    """Validate a scene given as TOML text or its parsed tables (scene units); `source` names
+    it in messages and `Scene.source`. Returns: the `Scene`; `SceneError` names a bad key."""
     if isinstance(document, str):
         try:
             document = tomllib.loads(document)
@@ -477,10 +478,10 @@ def _time_step(run, shear_rate_per_s):
     return dt
 
 
-def check_total_steps(duration_s: float, dt_s: float, error=SceneError) -> int:
-    """The number of steps of a run of `duration_s` (s) at `dt_s` (s); raises `error` (a
-    `SceneError` class) naming scene.duration_s, scene.dt_s and the allowed range if it is
-    above `MAX_TOTAL_STEPS`."""
+def check_total_steps(duration_s: float, dt_s: float,
+                      error: type[SceneError] = SceneError) -> int:
+    """The steps of a run of `duration_s` (s) at `dt_s` (s), rounded (at least 1); raises
+    `error` (a `SceneError` class) naming both and the allowed range above `MAX_TOTAL_STEPS`."""
     steps = max(1, round(duration_s / dt_s))
     if steps > MAX_TOTAL_STEPS:
         raise error(
@@ -492,20 +493,20 @@ def check_total_steps(duration_s: float, dt_s: float, error=SceneError) -> int:
     return steps
 
 
-def load_scene(path):
+def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file, or a shipped scene by name (`shipped_scene_names`).
 
-    An existing path wins over a shipped name. Raises `SceneError` before anything runs;
-    `SceneNotFoundError` (also a `FileNotFoundError`) lists the shipped scenes and the closest
-    name when neither exists.
+    Arguments: `path` a file's path or a shipped scene's name (an existing path wins).
+    Returns: the `Scene`. Raises `SceneError` before anything runs; `SceneNotFoundError` (also
+    a `FileNotFoundError`) lists the shipped scenes and the closest name when neither exists.
     """
     text, source = read_scene_text(path)
     return parse_scene(text, source=source)
 
 
-def read_scene_text(path):
-    """(text, source) of a scene file or a shipped scene's name (`load_scene`'s lookup); a file
-    that is not UTF-8 raises `SceneError`."""
+def read_scene_text(path: str | Path) -> tuple[str, str]:
+    """`(text, source)` of a scene file or a shipped scene's name `path` (`load_scene`'s
+    lookup); `SceneError` for a folder, an unreadable file or one that is not UTF-8."""
     path = _scene_path(path)
     try:
         return path.read_bytes().decode("utf-8"), str(path)
@@ -539,13 +540,13 @@ def _scene_path(text):
     )
 
 
-def shipped_scene_names():
-    """Names of the scenes shipped with jaxad (`jaxad/scenes/*.toml`), sorted."""
+def shipped_scene_names() -> list[str]:
+    """Names of the scenes shipped with jaxad (`jaxad/scenes/*.toml`, without .toml), sorted."""
     return sorted(path.stem for path in (Path(__file__).parent / "scenes").glob("*.toml"))
 
 
-def example_scene_path(name="two_receptor"):
-    """Path of a scene shipped with jaxad (`jaxad/scenes/NAME.toml`)."""
+def example_scene_path(name: str = "two_receptor") -> Path:
+    """Path `jaxad/scenes/NAME.toml` of a scene shipped with jaxad (it may not exist)."""
     return Path(__file__).parent / "scenes" / f"{name}.toml"
 
 
@@ -576,7 +577,7 @@ def _preset_defaults(section, name, key):
     return repr(key.default)
 
 
-def schema_table():
+def schema_table() -> str:
     """The scene keys as a Markdown table (key, default, allowed range, meaning).
 
     Species keys are listed once as `species.NAME.key`, with the default of each species.
