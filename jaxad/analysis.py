@@ -16,9 +16,16 @@ differences share their noise and their mean has far less variance than either r
 
 import math
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import stats
+
+if TYPE_CHECKING:  # xarray is imported where it is used; simulate is a layer below
+    import xarray as xr
+
+    from .simulate import SimulationResult
 
 NO_ADHESION_RATIO = 0.5
 FIRM_ADHESION_RATIO = 0.02
@@ -29,9 +36,12 @@ INVALID_CODE = -1
 seeds are all invalid: it belongs to no state, so it is never counted as one."""
 
 
-def classify(velocity_ratio):
-    """State name(s) for V/V_H: a str for a scalar, an array of str otherwise; `INVALID` for a
-    NaN or infinite ratio."""
+def classify(velocity_ratio: ArrayLike) -> str | np.ndarray:
+    """State name(s) for V/V_H.
+
+    Arguments: `velocity_ratio` V/V_H (dimensionless), a scalar or an array.
+    Returns: a str for a scalar, an array of str otherwise: one of `STATES`, or `INVALID` for
+    a NaN or infinite ratio."""
     ratio = np.asarray(velocity_ratio, np.float64)
     names = np.where(ratio > NO_ADHESION_RATIO, STATES[0],
                      np.where(ratio > FIRM_ADHESION_RATIO, STATES[1], STATES[2]))
@@ -39,10 +49,12 @@ def classify(velocity_ratio):
     return str(names) if names.ndim == 0 else names
 
 
-def standard_error(values):
-    """Standard error of the mean of `values` along axis 0 (NaN for fewer than 2 values).
+def standard_error(values: ArrayLike) -> np.ndarray:
+    """Standard error of the mean along axis 0, s / √n with s the standard deviation (ddof 1).
 
-    NaN entries (invalid cells, `SimulationResult.valid`) are left out, as by `valid_mean`."""
+    Arguments: `values` (n, …) in any unit; NaN entries (invalid cells,
+    `SimulationResult.valid`) are left out, as by `valid_mean`.
+    Returns: a (…) float64 array in the unit of `values`; NaN where fewer than 2 are valid."""
     values = np.asarray(values, np.float64)
     count = np.sum(~np.isnan(values), axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -50,8 +62,11 @@ def standard_error(values):
         return np.where(count >= 2, spread / np.sqrt(count), np.nan)
 
 
-def valid_mean(values):
-    """Mean of `values` along axis 0 over the valid (non-NaN) entries; NaN where none is."""
+def valid_mean(values: ArrayLike) -> np.ndarray:
+    """Mean along axis 0 over the valid (non-NaN) entries.
+
+    Arguments: `values` (n, …) in any unit.
+    Returns: a (…) float64 array in the unit of `values`; NaN where no entry is valid."""
     values = np.asarray(values, np.float64)
     count = np.sum(~np.isnan(values), axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -69,10 +84,12 @@ def _number(value):
     return value if np.isfinite(value) else None
 
 
-def summary(result, index=0):
-    """The CLI's summary of cell `index` of a `SimulationResult`, as a JSON-ready dict.
+def summary(result: "SimulationResult", index: int = 0) -> dict[str, object]:
+    """The CLI's summary of one cell of a run, as a JSON-ready dict.
 
-    Statistics an invalid cell (`valid` false) does not have are None; its state is `INVALID`.
+    Arguments: `result` a `jaxad.simulate.SimulationResult`; `index` the cell.
+    Returns: the cell's statistics, keyed with their units (`mean_velocity_um_per_s`, …);
+    those an invalid cell (`valid` false) does not have are None, and its state is `INVALID`.
     """
     ratio = float(result.velocity_ratio[index])
     return {
@@ -107,17 +124,23 @@ BAND_PERCENTILES = (15.87, 84.13)
 """Bootstrap percentiles of the bands: the central 68% (± one standard deviation if normal)."""
 
 
-def state_codes(velocity_ratio):
-    """States as int8 codes: the index in `STATES` (0 no adhesion, 1 rolling, 2 firm), and
-    `INVALID_CODE` (-1) where V/V_H is NaN or infinite."""
+def state_codes(velocity_ratio: ArrayLike) -> np.ndarray:
+    """States as int8 codes.
+
+    Arguments: `velocity_ratio` V/V_H (dimensionless), any shape.
+    Returns: an int8 array of its shape: the index in `STATES` (0 no adhesion, 1 rolling,
+    2 firm), and `INVALID_CODE` (-1) where V/V_H is NaN or infinite."""
     ratio = np.asarray(velocity_ratio, np.float64)
     codes = np.where(ratio > NO_ADHESION_RATIO, 0, np.where(ratio > FIRM_ADHESION_RATIO, 1, 2))
     return np.where(np.isfinite(ratio), codes, INVALID_CODE).astype(np.int8)
 
 
-def state_counts(codes):
-    """{state name: count} of the `state_codes` in `codes` (any shape): each of `STATES` in order,
-    then `INVALID`, every name present even at count 0."""
+def state_counts(codes: ArrayLike) -> dict[str, int]:
+    """How many cells are in each state.
+
+    Arguments: `codes` `state_codes`, any shape.
+    Returns: {state name: count}, each of `STATES` in order, then `INVALID`, every name present
+    even at count 0."""
     codes = np.asarray(codes).ravel()
     counts = {name: int(np.sum(codes == code)) for code, name in enumerate(STATES)}
     return counts | {INVALID: int(np.sum(codes == INVALID_CODE))}
@@ -129,14 +152,20 @@ def _state_attrs(long_name):
             "flag_meanings": " ".join((INVALID, *STATES))}
 
 
-def log_velocity_ratio(dataset):
-    """log10(V/V_H) per cell, floored at `LOG_RATIO_FLOOR`."""
+def log_velocity_ratio(dataset: "xr.Dataset") -> "xr.DataArray":
+    """log10(V/V_H) per cell, floored at `LOG_RATIO_FLOOR`.
+
+    Arguments: `dataset` a sweep dataset with `velocity_ratio`.
+    Returns: the DataArray (dimensionless), of `velocity_ratio`'s dimensions."""
     return np.log10(np.maximum(dataset["velocity_ratio"], LOG_RATIO_FLOOR))
 
 
-def label_states(dataset):
-    """A sweep dataset (`jaxad.sweep.assemble`) with states and seed statistics added
-    (`label_grid`; an adaptive sweep's, attr `sweep_mode` "adaptive": `jaxad.adaptive.label`)."""
+def label_states(dataset: "xr.Dataset") -> "xr.Dataset":
+    """A sweep dataset with states and seed statistics added.
+
+    Arguments: `dataset` from `jaxad.sweep.assemble`.
+    Returns: `label_grid`'s result, or for an adaptive sweep's (attr `sweep_mode` "adaptive")
+    `jaxad.adaptive.label`'s."""
     if dataset.attrs.get("sweep_mode") == "adaptive":
         from .adaptive import label
 
@@ -144,8 +173,11 @@ def label_states(dataset):
     return label_grid(dataset)
 
 
-def label_grid(dataset):
+def label_grid(dataset: "xr.Dataset") -> "xr.Dataset":
     """A grid sweep's dataset with states and seed statistics added.
+
+    Arguments: `dataset` from `jaxad.sweep.assemble` (a grid sweep's, with a `seed` dimension).
+    Returns: a copy with these variables added:
 
     - `state` per cell (int8 codes, `flag_meanings` names them; `INVALID_CODE` for an invalid
       cell);
@@ -190,10 +222,13 @@ def label_grid(dataset):
     return data
 
 
-def axis_positions(values, log):
-    """Positions of axis values for interpolation and plots: log10 on a log axis, where a 0 is
-    put one grid step (the mean log spacing, or one decade) left of the smallest positive
-    value; the values themselves on a linear axis."""
+def axis_positions(values: ArrayLike, log: bool) -> np.ndarray:
+    """Positions of axis values for interpolation and plots.
+
+    Arguments: `values` an axis's values (its unit); `log` whether the axis is logarithmic.
+    Returns: float64 positions: log10 on a log axis, where a 0 is put one grid step (the mean
+    log spacing, or one decade) left of the smallest positive value; the values themselves on a
+    linear axis."""
     values = np.asarray(values, np.float64)
     if not log:
         return values
@@ -203,10 +238,14 @@ def axis_positions(values, log):
                     positive.min() - step)
 
 
-def crossings(field, positions, level):
-    """First crossing of `level` along the last axis of `field` (…, n), linear in `positions`;
-    NaN where the field does not cross. A NaN point (no valid seed) is a gap: no crossing is
-    placed next to it, since on which side it lies is unknown."""
+def crossings(field: np.ndarray, positions: np.ndarray, level: float) -> np.ndarray:
+    """First crossing of a level along the last axis of a field, linear in the positions. A NaN
+    point (no valid seed) is a gap: no crossing is placed next to it, since on which side it
+    lies is unknown.
+
+    Arguments: `field` (…, n); `positions` (n,) the axis positions (`axis_positions`); `level`
+    in the field's unit.
+    Returns: (…) positions of the crossings; NaN where the field does not cross."""
     above = field > level
     finite = np.isfinite(field)
     change = (above[..., :-1] != above[..., 1:]) & finite[..., :-1] & finite[..., 1:]
@@ -219,7 +258,8 @@ def crossings(field, positions, level):
     return np.where(found, position, np.nan)
 
 
-def boundary(dataset, level, x, y, resamples=400, seed=0):
+def boundary(dataset: "xr.Dataset", level: float, x: str, y: str, resamples: int = 400,
+             seed: int = 0) -> "xr.Dataset":
     """A state boundary: where the seed-mean log10(V/V_H) crosses log10(`level`) along axis `y`,
     for each value of axis `x`, with a bootstrap band over seeds.
 
@@ -228,7 +268,11 @@ def boundary(dataset, level, x, y, resamples=400, seed=0):
     is interpolated linearly in axis positions (`axis_positions`: log10 on log axes, a 0 at the
     left edge). Seeds are resampled jointly at all points (they are common random numbers).
     Means over seeds leave invalid (NaN) cells out, as `label_states` does.
-    Returns an `xarray.Dataset` over `x` with `position` (the crossing's axis position),
+
+    Arguments: `dataset` a sweep dataset; `level` the V/V_H of the boundary (e.g.
+    `FIRM_ADHESION_RATIO`); `x`, `y` the names of the axes across and along which it is found;
+    `resamples` bootstrap resamples of the seeds; `seed` the bootstrap's random seed.
+    Returns: an `xarray.Dataset` over `x` with `position` (the crossing's axis position),
     `value` (in the axis's units; 10^position on a log axis, so a crossing between 0 and the
     first positive value lands below that value), `lower`/`upper` (the band, as values, at
     `BAND_PERCENTILES`; NaN where under half the resamples cross) and `crossing_fraction`.
@@ -253,9 +297,14 @@ def boundary(dataset, level, x, y, resamples=400, seed=0):
     return boundary_dataset(dataset, level, x, y, estimate, band, crossed)
 
 
-def boundary_dataset(dataset, level, x, y, estimate, band, crossed):
-    """`boundary`'s result from the crossings' axis positions `estimate` (over `x`), the band
-    (lower, upper positions) and the fraction of resamples that cross."""
+def boundary_dataset(dataset: "xr.Dataset", level: float, x: str, y: str, estimate: np.ndarray,
+                     band: np.ndarray, crossed: np.ndarray) -> "xr.Dataset":
+    """`boundary`'s result from the crossings.
+
+    Arguments: `dataset`, `level`, `x`, `y` as `boundary`'s; `estimate` the crossings' axis
+    positions over `x`; `band` (2, len(x)) the band's lower and upper positions; `crossed` the
+    fraction of resamples that cross, over `x`.
+    Returns: the `xarray.Dataset` `boundary` describes."""
     import xarray as xr
 
     log_axis = dataset[y].attrs.get("spacing") == "log"
@@ -271,10 +320,14 @@ def boundary_dataset(dataset, level, x, y, estimate, band, crossed):
         coords={x: dataset[x]}, attrs={"level_velocity_ratio": level, "along": y})
 
 
-def seed_band(values, resamples=1000, seed=0):
-    """Mean over `seed` of a DataArray with its bootstrap band: an `xarray.Dataset` with
-    `mean`, `standard_error`, `lower`, `upper` (`BAND_PERCENTILES` of resampled means), each
-    over the valid (non-NaN) seeds."""
+def seed_band(values: "xr.DataArray", resamples: int = 1000, seed: int = 0) -> "xr.Dataset":
+    """Mean over seeds of a DataArray with its bootstrap band.
+
+    Arguments: `values` a DataArray with a `seed` dimension (any unit); `resamples` bootstrap
+    resamples; `seed` the bootstrap's random seed.
+    Returns: an `xarray.Dataset` with `mean`, `standard_error`, `lower`, `upper`
+    (`BAND_PERCENTILES` of resampled means), each over the valid (non-NaN) seeds, in the unit
+    of `values` (its attrs)."""
     import xarray as xr
 
     array = np.moveaxis(values.values, values.get_axis_num("seed"), -1).astype(np.float64)
@@ -293,10 +346,13 @@ def seed_band(values, resamples=1000, seed=0):
                       coords={d: values[d] for d in dims if d in values.coords})
 
 
-def mean_pause_s(dataset):
-    """Mean duration (s) of a pause per cell of a sweep dataset: paused windows × the window
-    (`attrs["pause_window_s"]`) over the number of pauses, NaN where a cell never paused
-    (`jaxad.simulate.SimulationResult.mean_pause_s`)."""
+def mean_pause_s(dataset: "xr.Dataset") -> "xr.DataArray":
+    """Mean duration of a pause per cell of a sweep dataset: paused windows × the window
+    (`attrs["pause_window_s"]`) over the number of pauses
+    (`jaxad.simulate.SimulationResult.mean_pause_s`).
+
+    Arguments: `dataset` with `pauses`, `paused_fraction` and `pause_windows`.
+    Returns: the mean in s per cell; NaN where a cell never paused."""
     pauses = dataset["pauses"]
     paused_time = (dataset["paused_fraction"] * dataset["pause_windows"]
                    * dataset.attrs["pause_window_s"])
@@ -304,9 +360,12 @@ def mean_pause_s(dataset):
         units="s", long_name="mean duration of a pause")
 
 
-def velocity_distribution(dataset):
-    """Probability density of the window velocity / V_H over seeds (pooled), per point: the
-    sweep's `velocity_histogram` summed over `seed` and normalised to unit area."""
+def velocity_distribution(dataset: "xr.Dataset") -> "xr.DataArray":
+    """Probability density of the window velocity / V_H over seeds (pooled), per point.
+
+    Arguments: `dataset` a sweep dataset with `velocity_histogram`.
+    Returns: the histogram summed over `seed` and normalised to unit area (density per unit
+    V/V_H); NaN at a point with no counts."""
     counts = dataset["velocity_histogram"].sum("seed")
     width = dataset["velocity_ratio_bin"].attrs["bin_width"]
     total = counts.sum("velocity_ratio_bin")
@@ -323,7 +382,7 @@ NORMAL_QUANTILE_95 = 1.96
 """The standard normal's 97.5% quantile (rounded), by which `seeds_for_relative_ci` plans."""
 
 
-def t_half_width(values):
+def t_half_width(values: ArrayLike) -> float:
     """Half-width of the `CONFIDENCE` (95%) interval of the mean of `values`, by Student's t.
 
     Arguments: `values`, array-like of any shape, in any unit; NaN and infinite entries (invalid
@@ -338,7 +397,7 @@ def t_half_width(values):
                  / math.sqrt(len(values)))
 
 
-def paired_bias(setting_values, reference_values):
+def paired_bias(setting_values: ArrayLike, reference_values: ArrayLike) -> dict[str, float]:
     """Bias of a setting against the reference from per-seed pairs (module docstring).
 
     Arguments: `setting_values` (n,) per-seed values of the setting, `reference_values` (m,),
@@ -366,7 +425,7 @@ def paired_bias(setting_values, reference_values):
                 relative_ci=ci / abs(scale) if relative else math.nan)
 
 
-def bias_verdict(bias, threshold):
+def bias_verdict(bias: dict[str, float] | None, threshold: float) -> str:
     """Whether a relative bias lies within ±`threshold` (e.g. 0.02 for 2%), given its CI.
 
     Arguments: `bias`, a dict with `relative_bias` and `relative_ci` (as `paired_bias` returns),
@@ -384,7 +443,7 @@ def bias_verdict(bias, threshold):
     return "no"
 
 
-def seeds_for_relative_ci(seed_sd, mean, half_width):
+def seeds_for_relative_ci(seed_sd: float, mean: float, half_width: float) -> int | None:
     """Seeds for a 95% CI of the mean of half-width `half_width` × |`mean`|, by the normal
     approximation: ⌈(1.96 σ / (w |μ|))²⌉, at least 2.
 
