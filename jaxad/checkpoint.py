@@ -24,7 +24,9 @@ import os
 import pickle
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -35,8 +37,11 @@ chunk: 2 MB, its pre-drawn events left out, well under a second), small against 
 minutes of stepping."""
 
 
-def replace_atomically(path, write):
-    """Write `path` through `write(temporary path)`, fsync, then rename over `path`."""
+def replace_atomically(path: str | Path, write: Callable[[Path], object]) -> None:
+    """Write `path` through `write(temporary path)`, fsync, then rename over `path`.
+
+    Arguments: `path` the file to replace; `write` called with the temporary file's path, it
+    writes the content there."""
     path = Path(path)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -48,7 +53,7 @@ def replace_atomically(path, write):
         temporary.unlink(missing_ok=True)
 
 
-def fingerprint(*parts) -> str:
+def fingerprint(*parts: object) -> str:
     """SHA-256 (hex) of `parts`, the same in every process: NumPy arrays by dtype, shape and
     bytes, the rest by `canonical_json`."""
     digest = hashlib.sha256()
@@ -62,7 +67,7 @@ def fingerprint(*parts) -> str:
     return digest.hexdigest()
 
 
-def canonical_json(value) -> str:
+def canonical_json(value: object) -> str:
     """`value` as JSON text that is the same in every process: keys sorted, no spaces, every
     dataclass as {"__type__": its class name, field: value, ...}, every set as a sorted list (a
     set's order changes with Python's hash seed), anything else JSON lacks by `str`. The sweep
@@ -91,7 +96,9 @@ class Checkpoint:
     `time.perf_counter`). `stream`: where resuming, or setting a checkpoint aside, is reported
     (stderr)."""
 
-    def __init__(self, path, interval_s=None, clock=time.perf_counter, stream=None):
+    def __init__(self, path: str | Path, interval_s: float | None = None,
+                 clock: Callable[[], float] = time.perf_counter,
+                 stream: TextIO | None = None) -> None:
         self.path, self.clock = Path(path), clock
         self.interval_s = CHECKPOINT_INTERVAL_S if interval_s is None else interval_s
         self.stream = sys.stderr if stream is None else stream
@@ -100,7 +107,7 @@ class Checkpoint:
         """Share of the run's steps already done when it resumed from this file (`load`
         returned a payload); 0 where it started from the beginning."""
 
-    def load(self, identity):
+    def load(self, identity: str) -> object | None:
         """The saved payload if the file exists and was written for `identity` (a
         `fingerprint`); otherwise None, with a stale or unreadable file renamed aside."""
         try:
@@ -120,16 +127,16 @@ class Checkpoint:
                  f"starting from the beginning")
         return None
 
-    def say(self, text):
+    def say(self, text: str) -> None:
         """One line about the checkpoint on `stream`."""
         self.stream.write(f"[jaxad] {text}\n")
         self.stream.flush()
 
-    def due(self):
+    def due(self) -> bool:
         """Whether `interval_s` has passed since the start or the last save."""
         return self.clock() - self.last_saved >= self.interval_s
 
-    def save(self, identity, payload):
+    def save(self, identity: str, payload: object) -> None:
         """Write `payload` (picklable: NumPy arrays, dicts, frozen dataclasses) for `identity`."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
 
@@ -141,6 +148,6 @@ class Checkpoint:
         replace_atomically(self.path, write)
         self.last_saved = self.clock()
 
-    def discard(self):
+    def discard(self) -> None:
         """Remove the file once the run it belongs to has ended and its result is kept."""
         self.path.unlink(missing_ok=True)

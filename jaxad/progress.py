@@ -18,6 +18,8 @@ import statistics
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterable
+from typing import TextIO
 
 PROGRESS_AFTER_S = 2.0
 """Wall time (s) after which a run starts reporting progress."""
@@ -40,10 +42,10 @@ class Line:
     """One line of progress on `stream`: on a terminal (`terminal`) rewritten in place (`\\r`,
     padded to `width` characters), otherwise (a log) one plain line per `write`."""
 
-    def __init__(self, stream, terminal, width):
+    def __init__(self, stream: TextIO, terminal: bool, width: int) -> None:
         self.stream, self.terminal, self.width = stream, terminal, width
 
-    def write(self, text, last=False):
+    def write(self, text: str, last: bool = False) -> None:
         """Show `text`; `last`: end the line on a terminal (`end`)."""
         if self.terminal:
             self.stream.write(f"\r{text:<{self.width}}" + ("\n" if last else ""))
@@ -51,7 +53,7 @@ class Line:
             self.stream.write(text + "\n")
         self.stream.flush()
 
-    def end(self):
+    def end(self) -> None:
         """End a terminal's rewritten line (a log's lines end as they are written)."""
         if self.terminal:
             self.stream.write("\n")
@@ -70,15 +72,16 @@ class Pacing:
     `SweepProgress.within_chunk` (a sweep's running chunk).
     """
 
-    def __init__(self, interval_s):
+    def __init__(self, interval_s: float) -> None:
         self.interval_s = interval_s
         self.previous = None  # (clock s, steps done) at the last report that made steps
         self.recent = collections.deque(maxlen=RECENT_INTERVALS)  # s per step, per interval
         self.last_shown = None  # clock (s) of the last line written
 
-    def report(self, now, done_steps):
-        """Record a report at clock `now` (s) with `done_steps` done; True if it is the first,
-        which only sets the pace's origin."""
+    def report(self, now: float, done_steps: int) -> bool:
+        """Record a report at clock `now` (s) with `done_steps` done.
+
+        Returns: True if it is the first, which only sets the pace's origin."""
         if self.previous is None:
             self.previous = (now, done_steps)
             return True
@@ -88,14 +91,15 @@ class Pacing:
             self.previous = (now, done_steps)
         return False
 
-    def due(self, now):
-        """True if `interval_s` has passed since the last line; counts the line as written."""
+    def due(self, now: float) -> bool:
+        """Whether `interval_s` has passed since the last line at clock `now` (s); a True counts
+        the line as written."""
         if self.last_shown is not None and now - self.last_shown < self.interval_s:
             return False
         self.last_shown = now
         return True
 
-    def seconds_per_step(self):
+    def seconds_per_step(self) -> float | None:
         """Wall seconds per step (the median over recent intervals); None until steps were made
         after the first report."""
         return statistics.median(self.recent) if self.recent else None
@@ -109,7 +113,9 @@ class Progress:
     for tests).
     """
 
-    def __init__(self, total_steps, dt_s, cells, enabled, stream=None, clock=time.perf_counter):
+    def __init__(self, total_steps: int, dt_s: float, cells: int, enabled: bool,
+                 stream: TextIO | None = None,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
         self.total, self.dt, self.cells, self.enabled = total_steps, dt_s, cells, enabled
         self.stream = sys.stderr if stream is None else stream
         self.clock = clock
@@ -140,7 +146,8 @@ class Progress:
             self.timer.cancel()
             self.timer = None
 
-    def update(self, done_steps):
+    def update(self, done_steps: int) -> None:
+        """Report `done_steps` of `total_steps` done (after each chunk)."""
         now = self.clock()
         if self.pacing.report(now, done_steps):
             self._cancel_timer()
@@ -166,7 +173,8 @@ class Progress:
             return "estimating time left (the first chunk included compilation)"
         return f"~{(self.total - done_steps) * seconds_per_step:.0f} s left"
 
-    def close(self):
+    def close(self) -> None:
+        """End the progress line (at the run's end)."""
         self._cancel_timer()
         if self.shown:
             with self.lock:
@@ -177,14 +185,15 @@ class Callback:
     """Passes each `update(done_steps)` on to `report(done_steps, total_steps)`, for a caller
     that shows progress its own way (`SweepProgress.within_chunk`)."""
 
-    def __init__(self, report, total_steps):
+    def __init__(self, report: Callable[[int, int], None], total_steps: int) -> None:
         self.report, self.total = report, total_steps
 
-    def update(self, done_steps):
+    def update(self, done_steps: int) -> None:
+        """Pass `done_steps` on to the callback."""
         self.report(done_steps, self.total)
 
-    def close(self):
-        pass
+    def close(self) -> None:
+        """Nothing to end: the callback shows what it likes."""
 
 
 WITHIN_CHUNK_LOG_INTERVAL_S = 60.0
@@ -211,11 +220,13 @@ class SweepProgress:
     chunk), plus the compiling still to come: one compile per capacity bucket not yet run in
     this process (`buckets`: the bucket of each chunk left, in the order they run), at the
     median compile time measured so far, or `COMPILE_ESTIMATE_S` before any. While a chunk
-    runs, `within_chunk` reports its share of steps done (an E9 chunk runs for about an hour
-    here). `clock`: `time.perf_counter` (replaceable for tests)."""
+    runs, `within_chunk` reports its share of steps done (a chunk of a large sweep may run for
+    an hour). `clock`: `time.perf_counter` (replaceable for tests)."""
 
-    def __init__(self, total_chunks, total_cells, total_work, stream, enabled,
-                 clock=time.perf_counter, done_chunks=0, done_cells=0, buckets=()):
+    def __init__(self, total_chunks: int, total_cells: int, total_work: float, stream: TextIO,
+                 enabled: bool, clock: Callable[[], float] = time.perf_counter,
+                 done_chunks: int = 0, done_cells: int = 0, buckets: Iterable[int] = ()
+                 ) -> None:
         self.total_chunks, self.total_cells, self.total_work = (total_chunks, total_cells,
                                                                 total_work)
         self.stream, self.enabled, self.clock = stream, enabled, clock
@@ -232,7 +243,7 @@ class SweepProgress:
     def _write(self, line, last=False):
         self.line.write(line, last)
 
-    def compile_estimate_s(self):
+    def compile_estimate_s(self) -> float:
         """Seconds one bucket's compile is expected to take (see the class docstring)."""
         return statistics.median(self.compiles) if self.compiles else COMPILE_ESTIMATE_S
 
@@ -240,7 +251,7 @@ class SweepProgress:
         """Seconds of compiling still to come after the running chunk's."""
         return len(self.uncompiled - {self.compiling}) * self.compile_estimate_s()
 
-    def chunk_started(self, cells, bucket=None):
+    def chunk_started(self, cells: int, bucket: int | None = None) -> None:
         """Before a chunk of `cells` cells of capacity bucket `bucket` runs here."""
         self.compiling = bucket if bucket is not None and bucket in self.uncompiled else None
         if not self.enabled:
@@ -250,7 +261,7 @@ class SweepProgress:
         self._write(f"[jaxad sweep] chunk {self.chunks + 1}/{self.total_chunks} ({cells} "
                     f"cells): {what}; {self.clock() - self.start:.0f} s elapsed")
 
-    def chunk_done(self, info, work, bucket=None):
+    def chunk_done(self, info: dict, work: float, bucket: int | None = None) -> None:
         """After a chunk whose `jaxad.sweep.run_stored_chunk` record is `info`, of cost `work`
         and capacity bucket `bucket`."""
         self.chunks += 1
@@ -274,7 +285,7 @@ class SweepProgress:
                     f"({self.compile_seconds:.0f} s compiling), ~{left:.0f} s left",
                     last=self.chunks == self.total_chunks)
 
-    def within_chunk(self, work):
+    def within_chunk(self, work: float) -> Callable[[int, int], None]:
         """A `jaxad.simulate` progress callback `(done_steps, total_steps)` for the next chunk
         to finish, of cost `work`. Its first report only starts the clock (the first block of
         steps may include compiling); later ones print the chunk's share of steps done and the
