@@ -39,7 +39,7 @@ import json
 import re
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
@@ -232,8 +232,8 @@ def _replay(sweep, out, plan_of):
         results.add(ran)
 
 
-def run(sweep: "grid.Sweep", out: str | Path, progress: bool = True, scheduler=None,
-        stream=None) -> "xr.Dataset":
+def run(sweep: "grid.Sweep", out: str | Path, progress: bool = True, scheduler: object = None,
+        stream: TextIO | None = None) -> "xr.Dataset":
     """Run the adaptive sweep `sweep` into the store `out` round by round until a round would
     add no cell, resuming a store that holds its finished rounds; returns `assemble(out)`.
     `progress`, `scheduler` (a Dask address, client or cluster: one chunk per task) and
@@ -413,7 +413,7 @@ def boundary(dataset: "xr.Dataset", level: float, x: str, y: str, resamples: int
 
 
 
-def replayed(full: "xr.Dataset", x: str, y: str, **chosen) -> "xr.Dataset":
+def replayed(full: "xr.Dataset", x: str, y: str, **chosen: object) -> "xr.Dataset":
     """The adaptive dataset that a sweep over the lattice of the full grid `full` (a
     `jaxad.sweep.assemble` dataset) would give, from the grid's own cells (a cell's result
     depends only on its parameters and seed): `jaxad.refine.replay` with the options `chosen`
@@ -444,7 +444,7 @@ def replayed(full: "xr.Dataset", x: str, y: str, **chosen) -> "xr.Dataset":
 
 
 def compare(data: "xr.Dataset", full: "xr.Dataset", x: str, y: str,
-            levels: tuple = (0.02, 0.5)) -> list[dict]:
+            levels: tuple[float, ...] = (0.02, 0.5)) -> list[dict]:
     """An adaptive dataset's boundaries against the full grid `full` of the same lattice and
     seeds, every family (the dimensions other than `x`, `y` and the per-cell ones) and `x`
     value: a list of dicts with the family's coordinates, `level`, `x`, the grid's crossing

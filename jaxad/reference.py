@@ -73,11 +73,16 @@ molecule), so the same seed gives the same result bit for bit.
 import dataclasses
 import math
 import time
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .physics import forces, formation, hydrodynamics, kinetics
 from .units import thermal_energy
+
+if TYPE_CHECKING:  # the reference reads a scene's values only; it imports no layer above physics
+    from .scene import Scene
 
 GAP_GUARD_FRACTION = 0.9
 """Largest fraction of the tip gap one step may close (the fast path's value, `jaxad.step`)."""
@@ -129,24 +134,24 @@ class ReferenceConstants:
     slip_encounter_length_um: float
     slip_diffusivity_um2_per_s: float
     slip_rest_fraction: float
-    species: tuple
+    species: tuple[SpeciesConstants, ...]
 
     @property
-    def tip_radius_um(self):
+    def tip_radius_um(self) -> float:
         """a_tip = a + ε_s (µm)."""
         return self.radius_um + self.sphere_roughness_um
 
-    def centre_height_um(self, tip_gap_um):
+    def centre_height_um(self, tip_gap_um: float) -> float:
         """h = a + ε_s + ε_w + ε (µm)."""
         return self.radius_um + self.sphere_roughness_um + self.wall_roughness_um + tip_gap_um
 
-    def equilibrium_tip_gap_um(self):
+    def equilibrium_tip_gap_um(self) -> float:
         """Tip gap where repulsion holds the weight (the fast path's initial gap), µm."""
         return float(forces.repulsion_equilibrium_gap(
             self.weight_pn, self.repulsion_force_scale_pn_um, self.repulsion_decay_per_um))
 
     @classmethod
-    def from_scene(cls, scene):
+    def from_scene(cls, scene: "Scene") -> "ReferenceConstants":
         values = scene.value_dict()
         kt = float(thermal_energy(values["temperature_kelvin"]))
         species = []
@@ -203,11 +208,11 @@ class ReferenceBonds:
     age_s: np.ndarray
 
     @classmethod
-    def empty(cls):
+    def empty(cls) -> "ReferenceBonds":
         return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
 
     @property
-    def count(self):
+    def count(self) -> int:
         return len(self.age_s)
 
 
@@ -218,15 +223,15 @@ class ReferenceState:
 
     centre_um: np.ndarray
     orientation: np.ndarray
-    bonds: dict
+    bonds: dict[str, ReferenceBonds]
     time_s: float = 0.0
     step_index: int = 0
 
-    def tip_gap_um(self, constants):
+    def tip_gap_um(self, constants: ReferenceConstants) -> float:
         """ε = h − a − ε_s − ε_w (µm)."""
         return float(self.centre_um[2] - constants.centre_height_um(0.0))
 
-    def copy(self):
+    def copy(self) -> "ReferenceState":
         return ReferenceState(
             centre_um=self.centre_um.copy(), orientation=self.orientation.copy(),
             bonds={name: ReferenceBonds(b.sphere_anchor_body_um.copy(), b.wall_anchor_um.copy(),
@@ -235,9 +240,13 @@ class ReferenceState:
         )
 
 
-def initial_reference_state(constants, tip_gap_um=None):
-    """A cell at x = y = 0, tip gap `tip_gap_um` (default: the gravity–repulsion equilibrium,
-    as `jaxad.simulate.initial_state`), identity orientation, no bonds."""
+def initial_reference_state(constants: ReferenceConstants, tip_gap_um: float | None = None
+                            ) -> ReferenceState:
+    """A cell at x = y = 0, identity orientation, no bonds.
+
+    Arguments: `constants` the scene's; `tip_gap_um` its tip gap (µm; None: the
+    gravity–repulsion equilibrium, as `jaxad.simulate.initial_state`).
+    Returns: the `ReferenceState`."""
     gap = constants.equilibrium_tip_gap_um() if tip_gap_um is None else float(tip_gap_um)
     return ReferenceState(
         centre_um=np.array([0.0, 0.0, constants.centre_height_um(gap)]),
@@ -263,26 +272,26 @@ class ReferenceResult:
     """
 
     mean_velocity_um_per_s: float
-    mean_bonds: dict
-    lifetimes_s: dict
-    mean_lifetime_s: dict
-    breakages: dict
-    formations: dict
+    mean_bonds: dict[str, float]
+    lifetimes_s: dict[str, np.ndarray]
+    mean_lifetime_s: dict[str, float]
+    breakages: dict[str, int]
+    formations: dict[str, int]
     gap_guard_engagements: int
     final_state: ReferenceState
     steps: int
     dt_s: float
     duration_s: float
     wall_time_s: float
-    trajectory: dict | None = None
+    trajectory: dict[str, np.ndarray] | None = None
 
     @property
-    def steps_per_second(self):
+    def steps_per_second(self) -> float:
         """Cell-steps per wall-second of the time loop."""
         return self.steps / max(self.wall_time_s, 1e-12)
 
 
-def check_effects(effects):
+def check_effects(effects: Iterable[str]) -> None:
     """Raise `NotImplementedError` naming any scene effect the reference does not implement."""
     unsupported = sorted(set(effects) - SUPPORTED_EFFECTS)
     if unsupported:
@@ -292,11 +301,14 @@ def check_effects(effects):
         )
 
 
-def rotation_from_vector(rotation_vector):
+def rotation_from_vector(rotation_vector: np.ndarray) -> np.ndarray:
     """exp([θ]×): the rotation by angle |θ| about θ/|θ| (Rodrigues' formula), 3×3, exact.
 
     For |θ| < 1e-4 the coefficients sin|θ|/|θ| and (1 − cos|θ|)/|θ|² are taken from their
     Taylor series (to rounding), which keeps the tiny per-step rotations free of cancellation.
+
+    Arguments: `rotation_vector` θ (3,), in radians.
+    Returns: the rotation matrix (3, 3).
     """
     theta = np.asarray(rotation_vector, dtype=float)
     angle_squared = float(theta @ theta)
@@ -319,11 +331,15 @@ def _tip_separation(radial_squared, tip_gap_um, tip_radius_um):
                                                                   - radial_squared))
 
 
-def bond_load(state, constants, species):
-    """Generalized load (6,) (pN, pN·µm) and tensions (n,) (pN) of one species' bonds.
+def bond_load(state: ReferenceState, constants: ReferenceConstants,
+              species: SpeciesConstants) -> tuple[np.ndarray, np.ndarray]:
+    """Generalized load of one species' bonds.
 
     Bond vector d = (c + Q·b) − w, force −σ(L − λ) d/L at p = Q·b, torque p × F, summed by
-    `forces.bond_load` (explicit Euler needs no stiffness). Zeros for no bonds.
+    `forces.bond_load` (explicit Euler needs no stiffness).
+
+    Arguments: `state` the cell; `constants` the scene's; `species` the species'.
+    Returns: `(load (6,), tensions (n,))` in pN and pN·µm, and pN; zeros for no bonds.
     """
     bonds = state.bonds[species.name]
     if bonds.count == 0:
@@ -343,9 +359,13 @@ def bond_load(state, constants, species):
     return load, tension
 
 
-def total_load(state, constants, effects):
+def total_load(state: ReferenceState, constants: ReferenceConstants, effects: frozenset[str]
+               ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Generalized load of all bonds plus gravity and repulsion (when enabled), without the
-    shear; returns `(load (6,), tensions {name: (n,)})`."""
+    shear.
+
+    Arguments: `state` the cell; `constants` the scene's; `effects` the scene's effects.
+    Returns: `(load (6,), tensions {name: (n,)})` in pN and pN·µm, and pN."""
     load = np.zeros(6)
     tensions = {}
     for species in constants.species:
@@ -360,8 +380,9 @@ def total_load(state, constants, effects):
     return load, tensions
 
 
-def run_reference(scene, seed=None, duration_s=None, dt_s=None, trajectory_stride_steps=None,
-                  initial_state=None):
+def run_reference(scene: "Scene", seed: int | None = None, duration_s: float | None = None,
+                  dt_s: float | None = None, trajectory_stride_steps: int | None = None,
+                  initial_state: ReferenceState | None = None) -> "ReferenceResult":
     """Run the classic algorithm (module docstring) on one cell of `scene`.
 
     Arguments: `scene` a `jaxad.scene.Scene`; `seed` for `numpy.random.default_rng` (default
@@ -372,7 +393,7 @@ def run_reference(scene, seed=None, duration_s=None, dt_s=None, trajectory_strid
     interval if its "trajectory" effect is on, else none; 0 for none); `initial_state` a
     `ReferenceState` to start from (default `initial_reference_state`, not modified).
 
-    Returns a `ReferenceResult`.
+    Returns: a `ReferenceResult`.
     """
     static = scene.static
     effects = static.effects

@@ -50,6 +50,7 @@ import itertools
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .analysis import FIRM_ADHESION_RATIO, INVALID_CODE, NO_ADHESION_RATIO, crossings
 
@@ -66,10 +67,10 @@ class Design:
     lattice steps between start points; `start_seeds`: seeds of a new point (≥ 2);
     `error_rate`: α, the chance that a decided point is in the wrong state."""
 
-    shape: tuple
-    positions: tuple
+    shape: tuple[int, ...]
+    positions: tuple[np.ndarray, np.ndarray]
     seeds: int
-    order: tuple = ()
+    order: tuple[int, ...] = ()
     """The axes as (families…, x, y), indices into `shape` (the sweep's order); () is that
     order itself."""
     start_stride: int = 4
@@ -79,26 +80,27 @@ class Design:
     """Whether an uncertain point (undecided at the cap) also halves its leaf along y."""
 
     @property
-    def axes_order(self):
+    def axes_order(self) -> tuple[int, ...]:
+        """The axes as (families…, x, y), indices into `shape` (`order`, or the sweep's)."""
         return tuple(self.order) if self.order else tuple(range(len(self.shape)))
 
     @property
-    def ordered_shape(self):
+    def ordered_shape(self) -> tuple[int, ...]:
         """`shape` as (families…, x, y)."""
         return tuple(self.shape[a] for a in self.axes_order)
 
     @property
-    def families(self):
+    def families(self) -> int:
         """Number of families (the product of the axes other than x and y)."""
         return math.prod(self.ordered_shape[:-2]) if len(self.shape) > 2 else 1
 
     @property
-    def map_shape(self):
+    def map_shape(self) -> tuple[int, int]:
         """(x points, y points) of one family's map (x is 1 for a one-axis sweep)."""
         shape = self.ordered_shape
         return tuple(shape[-2:]) if len(shape) >= 2 else (1, shape[0])
 
-    def family_view(self, array):
+    def family_view(self, array: ArrayLike) -> np.ndarray:
         """A per-point array (points, …) in the sweep's C order → (families, x, y, …)."""
         array = np.asarray(array)
         rest = array.shape[1:]
@@ -107,7 +109,7 @@ class Design:
                                                              len(self.shape) + len(rest))))
         return ordered.reshape((self.families, *self.map_shape, *rest))
 
-    def flat(self, view):
+    def flat(self, view: ArrayLike) -> np.ndarray:
         """Inverse of `family_view`: (families, x, y, …) → (points, …) in the sweep's order."""
         view = np.asarray(view)
         rest = view.shape[3:]
@@ -118,17 +120,18 @@ class Design:
                             ).reshape((self.points, *rest))
 
     @property
-    def points(self):
+    def points(self) -> int:
+        """Number of lattice points."""
         return math.prod(self.shape)
 
-    def looks(self):
+    def looks(self) -> tuple[int, ...]:
         """The seed counts at which a point's state is tested: start_seeds, doubling, the cap."""
         counts = [self.start_seeds]
         while counts[-1] < self.seeds:
             counts.append(min(self.seeds, 2 * counts[-1]))
         return tuple(counts)
 
-    def next_look(self, seeds_run):
+    def next_look(self, seeds_run: int) -> int:
         """The seed count after `seeds_run` (the cap at most)."""
         return next((n for n in self.looks() if n > seeds_run), self.seeds)
 
@@ -140,10 +143,14 @@ def state_of_log(mean: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(mean), codes, INVALID_CODE).astype(np.int8)
 
 
-def point_statistics(logs: np.ndarray, design: Design) -> dict:
-    """Per point of `logs` (points, seeds; NaN where not run or invalid): valid seeds, seed mean
-    and standard deviation, the half-width of the t interval at 1 − α/L (NaN for fewer than 2
-    valid seeds), `decided` and the state code. Returns a dict of arrays."""
+def point_statistics(logs: np.ndarray, design: Design) -> dict[str, np.ndarray]:
+    """The statistics of each point's seeds.
+
+    Arguments: `logs` (points, seeds) floored log10 V/V_H, NaN where not run or invalid;
+    `design` the map's.
+    Returns: a dict of (points,) arrays: valid seeds, seed mean and standard deviation, the
+    half-width of the t interval at 1 − α/L (NaN for fewer than 2 valid seeds), `decided` and
+    the state code."""
     from scipy.stats import t as student
 
     logs = np.asarray(logs, np.float64)
@@ -204,7 +211,7 @@ def _start_cells(design):
             for c, d in zip(ys[:-1], ys[1:], strict=True)]
 
 
-def leaves(run: np.ndarray, design: Design) -> list[tuple]:
+def leaves(run: np.ndarray, design: Design) -> list[tuple[int, int, int, int]]:
     """The leaf cells (i0, i1, j0, j1) of one family's tree, given `run` (x, y) booleans: the
     start cells, each halved along y where its y-split points are run, else along x where its
     x-split points are run (module docstring)."""
@@ -361,7 +368,8 @@ def resampled_means(design: Design, logs: np.ndarray, seeds_run: np.ndarray, res
 
 
 def boundary_along_y(design: Design, logs: np.ndarray, seeds_run: np.ndarray, level: float,
-                     resamples: int = 400, seed: int = 0) -> tuple:
+                     resamples: int = 400, seed: int = 0
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The first crossing of log10(`level`) along y per x value of every family, from a partly
     run lattice (`lattice_field`, `jaxad.analysis.crossings`), with a bootstrap band over seeds
     (`resampled_means`). Returns (estimate, lower, upper, crossed), each (families, x): axis
