@@ -25,13 +25,20 @@ import csv
 import dataclasses
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import tomllib
 
-from .parameters import SceneError, check
-from .scene import PARAMETER_KEYS, SCHEMA, SPECIES_SCHEMA, parse_scene, read_scene_text
+from .parameters import Key, SceneError, check
+from .scene import (
+    PARAMETER_KEYS,
+    SCHEMA,
+    SPECIES_SCHEMA,
+    Scene,
+    parse_scene,
+    read_scene_text,
+)
 
 VELOCITY, VELOCITY_SEM = "mean_velocity_um_per_s", "sem_um_per_s"
 PAUSED, PAUSED_SEM = "paused_fraction", "paused_fraction_sem"
@@ -51,7 +58,7 @@ class Measurement:
     weight in the χ², a label, and where it came from (`row` from 1, `line` in the file; 0 for
     data made in code)."""
 
-    settings: tuple
+    settings: tuple[tuple[str, float], ...]
     velocity_um_per_s: float
     velocity_sem_um_per_s: float
     paused_fraction: float | None = None
@@ -73,11 +80,11 @@ class FitData:
     [sweep]), `measurements` a tuple of `Measurement`, `source` a name for messages."""
 
     document: dict
-    measurements: tuple
+    measurements: tuple[Measurement, ...]
     source: str = "<data>"
 
     @property
-    def columns(self) -> tuple:
+    def columns(self) -> tuple[str, ...]:
         """The scene keys any measurement sets, in first-seen order."""
         seen = {}
         for measurement in self.measurements:
@@ -90,16 +97,21 @@ def _message(error):
     return str(error).removeprefix("[sweep] ")
 
 
-def column_key(path, scene):
+def column_key(path: str, scene: Scene) -> Key:
     """The schema `jaxad.scene.Key` of a scene key a data column or a fit parameter may set
-    (numeric, outside [scene] and [analysis], its species in `scene`); `SceneError` otherwise."""
+    (numeric, outside [scene] and [analysis], its species in `scene`).
+
+    Arguments: `path` the dotted scene key; `scene` the base scene.
+    Returns: its `Key`. Raises: `SceneError` if it may not be set."""
     from .sweep import axis_key
 
     return axis_key(path, scene)
 
 
-def read_document(scene_path) -> tuple[dict, str]:
-    """(TOML document without [sweep], source) of a scene file or a shipped scene's name."""
+def read_document(scene_path: str | Path) -> tuple[dict, str]:
+    """The TOML document of a scene file or a shipped scene's name `scene_path`.
+
+    Returns: `(document without [sweep], source)`. Raises: `SceneError` if not valid TOML."""
     text, source = read_scene_text(scene_path)
     try:
         document = tomllib.loads(text)
@@ -109,8 +121,11 @@ def read_document(scene_path) -> tuple[dict, str]:
     return document, source
 
 
-def with_settings(document, settings):
-    """A deep copy of `document` with each (dotted key, value) of `settings` set."""
+def with_settings(document: dict, settings: Iterable[tuple[str, object]]) -> dict:
+    """A copy of a scene document with some keys set; `document` is not changed.
+
+    Arguments: `document` a parsed scene; `settings` (dotted key, value) pairs in scene units.
+    Returns: the new document."""
     copy = {name: (dict(table) if isinstance(table, dict) else table)
             for name, table in document.items()}
     copy["species"] = {name: dict(table) for name, table in document.get("species", {}).items()}
@@ -223,9 +238,11 @@ def _data_lines(path):
             if text.strip() and not text.lstrip().startswith("#")]
 
 
-def load_data(path, scene) -> FitData:
-    """The measurements of a general-format CSV (module docstring) on the base scene `scene`
-    (a file path or a shipped scene's name); `DataError` or `SceneError` if malformed."""
+def load_data(path: str | Path, scene: str | Path) -> FitData:
+    """The measurements of a general-format CSV (module docstring) on a base scene.
+
+    Arguments: `path` the CSV file; `scene` the base scene's file path or shipped name.
+    Returns: the `FitData`. Raises: `DataError` or `SceneError` if malformed."""
     path = Path(path)
     document, source = read_document(scene)
     base = parse_scene(document, source=source)
@@ -253,13 +270,18 @@ def load_data(path, scene) -> FitData:
     return data
 
 
-def row_scene(data, measurement, overrides=()):
-    """The parsed scene of one measurement (`overrides`: more (key, value) pairs, set last)."""
+def row_scene(data: FitData, measurement: Measurement,
+              overrides: Iterable[tuple[str, float]] = ()) -> Scene:
+    """The parsed scene of one measurement.
+
+    Arguments: `data` the measurements; `measurement` one of them; `overrides` more (key,
+    value) pairs (scene units), set last.
+    Returns: the `Scene`."""
     return parse_scene(with_settings(data.document, (*measurement.settings, *overrides)),
                        source=f"{data.source}, {measurement.where}")
 
 
-def check_scenes(data, refuse_duplicates=False):
+def check_scenes(data: FitData, refuse_duplicates: bool = False) -> None:
     """Parse every measurement's scene (`DataError` naming the row and, where the scene names
     it, the column); with `refuse_duplicates`, also refuse two rows that give the same scene."""
     import warnings
@@ -290,7 +312,7 @@ def check_scenes(data, refuse_duplicates=False):
         seen.setdefault(identity, measurement)
 
 
-def check_columns_against(data, parameter_names: Sequence[str]):
+def check_columns_against(data: FitData, parameter_names: Sequence[str]) -> None:
     """`DataError` if a fitted parameter is also a data column (a key is measured per row or
     fitted, not both)."""
     columns = data.columns
@@ -302,7 +324,7 @@ def check_columns_against(data, parameter_names: Sequence[str]):
                             "or fitted, not both")
 
 
-def all_keys():
+def all_keys() -> list[str]:
     """Every numeric scene key a column may name (species keys as species.NAME.KEY): the
     physical parameters' (`jaxad.scene.PARAMETER_KEYS`), in the order of the scene's tables."""
     keys = [f"{table}.{name}" for table, schema in SCHEMA.items() for name in schema]
@@ -370,10 +392,11 @@ def _rolling_number(text, path, line, column, required, positive):
     return value
 
 
-def load_rolling_data(path=DATA_PATH) -> list:
+def load_rolling_data(path: str | Path = DATA_PATH) -> list[Row]:
     """E10 rows (`Row`) of a rolling-velocity CSV in the format of
-    `jaxad/data/in_vivo_rolling.csv` (lines starting with # are comments); `DataError` if
-    malformed."""
+    `jaxad/data/in_vivo_rolling.csv` (lines starting with # are comments).
+
+    Arguments: `path` the CSV file. Returns: its rows. Raises: `DataError` if malformed."""
     path = Path(path)
     numbered = _data_lines(path)
     if not numbered:
@@ -406,7 +429,7 @@ def load_rolling_data(path=DATA_PATH) -> list:
     return rows
 
 
-def is_rolling_data(path) -> bool:
+def is_rolling_data(path: str | Path) -> bool:
     """Whether a CSV is in E10's genotype format (its header has a genotype column)."""
     for text in Path(path).read_text(encoding="utf-8", errors="replace").splitlines():
         if text.strip() and not text.lstrip().startswith("#"):
@@ -414,8 +437,12 @@ def is_rolling_data(path) -> bool:
     return False
 
 
-def map_rows(rows, genotypes=tuple(GENOTYPE_SETTINGS)):
-    """(used rows, {line: reason} for the rows not used)."""
+def map_rows(rows: Iterable[Row], genotypes: Sequence[str] = tuple(GENOTYPE_SETTINGS)
+             ) -> tuple[list[Row], dict[int, str]]:
+    """The rows whose genotype maps to a scene.
+
+    Arguments: `rows` E10 rows; `genotypes` the genotypes to use.
+    Returns: `(used rows, {line: reason} for the rows not used)`."""
     used, skipped = [], {}
     for row in rows:
         if row.genotype in genotypes:
@@ -426,16 +453,19 @@ def map_rows(rows, genotypes=tuple(GENOTYPE_SETTINGS)):
     return used, skipped
 
 
-def e10_document(species_values=E10_SPECIES) -> dict:
-    """The base scene document of E10: both species at `species_values` (scene keys per
-    species), at E10's shear rate."""
+def e10_document(species_values: Mapping[str, Mapping[str, float]] = E10_SPECIES) -> dict:
+    """The base scene document of E10: both species at `species_values` (species → scene key →
+    value, scene units), at E10's shear rate."""
     return {"flow": {"shear_rate_per_s": E10_SHEAR_RATE_PER_S},
             "species": {name: dict(species_values.get(name, {}))
                         for name in ("selectin", "integrin")}}
 
 
-def genotype_settings(genotype, shear_rate_per_s=None) -> tuple:
-    """The (scene key, value) pairs of one genotype at `shear_rate_per_s` (None: E10's)."""
+def genotype_settings(genotype: str, shear_rate_per_s: float | None = None
+                      ) -> tuple[tuple[str, float], ...]:
+    """The (scene key, value) pairs of one genotype at `shear_rate_per_s` (1/s; None: E10's).
+
+    Raises: `DataError` for a genotype that maps to no scene."""
     if genotype not in GENOTYPE_SETTINGS:
         raise DataError(f"genotype {genotype!r} maps to no scene; allowed: "
                         + ", ".join(GENOTYPE_SETTINGS))
@@ -443,7 +473,9 @@ def genotype_settings(genotype, shear_rate_per_s=None) -> tuple:
             *GENOTYPE_SETTINGS[genotype])
 
 
-def from_genotype_rows(rows, species_values=E10_SPECIES, source="<E10 rows>") -> FitData:
+def from_genotype_rows(rows: Iterable[Row],
+                       species_values: Mapping[str, Mapping[str, float]] = E10_SPECIES,
+                       source: str = "<E10 rows>") -> FitData:
     """E10 rows (`Row`; those of other genotypes are dropped, `map_rows`) as general-format
     `FitData` on `e10_document(species_values)`. A row without sem takes
     `DEFAULT_RELATIVE_ERROR` × its mean; rows of one genotype and shear rate share a scene (they
