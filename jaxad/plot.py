@@ -11,11 +11,16 @@ inline backend and shows the figures. The command line (`jaxad.cli.console_main`
 screen: it picks "Agg" unless `MPLBACKEND` says otherwise.
 """
 
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 import matplotlib
 import matplotlib.lines
 import matplotlib.pyplot as plt
 import matplotlib.ticker
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.patches import Patch
 
 from .analysis import (
@@ -26,6 +31,11 @@ from .analysis import (
     axis_positions,
     boundary,
 )
+from .published import PublishedState
+
+if TYPE_CHECKING:  # xarray is imported where it is used
+    import matplotlib.figure
+    import xarray as xr
 
 STATE_COLOURS = ("#d9d9d9", "#7fb3d5", "#c0392b")
 INVALID_COLOUR = "#f6e7a1"
@@ -45,8 +55,10 @@ BOUNDARY_TITLES = {FIRM_ADHESION_RATIO: "Boundary of firm adhesion (velocity 2% 
                    NO_ADHESION_RATIO: "Boundary of adhesion (velocity 50% of free flow)"}
 
 
-def value_label(coordinate, value):
-    """Short label of one axis value, e.g. "integrin on rate 10 1/s"."""
+def value_label(coordinate: "xr.DataArray", value: float) -> str:
+    """Short label of one axis value, e.g. "integrin on rate 10 1/s".
+
+    Arguments: `coordinate` a sweep axis coordinate (its name and attrs); `value` in its unit."""
     path = coordinate.attrs.get("scene_key", str(coordinate.name))
     parts = path.split(".")
     if parts[0] == "species" and parts[-1] == "wall_density_per_um2":
@@ -60,7 +72,7 @@ def value_label(coordinate, value):
     return f"{name} {value:g}" + (f" {unit}" if unit and unit != "1" else "")
 
 
-def axis_label(coordinate):
+def axis_label(coordinate: "xr.DataArray") -> str:
     """Plain-language label with units for a sweep axis coordinate."""
     path = coordinate.attrs.get("scene_key", coordinate.name)
     unit = coordinate.attrs.get("units", "")
@@ -132,8 +144,9 @@ def _boundary_positions(found, log):
             convert(found["upper"].values)
 
 
-def state_map(dataset, x, y, ax=None, levels=(FIRM_ADHESION_RATIO, NO_ADHESION_RATIO),
-              title="Adhesive state of the cell"):
+def state_map(dataset: "xr.Dataset", x: str, y: str, ax: Axes | None = None,
+              levels: tuple[float, ...] = (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO),
+              title: str = "Adhesive state of the cell") -> Axes:
     """Regions of each state (the state of the geometric-mean V/V_H over seeds) on the grid of
     axes `x`, `y`, with the boundaries V/V_H = `levels` (level sets of the seed-mean
     log10(V/V_H), interpolated linearly in axis positions) and their bootstrap bands along `y`
@@ -142,6 +155,10 @@ def state_map(dataset, x, y, ax=None, levels=(FIRM_ADHESION_RATIO, NO_ADHESION_R
     `dataset`: `jaxad.analysis.label_states` output with dimensions `x`, `y`, `seed`. Of an
     adaptive sweep (`jaxad.adaptive`), the points that ran are marked (dots, larger with more
     seeds) and the others show the state of their interpolated field.
+
+    Arguments: `dataset` as above; `x`, `y` the axes' names; `ax` the axes to draw on (None: a
+    new figure's); `levels` the boundaries' V/V_H; `title` the plot's.
+    Returns: the axes.
     """
     ax = ax or plt.subplots(figsize=(6.4, 6.2))[1]
     x_positions, y_positions = _position_axes(ax, dataset, x, y)
@@ -195,13 +212,16 @@ def _run_points(ax, dataset, x, y, x_positions, y_positions):
                                     label="point run (dot area: seeds)")]
 
 
-def velocity_map(dataset, x, y, velocities_um_per_s, ax=None, title="Rolling velocity"):
+def velocity_map(dataset: "xr.Dataset", x: str, y: str,
+                 velocities_um_per_s: Mapping[str, float], ax: Axes | None = None,
+                 title: str = "Rolling velocity") -> Axes:
     """The cell's mean velocity (µm/s; the geometric mean over seeds, log colour scale) on the
     grid of axes `x`, `y`, with the level sets at `velocities_um_per_s` (a {label: µm/s} dict)
     and their 68% bootstrap bands along `y` (`jaxad.analysis.boundary` at V/V_H = velocity /
     V_H, V_H the dataset's mean hydrodynamic velocity).
 
-    `dataset`: `jaxad.analysis.label_states` output with dimensions `x`, `y`, `seed`.
+    `dataset`: `jaxad.analysis.label_states` output with dimensions `x`, `y`, `seed`; `ax` and
+    `title` as `state_map`'s. Returns: the axes.
     """
     ax = ax or plt.subplots(figsize=(6.4, 6.2))[1]
     x_positions, y_positions = _position_axes(ax, dataset, x, y)
@@ -236,8 +256,10 @@ takes one, so that it stays within the axes' width (E6's, E7's and E9's labels, 
 characters, take one)."""
 
 
-def overlay_boundaries(families, x, y, level, ax=None, title=None):
-    """Boundaries V/V_H = `level` of several sweeps, one curve and band per (label, dataset)."""
+def overlay_boundaries(families: Sequence[tuple[str, "xr.Dataset"]], x: str, y: str,
+                       level: float, ax: Axes | None = None, title: str | None = None) -> Axes:
+    """Boundaries V/V_H = `level` of several sweeps, one curve and band per (label, dataset) of
+    `families`, over the axes `x`, `y`. Returns: the axes."""
     ax = ax or plt.subplots(figsize=(6.4, 5.0))[1]
     first = families[0][1]
     x_positions, _ = _position_axes(ax, first, x, y)
@@ -265,8 +287,10 @@ def _legend_below(ax, labels):
             "bbox_transform": under_axis_labels}
 
 
-def trajectories(series, ax=None, title="Distance travelled by the cell"):
-    """x(t) curves: `series` is a list of (label, time_s (T,), distance_um (seeds, T))."""
+def trajectories(series: Sequence[tuple[str, np.ndarray, np.ndarray]], ax: Axes | None = None,
+                 title: str = "Distance travelled by the cell") -> Axes:
+    """x(t) curves: `series` is a list of (label, time_s (T,), distance_um (seeds, T)).
+    Returns: the axes."""
     ax = ax or plt.subplots(figsize=(6.4, 4.2))[1]
     for number, (label, time_s, distance_um) in enumerate(series):
         for row, distance in enumerate(np.atleast_2d(distance_um)):
@@ -279,10 +303,10 @@ def trajectories(series, ax=None, title="Distance travelled by the cell"):
     return ax
 
 
-def velocity_distributions(series, ax=None,
-                           title="How fast the cell moves over short windows"):
+def velocity_distributions(series: Sequence[tuple[str, "xr.DataArray"]], ax: Axes | None = None,
+                           title: str = "How fast the cell moves over short windows") -> Axes:
     """Densities of window velocity / V_H: `series` is a list of (label, DataArray over
-    `velocity_ratio_bin`) from `jaxad.analysis.velocity_distribution`."""
+    `velocity_ratio_bin`) from `jaxad.analysis.velocity_distribution`. Returns: the axes."""
     ax = ax or plt.subplots(figsize=(6.4, 4.2))[1]
     for number, (label, density) in enumerate(series):
         ax.step(density["velocity_ratio_bin"], density.values, where="mid", color=f"C{number}",
@@ -295,9 +319,11 @@ def velocity_distributions(series, ax=None,
     return ax
 
 
-def pause_curves(series, xlabel, ax=None, title="Fraction of time the cell is paused"):
+def pause_curves(series: Sequence[tuple[str, np.ndarray, "xr.Dataset"]], xlabel: str,
+                 ax: Axes | None = None, title: str = "Fraction of time the cell is paused"
+                 ) -> Axes:
     """Paused fraction (in %) with bands: `series` is a list of (label, x values, band) with
-    `band` from `jaxad.analysis.seed_band` (variables mean, lower, upper)."""
+    `band` from `jaxad.analysis.seed_band` (variables mean, lower, upper). Returns: the axes."""
     ax = ax or plt.subplots(figsize=(6.4, 4.2))[1]
     for number, (label, x_values, band) in enumerate(series):
         ax.plot(x_values, 100 * band["mean"].values, "o-", color=f"C{number}", label=label)
@@ -311,18 +337,19 @@ def pause_curves(series, xlabel, ax=None, title="Fraction of time the cell is pa
     return ax
 
 
-def save(ax, path, dpi=130):
-    """Save the figure of `ax` to `path` and close it."""
+def save(ax: Axes, path: str | Path, dpi: int = 130) -> None:
+    """Save the figure of `ax` to `path` (its format by the suffix) at `dpi`, and close it."""
     figure = ax.figure
     figure.tight_layout()
     figure.savefig(path, dpi=dpi)
     plt.close(figure)
 
 
-def fit_bars(report, ax=None):
+def fit_bars(report: dict, ax: Axes | None = None) -> Axes:
     """Simulated and measured mean velocities (µm/s) per measurement of a `jaxad.fit.fit`
     report (or of `jaxad.fit.predict`'s list under "measurements"), with error bars: the row's
-    σ (sem² + the simulation's sem²)^½, and the simulation's standard error over seeds."""
+    σ (sem² + the simulation's sem²)^½, and the simulation's standard error over seeds.
+    Returns: the axes."""
     rows = report["measurements"]
     labels = [(row["label"] or ", ".join(f"{key.split('.')[-1]} {value:g}"
                                           for key, value in row["settings"].items()))
@@ -349,7 +376,7 @@ def _fit_axis_key(rows):
     return best if best is not None and counts[best] >= 2 else None
 
 
-def key_label(key):
+def key_label(key: str) -> str:
     """A scene key in words with its unit, e.g. "selectin wall density (1/µm²)"."""
     from .scene import SCHEMA, SPECIES_SCHEMA
 
@@ -395,12 +422,12 @@ def _fit_series(ax, rows, x, measured, measured_error, simulated, simulated_erro
     ax.set_xlabel(key_label(x))
 
 
-def fit_figure(report):
+def fit_figure(report: dict) -> Axes:
     """Data against fit of a `jaxad.fit.fit` report: the measured mean velocities (µm/s, ± σ of
     the row's sem) and the fitted model's (± its sem over seeds) against the scene key that varies
     most over the rows, one series per combination of the other keys (and a panel of paused
-    fractions when the data give them); bars per row when no key varies. Returns the first
-    axes (save with `save`)."""
+    fractions when the data give them); bars per row when no key varies.
+    Returns: the first axes (save with `save`)."""
     rows = report["measurements"]
     x = _fit_axis_key(rows)
     if x is None:
@@ -422,8 +449,9 @@ def fit_figure(report):
     return panels[0]
 
 
-def loss_curve(report, ax=None):
-    """The best start's loss (mean squared standardised residual) against optimiser step."""
+def loss_curve(report: dict, ax: Axes | None = None) -> Axes:
+    """The best start's loss (mean squared standardised residual) against optimiser step, from
+    a `jaxad.fit.fit` report. Returns: the axes."""
     ax = ax or plt.subplots(figsize=(5.0, 3.6))[1]
     ax.semilogy(np.arange(1, len(report["loss_history"]) + 1), report["loss_history"], "o-")
     ax.set_xlabel("optimiser step")
@@ -432,11 +460,12 @@ def loss_curve(report, ax=None):
     return ax
 
 
-def published_states(ax, dataset, x, y, points):
+def published_states(ax: Axes, dataset: "xr.Dataset", x: str, y: str,
+                     points: Iterable[PublishedState]) -> list:
     """Mark published states on a `state_map` of `dataset` over wall densities `x` (selectin)
     and `y` (ICAM-1): each point of `points` (`jaxad.published.PublishedState`) within the
     grid as a circle in its published state's colour, outlined black, so that it stands out
-    where the map's own state differs. Returns the legend handles."""
+    where the map's own state differs. Returns: the legend handles."""
     positions = []
     for name in (x, y):
         values = dataset[name].values.astype(float)
@@ -462,10 +491,15 @@ def published_states(ax, dataset, x, y, points):
                                     mew=1.4, label="published state (its colour)")]
 
 
-def diagram_figure(dataset, x, y, title, points=()):
+def diagram_figure(dataset: "xr.Dataset", x: str, y: str, title: str,
+                   points: Iterable[PublishedState] = ()) -> "matplotlib.figure.Figure":
     """The main state-diagram figure: the states with both boundaries and their bands, and
     the published states `points` marked (left); the mean velocity on a log colour scale with
-    the same boundaries, where the rolling band shows as the range between them (right)."""
+    the same boundaries, where the rolling band shows as the range between them (right).
+
+    Arguments: `dataset` `jaxad.analysis.label_states` output with dimensions `x`, `y`, `seed`;
+    `title` the figure's; `points` as `published_states`'.
+    Returns: the figure."""
     figure, (left, right) = plt.subplots(1, 2, figsize=(13.4, 6.6))
     state_map(dataset, x, y, ax=left, title="Adhesive state")
     handles = published_states(left, dataset, x, y, points)
