@@ -3,12 +3,17 @@ coordinates, units, the dt each point ran and the attrs that say what ran (`asse
 """
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..scene import SceneError
-from .axes import CaseAxis
+from .axes import Axis, CaseAxis
+from .spec import Sweep
 from .store import chunk_done, read_chunk, stored_sweep
+
+if TYPE_CHECKING:  # xarray is imported where it is used
+    import xarray as xr
 
 
 def _stored_time_steps(manifest, sweep):
@@ -23,10 +28,13 @@ def _stored_time_steps(manifest, sweep):
     return time_steps
 
 
-def axis_coordinates(axis) -> dict:
-    """The dataset coordinates of one axis: its values along its dimension; for the cases, the
-    case number along `case`, each key's values along it (named as an axis of that key would
-    be) and the cases' names."""
+def axis_coordinates(axis: Axis | CaseAxis) -> dict:
+    """The dataset coordinates of one axis.
+
+    Arguments: `axis` an `Axis` or the `CaseAxis`.
+    Returns: name → (dimension, values, attrs): an axis's values along its dimension; for the
+    cases, the case number along `case`, each key's values along it (named as an axis of that
+    key would be) and the cases' names."""
     if not isinstance(axis, CaseAxis):
         return {axis.name: (axis.name, np.asarray(axis.values))}
     coords = {"case": ("case", np.arange(len(axis.values), dtype=np.int32),
@@ -42,7 +50,7 @@ def axis_coordinates(axis) -> dict:
     return coords
 
 
-def assemble(out, partial: bool = False):
+def assemble(out: str | Path, partial: bool = False) -> "xr.Dataset":
     """The store's results as one `xarray.Dataset`: dimensions = the sweep's axes, `seed`
     (and `velocity_ratio_bin`, `time_s` where recorded); coordinates with units; the scene
     text, sweep hash and the jaxad version that ran it in attrs. Every chunk must be complete,
@@ -57,8 +65,12 @@ def assemble(out, partial: bool = False):
     `partial`: read the chunks finished so far, for a look at a long sweep before it ends.
     The cells of the others are NaN in every per-cell variable (integer ones become float64),
     `finished` (int8 0/1 per cell) says which cells ran, and the attrs `cells_finished` and
-    `cells_total` count them. Raises `SceneError` if `out` holds no store, if a chunk is
-    missing (not `partial`) or if none has finished (`partial`)."""
+    `cells_total` count them.
+
+    Arguments: `out` the store's folder; `partial` as above.
+    Returns: the dataset.
+    Raises: `SceneError` if `out` holds no store, if a chunk is missing (not `partial`) or if
+    none has finished (`partial`)."""
     import xarray as xr
 
     if not (Path(out) / "manifest.json").is_file():
@@ -93,11 +105,14 @@ def assemble(out, partial: bool = False):
     return dataset
 
 
-def grid_dataset(sweep, manifest, cells, time_steps, cells_run):
-    """The per-cell dataset `cells` (over `cell`, every cell of the grid in order) laid out
-    over the axes and `seed`, with coordinates, `time_step_s` (`time_steps`, s, per point)
-    and the attrs of `assemble` (`cells_run`: how many cells ran, for
-    `simulated_cell_seconds`)."""
+def grid_dataset(sweep: Sweep, manifest: dict, cells: "xr.Dataset", time_steps: np.ndarray,
+                 cells_run: int) -> "xr.Dataset":
+    """A per-cell dataset laid out over the axes and `seed`.
+
+    Arguments: `sweep` the sweep; `manifest` its store's; `cells` the per-cell dataset over
+    `cell`, every cell of the grid in order; `time_steps` the dt (s) per point; `cells_run`
+    how many cells ran (for `simulated_cell_seconds`).
+    Returns: the dataset with coordinates, `time_step_s` and the attrs of `assemble`."""
     import xarray as xr
 
     names = [axis.name for axis in sweep.axes] + ["seed"]

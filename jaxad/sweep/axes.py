@@ -7,10 +7,11 @@ import dataclasses
 import itertools
 import json
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
-from ..scene import SCHEMA, SPECIES_SCHEMA, Key, SceneError
+from ..scene import SCHEMA, SPECIES_SCHEMA, Key, Scene, SceneError
 from ..state import SPECIES
 from .document import RANGE_KEYS, flatten, parse_point, set_path, without_sweep
 
@@ -30,13 +31,13 @@ class Axis:
     whether they are log-spaced (`log`, used by analysis and plots)."""
 
     path: str
-    values: tuple
+    values: tuple[float, ...]
     log: bool
     unit: str
     doc: str
 
     @property
-    def name(self):
+    def name(self) -> str:
         """Dimension name: the path without "species." and with "." → "_"."""
         path = self.path.removeprefix("species.")
         return path.replace(".", "_")
@@ -49,22 +50,26 @@ class CaseAxis:
     rather than a grid. `labels` names each case ("" where a case has no `name`); `units` and
     `docs` describe each path."""
 
-    paths: tuple
-    values: tuple
-    labels: tuple
-    units: tuple
-    docs: tuple
+    paths: tuple[str, ...]
+    values: tuple[tuple[float, ...], ...]
+    labels: tuple[str, ...]
+    units: tuple[str, ...]
+    docs: tuple[str, ...]
     name = "case"
     path = "case"
     log = False
 
-    def settings(self, index):
-        """{path: value} of case `index`."""
+    def settings(self, index: int) -> dict[str, float]:
+        """{path: value} (scene units) of case `index`."""
         return dict(zip(self.paths, self.values[index], strict=True))
 
 
-def axis_key(path: str, scene) -> Key:
-    """The schema `Key` of a sweepable path, or a `SceneError` saying why it is not one."""
+def axis_key(path: str, scene: Scene) -> Key:
+    """The schema `Key` of a sweepable path.
+
+    Arguments: `path` a dotted scene key; `scene` the base scene (which species it has).
+    Returns: the key's `Key`.
+    Raises: `SceneError` saying why the path cannot be swept."""
     parts = path.split(".")
     example = "a sweep axis is a numeric scene key such as species.integrin.wall_density_per_um2"
     if parts[0] == "species":
@@ -89,8 +94,13 @@ def axis_key(path: str, scene) -> Key:
     return key
 
 
-def axis_values(path: str, value) -> tuple[list[float], bool]:
-    """(values, log-spaced) of the axis `path`'s list or range table `value`."""
+def axis_values(path: str, value: list | dict) -> tuple[list[float], bool]:
+    """An axis's values from its list or range table.
+
+    Arguments: `path` the axis's scene key (for messages); `value` a list of numbers or a
+    range table (`RANGE_KEYS`), in the key's scene unit.
+    Returns: `(values, log-spaced)`.
+    Raises: `SceneError` for an empty, non-increasing or malformed axis."""
     if isinstance(value, list):
         if not value:
             raise SceneError(f"[sweep] {path} is an empty list; give at least one value")
@@ -133,9 +143,13 @@ def axis_values(path: str, value) -> tuple[list[float], bool]:
     return ([0.0] if with_zero else []) + [float(v) for v in grid], log
 
 
-def make_axis(path: str, value, document: dict, scene) -> Axis:
-    """The `Axis` of `path` = `value` in the sweep `document` of base `scene`: every value
-    passes the scene's own checks without changing the compiled program."""
+def make_axis(path: str, value: list | dict, document: dict, scene: Scene) -> Axis:
+    """An `Axis` whose every value passes the scene's own checks without changing the compiled
+    program.
+
+    Arguments: `path` the scene key; `value` its list or range table; `document` the sweep's
+    parsed TOML; `scene` its base scene.
+    Returns: the `Axis`. Raises: `SceneError` naming the path and the allowed range."""
     key = axis_key(path, scene)
     values, log = axis_values(path, value)
     base = without_sweep(document)
@@ -146,10 +160,15 @@ def make_axis(path: str, value, document: dict, scene) -> Axis:
     return Axis(path=path, values=tuple(values), log=log, unit=key.unit, doc=key.doc)
 
 
-def refuse_unless_same_program(point_document: dict, scene, where: str, changed: str) -> None:
-    """Parse one point's document with the scene's own checks (a `SceneError` prefixed by
-    `[sweep] where`), and refuse it (`[sweep] changed`) if it would compile another program
-    than the base `scene`'s."""
+def refuse_unless_same_program(point_document: dict, scene: Scene, where: str,
+                               changed: str) -> None:
+    """Parse one point's document with the scene's own checks, and refuse it if it would
+    compile another program than the base scene's.
+
+    Arguments: `point_document` the point's scene document; `scene` the base scene; `where`
+    and `changed` the `[sweep]` entry named by the error of a failed check and of a changed
+    program.
+    Raises: `SceneError`."""
     try:
         point = parse_point(point_document)
     except SceneError as error:
@@ -158,9 +177,13 @@ def refuse_unless_same_program(point_document: dict, scene, where: str, changed:
         raise SceneError(f"[sweep] {changed}")
 
 
-def case_axis(value, document: dict, scene) -> CaseAxis:
+def case_axis(value: list, document: dict, scene: Scene) -> CaseAxis:
     """The `CaseAxis` of `[sweep] cases`: every case sets the same numeric, sweepable keys and
-    passes the scene's own checks without changing the compiled program."""
+    passes the scene's own checks without changing the compiled program.
+
+    Arguments: `value` the list of case tables; `document` the sweep's parsed TOML; `scene` its
+    base scene.
+    Returns: the `CaseAxis`. Raises: `SceneError` naming the case and key."""
     if not isinstance(value, list) or not value or not all(isinstance(c, dict) for c in value):
         raise SceneError("[sweep] cases must be a non-empty list of tables, e.g. cases = "
                          "[{species.selectin.wall_density_per_um2 = 10}, ...]")
@@ -198,8 +221,11 @@ def case_axis(value, document: dict, scene) -> CaseAxis:
                     docs=tuple(k.doc for k in keys))
 
 
-def point_settings(axes, point: int) -> dict:
-    """{path: value} that point `point` of `axes` sets (`Sweep.point_values`)."""
+def point_settings(axes: Sequence[Axis | CaseAxis], point: int) -> dict[str, float]:
+    """The scene keys one grid point sets (`Sweep.point_values`).
+
+    Arguments: `axes` the sweep's axes; `point` the point's index, C order over the axes.
+    Returns: {path: value} in scene units."""
     shape = tuple(len(axis.values) for axis in axes)
     values = {}
     for axis, index in zip(axes, np.unravel_index(point, shape), strict=True):
@@ -210,8 +236,8 @@ def point_settings(axes, point: int) -> dict:
     return values
 
 
-def refuse_repeated_keys(axes) -> None:
-    """`SceneError` if two axes (or an axis and the cases) set the same key."""
+def refuse_repeated_keys(axes: Sequence[Axis | CaseAxis]) -> None:
+    """Raise `SceneError` if two axes (or an axis and the cases) set the same key."""
     seen = set()
     for axis in axes:
         for path in (axis.paths if isinstance(axis, CaseAxis) else (axis.path,)):

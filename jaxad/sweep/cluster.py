@@ -2,13 +2,22 @@
 store (`jaxad.sweep.run(..., scheduler=...)`; docs/guide/cluster.md).
 """
 
+from collections.abc import Callable, Mapping
+from pathlib import Path
 
-def run_on_dask(scheduler, task, out, work: dict, bar, buckets: dict) -> None:
-    """Run `task(str(out), index)` (`jaxad.sweep.run_stored_chunk`) as one Dask task per chunk
-    `work` names (index: cost), reporting each record to `bar` (a
-    `jaxad.progress.SweepProgress`; `buckets`: index → capacity bucket). `scheduler`: an
-    address, a `dask.distributed.Client` or a cluster object; a client made here is closed
-    at the end."""
+from ..progress import SweepProgress
+
+
+def run_on_dask(scheduler: object, task: Callable[[str, int], dict], out: str | Path,
+                work: Mapping[int, float], bar: SweepProgress, buckets: Mapping[int, int]
+                ) -> None:
+    """Run each pending chunk of a store as one Dask task, reporting each record to `bar`.
+
+    Arguments: `scheduler` an address, a `dask.distributed.Client` or a cluster object (a
+    client made here is closed at the end); `task` called as `task(str(out), index)`
+    (`jaxad.sweep.run_stored_chunk`), it returns the chunk's record; `out` the store's folder;
+    `work` chunk index → cost (cell-steps) of the chunks to run; `bar` the
+    `jaxad.progress.SweepProgress`; `buckets` chunk index → capacity bucket."""
     from dask.distributed import Client, as_completed
 
     if not isinstance(scheduler, Client):  # an address, or a cluster object

@@ -6,6 +6,9 @@ the pending chunks one after another here or as Dask tasks (`jaxad.sweep.cluster
 import json
 import sys
 import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, TextIO
 
 import jax
 import numpy as np
@@ -30,6 +33,13 @@ from .store import (
 )
 from .variables import chunk_dataset
 
+if TYPE_CHECKING:  # xarray is imported where it is used
+    import xarray as xr
+
+Progress = bool | Callable[[int, int], None]
+"""A run's progress over steps, as `jaxad.simulate` takes it: shown on stderr (True), not
+(False), or a callback `(done_steps, total_steps)`."""
+
 _COMPILE_SECONDS = [0.0]
 """XLA compile seconds counted in this process so far (`_listen_for_compiles`)."""
 
@@ -46,11 +56,14 @@ def _listen_for_compiles():
         _listen_for_compiles.done = True
 
 
-def run_chunk(sweep: Sweep, plan: dict, index: int, progress=False, checkpoint=None):
-    """Run chunk `index` of `plan`; returns its results as an `xarray.Dataset` over `cell`.
-    `progress`: `jaxad.simulate`'s: show the run's progress over steps on stderr (True), or a
-    callback `(done_steps, total_steps)`. `checkpoint`: `jaxad.simulate`'s, a file to save the
-    running chunk to and resume it from."""
+def run_chunk(sweep: Sweep, plan: dict, index: int, progress: Progress = False,
+              checkpoint: str | Path | Checkpoint | None = None) -> "xr.Dataset":
+    """Run one chunk of a plan.
+
+    Arguments: `sweep` the sweep; `plan` its plan (`make_plan`); `index` the chunk's;
+    `progress` `jaxad.simulate`'s (`Progress`); `checkpoint` `jaxad.simulate`'s, a file to
+    save the running chunk to and resume it from.
+    Returns: the chunk's results as an `xarray.Dataset` over `cell`."""
     chunk = plan["chunks"][index]
     bucket = plan["buckets"][chunk["bucket"]]
     cells = np.asarray(chunk["cells"], np.int64)
@@ -72,10 +85,12 @@ def _program_key(sweep, bucket):
     return canonical_json([sweep.digest(), bucket])
 
 
-def run_stored_chunk(out, index: int, progress=False) -> dict:
-    """Run chunk `index` of the store `out` unless it is done; returns its record (a dict with
-    the wall and compile seconds). The unit of work of a Dask task. `progress`: the chunk's
-    progress over steps (`run_chunk`)."""
+def run_stored_chunk(out: str | Path, index: int, progress: Progress = False) -> dict:
+    """Run one chunk of a store unless it is done: the unit of work of a Dask task.
+
+    Arguments: `out` the store's folder; `index` the chunk's; `progress` its progress over
+    steps (`run_chunk`).
+    Returns: its record (a dict with the wall and compile seconds)."""
     _listen_for_compiles()
     data, record = chunk_paths(out, index)
     if chunk_done(out, index):
@@ -98,13 +113,18 @@ def run_stored_chunk(out, index: int, progress=False) -> dict:
     return info
 
 
-def run(sweep: Sweep, out, progress=True, scheduler=None, stream=None):
+def run(sweep: Sweep, out: str | Path, progress: bool = True, scheduler: object = None,
+        stream: TextIO | None = None) -> "xr.Dataset":
     """Run every chunk of `sweep` not yet in the store `out`, then assemble the dataset.
 
     `scheduler`: a Dask scheduler address, `dask.distributed.Client` or cluster object (such as
     dask-jobqueue's `SLURMCluster`) to run one chunk per task; default: here, one chunk after
-    another. Returns `assemble(out)`. An adaptive sweep (`[sweep] mode = "adaptive"`) runs
-    its rounds instead and returns their dataset (`jaxad.adaptive.run`).
+    another. An adaptive sweep (`[sweep] mode = "adaptive"`) runs its rounds instead and
+    returns their dataset (`jaxad.adaptive.run`).
+
+    Arguments: `sweep` the sweep; `out` the store's folder; `progress` whether to show the
+    progress line over chunks, on `stream` (None: stderr); `scheduler` as above.
+    Returns: `assemble(out)`.
     """
     if sweep.mode == "adaptive":
         from .. import adaptive
@@ -118,11 +138,14 @@ def run(sweep: Sweep, out, progress=True, scheduler=None, stream=None):
     return assemble(out)
 
 
-def run_chunks(sweep: Sweep, out, plan: dict, progress=True, scheduler=None, stream=None,
+def run_chunks(sweep: Sweep, out: str | Path, plan: dict, progress: bool = True,
+               scheduler: object = None, stream: TextIO | None = None,
                header: str = "[jaxad sweep]") -> None:
-    """Run every chunk of `plan` not yet done in the store `out` (whose manifest holds `plan`
-    and the text of `sweep`), with progress on `stream` after the line's start `header`;
-    `scheduler` as `run`'s."""
+    """Run every chunk of a plan not yet done in a store.
+
+    Arguments: `sweep` the sweep; `out` the store's folder, whose manifest holds `plan` and the
+    text of `sweep`; `plan` the plan (`make_plan`); `progress`, `scheduler` and `stream` as
+    `run`'s; `header` the progress line's start."""
     stream = sys.stderr if stream is None else stream
     chunks = plan["chunks"]
     pending = [i for i in range(len(chunks)) if not chunk_done(out, i)]

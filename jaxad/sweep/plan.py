@@ -5,14 +5,16 @@ the memory estimates behind it, and the progress estimate's cost of each chunk.
 
 import dataclasses
 import os
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from ..scene import SceneError
+from ..scene import Scene, SceneError, StaticConfig
 from ..simulate import sized_static
 from ..simulate.inputs import host_rows
-from ..state import make_parameters
+from ..state import Parameters, make_parameters
 from .document import parse_point
+from .spec import Sweep
 
 DEFAULT_CHUNK_CELLS = 256
 """Cells per chunk unless memory asks for fewer: past ~128 cells per CPU device the throughput
@@ -29,8 +31,11 @@ SAFETY_FACTOR = 4.0
 double buffering), a deliberate overestimate."""
 
 
-def point_parameters(sweep, points):
-    """`Parameters` of the grid points `points`, stacked along a leading batch axis."""
+def point_parameters(sweep: Sweep, points: Sequence[int]) -> Parameters:
+    """The physical parameters of some grid points.
+
+    Arguments: `sweep` the sweep; `points` the points' indices (C order over the axes).
+    Returns: their `Parameters` (code units), stacked along a leading batch axis."""
     values = [parse_point(sweep.point_document(int(p))).value_dict() for p in points]
     return make_parameters(_stack(values), sweep.scene.static.dtype)
 
@@ -42,10 +47,13 @@ def _stack(dicts):
     return np.asarray(dicts, np.float64)
 
 
-def bond_need(static, parameters):
+def bond_need(static: StaticConfig, parameters: Parameters) -> np.ndarray:
     """Relative estimate of the bonds a cell needs (a sorting key, not a count): Σ over species
     of the limiting density (1/µm²) × k_f0 / (k_f0 + k_r0), the fraction of reachable
-    molecules bound at equilibrium without force (Bell 1978)."""
+    molecules bound at equilibrium without force (Bell 1978).
+
+    Arguments: `static` the scene's config (its species); `parameters` batched over cells.
+    Returns: the estimate per cell (1/µm²)."""
     need = 0.0
     for name, side in static.species:
         species = parameters.species[name]
@@ -62,10 +70,12 @@ def _sizes(base, sized):
             if getattr(sized, field.name) != getattr(base, field.name)}
 
 
-def cell_bytes(static, total_steps):
-    """Estimated memory (bytes) one cell needs while its chunk runs: bond slots and event
-    uniforms on the device (× `SAFETY_FACTOR`), its trajectory on device and host, and its
-    results."""
+def cell_bytes(static: StaticConfig, total_steps: int) -> float:
+    """Estimated memory one cell needs while its chunk runs: bond slots and event uniforms on
+    the device (× `SAFETY_FACTOR`), its trajectory on device and host, and its results.
+
+    Arguments: `static` the config it runs (its sizes); `total_steps` the steps of its run.
+    Returns: the estimate in bytes."""
     itemsize = 8 if static.precision == "float64" else 4
     species = len(static.species)
     slots = sum(static.capacities.values())
@@ -79,17 +89,21 @@ def cell_bytes(static, total_steps):
     return SAFETY_FACTOR * state + trajectory + result_bytes(static, total_steps)
 
 
-def result_bytes(static, total_steps):
-    """Bytes of one cell's results in memory (float64 scalars, histogram, trajectory)."""
+def result_bytes(static: StaticConfig, total_steps: int) -> float:
+    """Bytes of one cell's results in memory (float64 scalars, histogram, trajectory).
+
+    Arguments: as `cell_bytes`. Returns: the bytes."""
     samples = (total_steps // static.trajectory_stride_steps + 1
                if static.trajectory_stride_steps else 0)
     return 8 * (16 + 6 * len(static.species) + static.histogram_bins
                 + samples * (2 + len(static.species)))
 
 
-def memory_limit_bytes(sweep) -> float:
-    """The memory (bytes) a sweep may use: `[sweep] memory_limit_gb`, or a quarter of this
-    machine's (4 GB where that cannot be read)."""
+def memory_limit_bytes(sweep: Sweep) -> float:
+    """The memory a sweep may use: `[sweep] memory_limit_gb`, or a quarter of this machine's
+    (4 GB where that cannot be read).
+
+    Arguments: `sweep` the sweep. Returns: the limit in bytes."""
     if sweep.memory_limit_gb > 0:
         return sweep.memory_limit_gb * 1e9
     try:
@@ -102,13 +116,16 @@ class SweepTooLarge(SceneError):
     """The sweep's estimated memory exceeds the limit (`[sweep] memory_limit_gb`)."""
 
 
-def make_plan(sweep, cells=None) -> dict:
+def make_plan(sweep: Sweep, cells: Sequence[int] | None = None) -> dict:
     """Per time-step group, buckets of similar bond need, their fixed sizes (and dt), and equal
     chunks (module docstring), of every cell or of the cell numbers `cells` (point · seeds + s:
     an adaptive round's, `jaxad.adaptive`).
 
     Refuses (`SweepTooLarge`) before anything runs when even a chunk of `MIN_CHUNK_CELLS`
     cells, the requested `chunk_cells`, or the assembled dataset would exceed the memory limit.
+
+    Arguments: `sweep` the sweep; `cells` the cell numbers to plan (None: every cell).
+    Returns: the plan, a JSON-ready dict (its `buckets` and `chunks`), stored in the manifest.
     """
     scene, seeds = sweep.scene, sweep.seeds
     cells = np.arange(sweep.cells) if cells is None else np.unique(np.asarray(cells, np.int64))
@@ -176,8 +193,10 @@ def _refuse_if_too_large(sweep, per_cell, result_per_cell, limit):
 
 
 
-def bucket_scene(sweep, bucket: dict):
-    """The scene a bucket of a plan runs: its time-step group's dt and its sizes."""
+def bucket_scene(sweep: Sweep, bucket: dict) -> Scene:
+    """The scene a bucket of a plan runs: its time-step group's dt and its sizes.
+
+    Arguments: `sweep` the sweep; `bucket` one of the plan's `buckets`. Returns: the `Scene`."""
     return sweep.scene_at(bucket["dt_s"]).with_static(**bucket["sizes"])
 
 
@@ -187,11 +206,13 @@ per-cell work against about 30 ns per slot (docs/results/performance.md, "At the
 defaults")."""
 
 
-def chunk_work(sweep, plan, indices):
-    """The progress estimate's cost of each chunk in `indices` (arbitrary units): cell-steps
-    × (the bucket's bond slots + `ETA_SLOTS_PER_CELL`). A chunk at 1000 1/s (dt 3e-6 s) takes
-    10× the steps of one at 100 1/s, and a dense bucket's slots cost per step, so counting
-    cells alone put E9's first estimates several times too low."""
+def chunk_work(sweep: Sweep, plan: dict, indices: Iterable[int]) -> dict[int, float]:
+    """The progress estimate's cost of each chunk: cell-steps × (the bucket's bond slots +
+    `ETA_SLOTS_PER_CELL`). A chunk at 1000 1/s takes 10× the steps of one at 100 1/s, and a
+    dense bucket's slots cost per step, so cells alone would misjudge the remaining time.
+
+    Arguments: `sweep` the sweep; `plan` its plan (`make_plan`); `indices` chunk indices.
+    Returns: chunk index → cost (arbitrary units)."""
     scenes = {}
     work = []
     for index in indices:

@@ -6,6 +6,7 @@ import dataclasses
 import hashlib
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import tomllib
@@ -15,6 +16,7 @@ from ..checkpoint import canonical_json
 from ..scene import (
     SCHEMA,
     Key,
+    Scene,
     SceneError,
     _check,
     _describe,
@@ -25,6 +27,8 @@ from ..scene import (
 from .axes import (
     CASES_KEY,
     SHEAR_RATE_PATH,
+    Axis,
+    CaseAxis,
     axis_values,
     case_axis,
     make_axis,
@@ -49,7 +53,9 @@ ADAPTIVE_TABLE = "adaptive"
 
 
 def options_table() -> str:
-    """The `[sweep]` keys as Markdown table rows (the format of `jaxad.scene.schema_table`)."""
+    """The `[sweep]` keys as Markdown table rows (the format of `jaxad.scene.schema_table`).
+
+    Returns: the rows, one a line."""
     rows = [f"| sweep.{name} | {key.default!r} | {_describe(key)} | {key.doc} |"
             for name, key in OPTIONS.items()]
     from ..adaptive import OPTIONS as ADAPTIVE_OPTIONS
@@ -68,41 +74,48 @@ class Sweep:
     """A validated sweep: the base scene, its parsed TOML document (with `scene.dt_s` filled in
     where the module docstring's time-step rule chose it), the axes and options.
     `time_step_by_shear_rate`: each point runs the rule's dt at its own shear rate rather than
-    the document's (module docstring, "Time step")."""
+    the document's (module docstring, "Time step"). `seeds` per point, `chunk_cells`,
+    `capacity_buckets` and `memory_limit_gb` as the `[sweep]` keys (`OPTIONS`); `mode` "grid"
+    or "adaptive"."""
 
-    scene: object
+    scene: Scene
     document: dict
     text: str
-    axes: tuple
+    axes: tuple[Axis | CaseAxis, ...]
     seeds: int
     chunk_cells: int
     capacity_buckets: int
     memory_limit_gb: float
     time_step_by_shear_rate: bool = False
     mode: str = "grid"
-    adaptive: tuple = ()
+    adaptive: tuple[tuple[str, object], ...] = ()
     """The `[sweep.adaptive]` table as (key, value) pairs (`jaxad.adaptive.options`)."""
 
     @property
-    def shape(self):
+    def shape(self) -> tuple[int, ...]:
+        """The grid's shape: the number of values of each axis."""
         return tuple(len(axis.values) for axis in self.axes)
 
     @property
-    def points(self):
+    def points(self) -> int:
+        """The number of grid points."""
         return math.prod(self.shape)
 
     @property
-    def cells(self):
+    def cells(self) -> int:
+        """The number of cells, points × seeds."""
         return self.points * self.seeds
 
-    def seed_values(self):
+    def seed_values(self) -> np.ndarray:
+        """The seeds every point runs: scene.seed + 0, 1, …, seeds − 1."""
         return self.scene.seed + np.arange(self.seeds)
 
-    def point_values(self, point):
-        """{scene key: value} that grid point `point` (C order over the axes) sets."""
+    def point_values(self, point: int) -> dict[str, float]:
+        """{scene key: value} (scene units) that grid point `point` (C order over the axes)
+        sets."""
         return point_settings(self.axes, point)
 
-    def point_document(self, point):
+    def point_document(self, point: int) -> dict:
         """The scene document of grid point `point` (C order over the axes), with the dt it
         runs."""
         document = without_sweep(self.document)
@@ -114,7 +127,7 @@ class Sweep:
                                                       self.scene.static.integrator)
         return document
 
-    def point_time_steps(self):
+    def point_time_steps(self) -> np.ndarray:
         """The time step (s) every grid point runs, C order over the axes."""
         if not self.time_step_by_shear_rate:
             return np.full(self.points, self.scene.static.dt_s)
@@ -122,7 +135,7 @@ class Sweep:
                                       self.scene.static.integrator)
                          for point in range(self.points)])
 
-    def scene_at(self, dt_s):
+    def scene_at(self, dt_s: float) -> Scene:
         """The base scene with time step `dt_s` (s): one time-step group's scene."""
         if dt_s == self.scene.static.dt_s:
             return self.scene
@@ -130,18 +143,17 @@ class Sweep:
         document["scene"]["dt_s"] = dt_s
         return parse_point(document)
 
-    def digest(self):
-        """SHA-256 over the parsed document, the resolved values and the jaxad version."""
+    def digest(self) -> str:
+        """SHA-256 (hex) over the parsed document, the resolved values and the jaxad version."""
         return hashlib.sha256(canonical_json(self.identity()).encode()).hexdigest()
 
-    def identity(self):
+    def identity(self) -> dict:
         """What a store must match to be resumed: document, resolved values, version."""
         identity = {"document": self.document, "resolved": _resolved(self.scene),
                     "jaxad_version": __version__}
         if self.time_step_by_shear_rate:
             identity["time_step_by_shear_rate"] = True
         return identity
-
 
 
 def _resolved(scene) -> dict:
@@ -156,15 +168,21 @@ def _resolved(scene) -> dict:
             "values": json.loads(canonical_json(scene.values))}
 
 
-def load_sweep(path) -> "Sweep":
+def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep scene file, or a shipped one by name (`jaxad.scene.load_scene`
-    explains the lookup); raises `SceneError` before anything runs."""
+    explains the lookup).
+
+    Arguments: `path` a file's path or a shipped scene's name.
+    Returns: the `Sweep`. Raises: `SceneError` before anything runs."""
     text, source = read_scene_text(path)
     return parse_sweep(text, source=source)
 
 
-def parse_sweep(text: str, source: str = "<string>") -> "Sweep":
-    """Validate a scene text with a `[sweep]` table; returns a `Sweep`."""
+def parse_sweep(text: str, source: str = "<string>") -> Sweep:
+    """Validate a scene text with a `[sweep]` table.
+
+    Arguments: `text` the TOML; `source` where it came from (messages).
+    Returns: the `Sweep`. Raises: `SceneError` naming the first bad key."""
     try:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:

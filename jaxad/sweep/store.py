@@ -8,11 +8,15 @@ import hashlib
 import json
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..checkpoint import canonical_json, replace_atomically
 from ..scene import SceneError, TimeStepWarning
 from .plan import make_plan
 from .spec import Sweep, parse_sweep
+
+if TYPE_CHECKING:  # xarray is imported where it is used
+    import xarray as xr
 
 STORE_FORMAT = 2
 """Version of the store's layout, in every manifest. Format 2 names the growth count of each
@@ -25,19 +29,19 @@ class StoreMismatch(SceneError):
     """A store folder holds another sweep's results."""
 
 
-def chunk_paths(out, index: int) -> tuple[Path, Path]:
-    """(netCDF file, JSON record) of chunk `index` in the store `out`."""
+def chunk_paths(out: str | Path, index: int) -> tuple[Path, Path]:
+    """`(netCDF file, JSON record)` of chunk `index` in the store folder `out`."""
     base = Path(out) / "chunks" / f"chunk-{index:05d}"
     return base.with_suffix(".nc"), base.with_suffix(".json")
 
 
-def checkpoint_path(out, index: int) -> Path:
+def checkpoint_path(out: str | Path, index: int) -> Path:
     """Where chunk `index` of the store `out` saves its state while it runs
     (`jaxad.checkpoint`): an interrupted chunk resumes from it instead of from its start."""
     return chunk_paths(out, index)[0].with_suffix(".checkpoint")
 
 
-def file_sha256(path) -> str:
+def file_sha256(path: str | Path) -> str:
     """SHA-256 (hex) of the file `path`, read in blocks of 1 MiB."""
     digest = hashlib.sha256()
     with open(path, "rb") as handle:
@@ -46,17 +50,17 @@ def file_sha256(path) -> str:
     return digest.hexdigest()
 
 
-def write_netcdf(dataset, path):
+def write_netcdf(dataset: "xr.Dataset", path: str | Path) -> None:
     """Write `dataset` to `path` (netCDF3 through scipy) atomically: temporary file + rename."""
     replace_atomically(path, lambda p: dataset.to_netcdf(p, engine="scipy"))
 
 
-def write_json(path, value) -> None:
+def write_json(path: str | Path, value: object) -> None:
     """Write `value` as JSON to `path` atomically (`jaxad.checkpoint.replace_atomically`)."""
     replace_atomically(path, lambda p: Path(p).write_text(json.dumps(value, indent=1)))
 
 
-def chunk_done(out, index: int, delete_incomplete: bool = True) -> bool:
+def chunk_done(out: str | Path, index: int, delete_incomplete: bool = True) -> bool:
     """Whether chunk `index` is complete in the store: its record exists and the netCDF file's
     size and SHA-256 match it. A chunk that is not complete is deleted (rerun, never merged),
     unless `delete_incomplete` is false: a reader (`assemble`) leaves alone a chunk that a
@@ -74,9 +78,10 @@ def chunk_done(out, index: int, delete_incomplete: bool = True) -> bool:
     return complete
 
 
-def open_store(sweep: Sweep, out) -> dict:
-    """Create the store `out` for `sweep`, or check that it holds this sweep; returns the
-    manifest (with the plan). Raises `StoreMismatch` naming what changed."""
+def open_store(sweep: Sweep, out: str | Path) -> dict:
+    """Create the store folder `out` for `sweep`, or check that it holds this sweep.
+
+    Returns: the manifest (with the plan). Raises: `StoreMismatch` naming what changed."""
     out = Path(out)
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
@@ -118,16 +123,16 @@ def _differences(old, new, prefix=""):
     return "; ".join(changes[:6]) + ("; …" if len(changes) > 6 else "")
 
 
-def stored_sweep(out) -> tuple[dict, Sweep]:
-    """(manifest, `Sweep`) of the store `out`, re-parsed without the `TimeStepWarning` that
-    parsing it first gave."""
+def stored_sweep(out: str | Path) -> tuple[dict, Sweep]:
+    """`(manifest, Sweep)` of the store folder `out`, re-parsed without the `TimeStepWarning`
+    that parsing it first gave."""
     manifest = json.loads((Path(out) / "manifest.json").read_text())
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TimeStepWarning)
         return manifest, parse_sweep(manifest["scene_text"])
 
 
-def read_chunk(out, index: int):
+def read_chunk(out: str | Path, index: int) -> "xr.Dataset":
     """Chunk `index` of the store `out` as an `xarray.Dataset` over `cell`, loaded (the file
     closed), its variables named as `STORE_FORMAT`'s (a format-1 chunk's `reruns` read as
     `capacity_growths`)."""

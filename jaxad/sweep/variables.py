@@ -2,12 +2,22 @@
 `xarray.Dataset` over `cell` (netCDF3 types: no bool, no int64), with units and long names.
 """
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+if TYPE_CHECKING:
+    import xarray as xr
 
-def chunk_dataset(result, cells: np.ndarray):
-    """The `SimulationResult` `result` of a chunk as a dataset over `cell` (numbered `cells`,
-    its first `len(cells)` rows: the padding dropped)."""
+    from ..simulate import SimulationResult
+
+
+def chunk_dataset(result: "SimulationResult", cells: np.ndarray) -> "xr.Dataset":
+    """A chunk's result as a dataset over `cell`.
+
+    Arguments: `result` the chunk's `SimulationResult`; `cells` the grid's cell numbers of its
+    first `len(cells)` rows (the padding after them is dropped).
+    Returns: the dataset, with units and long names in each variable's attrs."""
     import xarray as xr
 
     rows = slice(0, len(cells))
