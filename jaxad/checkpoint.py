@@ -1,14 +1,14 @@
 """Checkpoints inside a long run, so that an interrupted run resumes where it stopped (a
 host-side utility of layer 5, no JAX).
 
-A sweep's chunk can run for hours on a laptop-class CPU (E9's densest take 2–3 h on 2 cores,
-docs/results/studies.md). Finished chunks are kept by `jaxad.sweep`'s store; this keeps the work
-inside one. `jaxad.simulate` runs in blocks of `chunk_steps` steps; after a block, at most every
-`interval_s` of wall time, it hands `Checkpoint.save` everything the rest of the run depends
-on: the cells' state (bonds, position, formation clocks, so also every random number still to
-be drawn, which depends only on seed and event count), the host-side sums so far, the sizes
-grown so far and the steps done. A rerun of the same cells loads it and goes on from that
-block, so it ends with the result an uninterrupted run gives (tests/test_checkpoint.py).
+A sweep's chunk can run for hours on a laptop-class CPU (docs/results/studies.md, E9).
+Finished chunks are kept by `jaxad.sweep`'s store; this keeps the work inside one.
+`jaxad.simulate` runs in blocks of `chunk_steps` steps; after a block, at most every
+`interval_s` of wall time, it hands `Checkpoint.save` everything the rest of the run depends on:
+the cells' state (bonds, position, formation clocks, so also every random number still to be
+drawn, which depends only on seed and event count), the host-side sums so far, the sizes grown
+so far and the steps done. A rerun of the same cells loads it and goes on from that block, so it
+ends with the result an uninterrupted run gives (tests/test_checkpoint.py).
 
 The file records a fingerprint of what the run is (starting sizes, seeds, parameters, step
 count, jaxad version). One that does not match, or cannot be read, is set aside with a
@@ -32,9 +32,9 @@ import numpy as np
 
 CHECKPOINT_INTERVAL_S = 300.0
 """Least wall time (s) between two checkpoints of a run, and before its first: a run shorter
-than this never writes one. Writing costs a copy of the cells' state to the host (E9's densest
-chunk: 2 MB, its pre-drawn events left out, well under a second), small against 5
-minutes of stepping."""
+than this never writes one. Writing costs a copy of the cells' state to the host (its
+pre-drawn events left out; docs/results/studies.md, E9, for a size), small against 5 minutes
+of stepping."""
 
 
 def replace_atomically(path: str | Path, write: Callable[[Path], object]) -> None:
