@@ -24,11 +24,14 @@ Units: velocities µm/s, paused fractions dimensionless, parameters in the scene
 import dataclasses
 import math
 import warnings
-from typing import NamedTuple
+from collections.abc import Callable, Sequence
+from typing import NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
+from jaxtyping import Bool, Float, Int
 
 from . import differentiable
 from .fitdata import FitData, check_columns_against, column_key, with_settings
@@ -47,12 +50,46 @@ class FitError(ValueError):
     """A fit was asked for something invalid (unknown parameter, empty box, no usable rows)."""
 
 
+class FitSettings(Protocol):
+    """What `Problem`, `jaxad.estimators` and `jaxad.uncertainty` read of a fit's run settings:
+    `jaxad.fit.Settings` has these fields (its docstring gives their meaning and units). The
+    protocol is declared here, not imported, so that imports go one way (`fit` is above)."""
+
+    @property
+    def duration_s(self) -> float: ...
+    @property
+    def dt_s(self) -> float | None: ...
+    @property
+    def seeds(self) -> Sequence[int]: ...
+    @property
+    def steps(self) -> int: ...
+    @property
+    def temperature(self) -> float: ...
+    @property
+    def final_temperature(self) -> float: ...
+    @property
+    def estimator(self) -> str: ...
+    @property
+    def perturbation(self) -> float: ...
+    @property
+    def control_seeds(self) -> int | None: ...
+    @property
+    def polish_steps(self) -> int: ...
+    @property
+    def warn_dt(self) -> bool: ...
+    @property
+    def model(self) -> str: ...
+
+
 LEGACY_NAMES = {"density_per_um2": "wall_density_per_um2"}
 """E10's parameter names SPECIES.KEY, mapped to species.SPECIES.KEY (the wall density)."""
 
 
 def canonical_name(name: str) -> str:
-    """The scene key of a parameter name: species.SPECIES.KEY for E10's SPECIES.KEY."""
+    """The scene key of a parameter name.
+
+    Arguments: `name` a scene key, or E10's SPECIES.KEY (`LEGACY_NAMES`).
+    Returns: the scene key: species.SPECIES.KEY for E10's SPECIES.KEY, else `name`."""
     species, _, key = name.partition(".")
     if species in SPECIES and key and "." not in key:
         return f"species.{species}.{LEGACY_NAMES.get(key, key)}"
@@ -61,7 +98,9 @@ def canonical_name(name: str) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class FitParameter:
-    """A fitted scene key `name` with its start and box, low ≤ start ≤ high (scene units)."""
+    """A fitted scene key `name` (E10's SPECIES.KEY is read as its scene key,
+    `canonical_name`) with its start and box, 0 < low ≤ start ≤ high < ∞ (scene units).
+    Raises `FitError` for a key a fit may not vary (`FITTABLE`) or a bad box."""
 
     name: str
     start: float
@@ -88,16 +127,22 @@ class FitParameter:
 
 class Statistics(NamedTuple):
     """Per case, over seeds: mean velocity (µm/s) and its standard error, mean paused fraction
-    and its standard error; each (cases,)."""
+    and its standard error (dimensionless); each (cases,)."""
 
-    velocity: jax.Array
-    velocity_sem: jax.Array
-    paused: jax.Array
-    paused_sem: jax.Array
+    velocity: Float[jax.Array, " cases"]
+    velocity_sem: Float[jax.Array, " cases"]
+    paused: Float[jax.Array, " cases"]
+    paused_sem: Float[jax.Array, " cases"]
 
 
-def statistics(velocity, paused) -> Statistics:
-    """`Statistics` of per-cell values (cases, seeds): means and standard errors over seeds."""
+def statistics(velocity: Float[ArrayLike, "cases seeds"],
+               paused: Float[ArrayLike, "cases seeds"]) -> Statistics:
+    """Means and standard errors over seeds of per-cell values.
+
+    Arguments: `velocity` (µm/s) and `paused` (paused fraction, dimensionless) per case and
+    seed.
+    Returns: their `Statistics`; a standard error is s / √n, s the standard deviation over
+    the n seeds (ddof 1), and 0 for one seed."""
     seeds = velocity.shape[-1]
     scale = 1.0 / math.sqrt(max(seeds - 1, 1))
     return Statistics(jnp.mean(velocity, -1), jnp.std(velocity, -1) * scale,
@@ -133,11 +178,52 @@ def _leaves(scene):
 
 
 class Problem:
-    """Measurements (`FitData`), fitted parameters and run settings as batched runs and a χ²."""
+    """Measurements (`FitData`), fitted parameters and run settings as batched runs and a χ².
 
-    def __init__(self, data: FitData, fit_parameters, settings, kinetics_modes=None):
-        """`settings` a `jaxad.fit.Settings`; `kinetics_modes` the run plans to build
-        ("smoothed", "exact"; default both)."""
+    Points are ln θ, one value per fitted parameter (θ in the scene's units); a batch of them
+    is (points, parameters).
+    """
+
+    data: FitData
+    settings: FitSettings
+    fit_parameters: tuple[FitParameter, ...]
+    log_start: Float[np.ndarray, " parameters"]
+    """ln θ at the parameters' starts."""
+    cases: tuple[tuple[tuple[str, float], ...], ...]
+    """The distinct scenes among the measurements, each as its sorted (scene key, value) pairs
+    (module docstring, "Cases")."""
+    case_of: Int[np.ndarray, " measurements"]
+    """The case (index into `cases`) of each measurement."""
+    groups: list[dict]
+    """One per static config: its `scene`, its `cases` (indices), the `Parameters` leaves at the
+    starts `base` (cases, leaves) with their `exponents` (cases, leaves, parameters), the run
+    `plans` (`jaxad.differentiable.Plan`) by kinetics mode, and the leaves' `treedef`."""
+    order: Int[np.ndarray, " cases"]
+    """Where each case lies in the groups' cases concatenated (`cells_at` reorders by it)."""
+    modes: tuple[str, ...]
+    """The kinetics modes with run plans: "smoothed", "exact"."""
+    velocity: Float[np.ndarray, " measurements"]
+    """Measured mean velocities (µm/s); `velocity_sem` their sems."""
+    velocity_sem: Float[np.ndarray, " measurements"]
+    has_paused: Bool[np.ndarray, " measurements"]
+    """Whether each measurement gives a paused fraction (`paused`, sem `paused_sem`;
+    dimensionless; 0 and 1 where not given)."""
+    paused: Float[np.ndarray, " measurements"]
+    paused_sem: Float[np.ndarray, " measurements"]
+    weight: Float[np.ndarray, " measurements"]
+    """Each measurement's weight in the χ²."""
+
+    def __init__(self, data: FitData, fit_parameters: Sequence[FitParameter],
+                 settings: FitSettings, kinetics_modes: Sequence[str] | None = None) -> None:
+        """Arguments: `data` the measurements; `fit_parameters` the fitted `FitParameter`s (none
+        for a prediction); `settings` the run settings (a `jaxad.fit.Settings`);
+        `kinetics_modes` the run plans to build ("smoothed", "exact"; default both).
+        Raises: `FitError` for no measurements, a parameter named twice, a data column or
+        parameter the base scene has no key for, a box outside the key's range, or a parameter
+        that changes the compiled program or does not reach the model as a power law;
+        `jaxad.fitdata.DataError` for a parameter that is also a data column. Warns
+        (`jaxad.scene.TimeStepWarning`) for a dt above the rule at the rows' highest shear
+        rate, unless jaxad chose it (`warn_dt` false)."""
         if not data.measurements:
             raise FitError(f"{data.source}: no measurements to fit")
         self.data, self.settings = data, settings
@@ -258,11 +344,18 @@ class Problem:
 
     # -- runs ------------------------------------------------------------------------------
 
-    def cells_at(self, points, kinetics="smoothed", temperature=None, seeds=None):
-        """Per point and cell (points, cases, seeds): velocity (µm/s) and paused fraction at
-        `points` (n, P) of ln θ, all in one batch per group, and whether any run overflowed its
-        sizes. `seeds` default the settings'; `temperature` the smoothed model's T (default the
-        settings')."""
+    def cells_at(self, points: Float[ArrayLike, "points parameters"], kinetics: str = "smoothed",
+                 temperature: ArrayLike | None = None, seeds: ArrayLike | None = None
+                 ) -> tuple[Float[jax.Array, "points cases seeds"],
+                            Float[jax.Array, "points cases seeds"], Bool[jax.Array, ""]]:
+        """Per-cell statistics at many points, all in one batch per group; traceable (jit,
+        differentiable in `points`).
+
+        Arguments: `points` ln θ; `kinetics` "smoothed" or "exact" (one of `modes`);
+        `temperature` the smoothed model's T (units of integrated hazard; default the
+        settings'); `seeds` the seeds every case runs (default the settings').
+        Returns: (velocity (µm/s), paused fraction (dimensionless), whether any run overflowed
+        its sizes)."""
         seeds = self.settings.seeds if seeds is None else seeds
         seeds = seeds if isinstance(seeds, jax.Array) else jnp.asarray(np.asarray(seeds,
                                                                                  np.uint32))
@@ -283,16 +376,28 @@ class Problem:
         return (jnp.concatenate(velocities, 1)[:, self.order],
                 jnp.concatenate(paused, 1)[:, self.order], overflowed)
 
-    def cells(self, log_values, kinetics="smoothed", temperature=None, seeds=None):
-        """`cells_at` of one point ln θ = `log_values` (P,): (cases, seeds) arrays."""
+    def cells(self, log_values: Float[ArrayLike, " parameters"], kinetics: str = "smoothed",
+              temperature: ArrayLike | None = None, seeds: ArrayLike | None = None
+              ) -> tuple[Float[jax.Array, "cases seeds"], Float[jax.Array, "cases seeds"],
+                         Bool[jax.Array, ""]]:
+        """`cells_at` of one point.
+
+        Arguments: `log_values` ln θ; the others as `cells_at`'s.
+        Returns: (velocity (µm/s), paused fraction, overflowed)."""
         velocity, paused, overflowed = self.cells_at(jnp.asarray(log_values)[None], kinetics,
                                                      temperature, seeds)
         return velocity[0], paused[0], overflowed
 
-    def compiled_cells(self, kinetics, points, seeds=None):
-        """`cells_at` for `points` points on `seeds` (default the settings'), jit-compiled once
-        per (model, number of points, number of seeds, sizes) and kept: (points, T) →
-        (velocity, paused, overflowed). Other seeds of the same number reuse the program."""
+    def compiled_cells(self, kinetics: str, points: int, seeds: ArrayLike | None = None
+                       ) -> Callable[[ArrayLike, ArrayLike],
+                                     tuple[jax.Array, jax.Array, jax.Array]]:
+        """`cells_at`, jit-compiled once per (model, number of points, number of seeds, sizes)
+        and kept; other seeds of the same number reuse the program.
+
+        Arguments: `kinetics` "smoothed" or "exact"; `points` how many points a call takes;
+        `seeds` the seeds (default the settings').
+        Returns: (points (points, parameters) of ln θ, T) → `cells_at`'s (velocity, paused,
+        overflowed)."""
         seeds = jnp.asarray(np.asarray(self.settings.seeds if seeds is None else seeds,
                                        np.uint32))
         key = (kinetics, points, len(seeds), self._plan_version)
@@ -303,13 +408,20 @@ class Problem:
         program = self._compiled[key]
         return lambda values, temperature: program(values, temperature, seeds)
 
-    def simulate(self, log_values, kinetics="smoothed", temperature=None, seeds=None):
-        """(`Statistics` per case, overflowed) at ln θ = `log_values`."""
+    def simulate(self, log_values: Float[ArrayLike, " parameters"], kinetics: str = "smoothed",
+                 temperature: ArrayLike | None = None, seeds: ArrayLike | None = None
+                 ) -> tuple[Statistics, Bool[jax.Array, ""]]:
+        """The cases' statistics over seeds at one point.
+
+        Arguments: as `cells`'.
+        Returns: (`Statistics` per case, whether any run overflowed its sizes)."""
         velocity, paused, overflowed = self.cells(log_values, kinetics, temperature, seeds)
         return statistics(velocity, paused), overflowed
 
-    def hydrodynamic_velocity_um_per_s(self):
-        """V_H per case (µm/s) at the starts."""
+    def hydrodynamic_velocity_um_per_s(self) -> Float[np.ndarray, " cases"]:
+        """The free hydrodynamic velocity V_H of each case at the starts.
+
+        Returns: (cases,) in µm/s."""
         out = np.zeros(len(self.cases))
         for group in self.groups:
             parameters = self._parameters(group, self.log_start)
@@ -317,8 +429,9 @@ class Problem:
                 jax.vmap(lambda p: p.hydrodynamic_velocity_um_per_s())(parameters))
         return out
 
-    def grow(self):
-        """Rebuild every run plan with `PLAN_GROWTH` × its sizes, after an overflow."""
+    def grow(self) -> None:
+        """Rebuild every run plan with `PLAN_GROWTH` × its sizes (capacities and events), after
+        an overflow; the next `compiled_cells` compiles afresh."""
         self._plan_version += 1
         for group in self.groups:
             group["plans"] = {
@@ -341,10 +454,14 @@ class Problem:
         self.paused_sem = np.array([m.paused_fraction_sem or 1.0 for m in measurements])
         self.weight = np.array([m.weight for m in measurements])
 
-    def residuals(self, simulated: Statistics, noise: Statistics | None = None):
-        """Standardised residuals √weight (sim − measured)/σ: the velocity of every row, then
-        the paused fraction of the rows that give one. σ² = sem_row² + sem_sim², sem_sim from
-        `noise` (default `simulated`), held out of the gradient."""
+    def residuals(self, simulated: Statistics, noise: Statistics | None = None
+                  ) -> Float[jax.Array, " residuals"]:
+        """Standardised residuals √weight (sim − measured)/σ, σ² = sem_row² + sem_sim².
+
+        Arguments: `simulated` the cases' statistics; `noise` the statistics whose sems are
+        sem_sim (default `simulated`), held out of the gradient.
+        Returns: the velocity residual of every measurement, then the paused-fraction residual
+        of those that give one (dimensionless)."""
         noise = jax.lax.stop_gradient(simulated if noise is None else noise)
         case = self.case_of
         root = np.sqrt(self.weight)
@@ -355,17 +472,26 @@ class Problem:
             self.paused_sem[rows] ** 2 + noise.paused_sem[case[rows]] ** 2)
         return jnp.concatenate([velocity, paused])
 
-    def residual_loss(self, simulated: Statistics, noise: Statistics | None = None):
-        """χ² / Σ weight (module docstring)."""
+    def residual_loss(self, simulated: Statistics, noise: Statistics | None = None
+                      ) -> Float[jax.Array, ""]:
+        """The loss χ² / Σ weight (module docstring).
+
+        Arguments: as `residuals`'.
+        Returns: the loss (dimensionless)."""
         return jnp.sum(self.residuals(simulated, noise) ** 2) / float(np.sum(self.weight))
 
-    def loss(self, log_values, kinetics="smoothed", temperature=None, seeds=None):
-        """(loss at ln θ, overflowed)."""
+    def loss(self, log_values: Float[ArrayLike, " parameters"], kinetics: str = "smoothed",
+             temperature: ArrayLike | None = None, seeds: ArrayLike | None = None
+             ) -> tuple[Float[jax.Array, ""], Bool[jax.Array, ""]]:
+        """The loss at one point.
+
+        Arguments: as `cells`'.
+        Returns: (`residual_loss` of the point's statistics, whether any run overflowed)."""
         simulated, overflowed = self.simulate(log_values, kinetics, temperature, seeds)
         return self.residual_loss(simulated), overflowed
 
     @property
-    def box(self):
+    def box(self) -> tuple[Float[np.ndarray, " parameters"], Float[np.ndarray, " parameters"]]:
         """(ln low, ln high) of the fitted parameters."""
         return (np.log([p.low for p in self.fit_parameters]),
                 np.log([p.high for p in self.fit_parameters]))
