@@ -30,22 +30,29 @@ Every exact-model loss of a step weighs residuals by one noise term (`_exact_los
 difference of losses measures the velocities, not how the seeds' spread changes with θ.
 """
 
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from . import differentiable
-from .fitproblem import statistics
+from .fitproblem import FitSettings, Problem, statistics
 
 ESTIMATORS = ("differences", "spsa", "pathwise", "annealed", "straight-through",
               "control-variate")
+"""The gradient estimators' names (`Settings.estimator`; module docstring)."""
 SMOOTHED_ESTIMATORS = ("pathwise", "annealed")
 """Estimators whose loss is the smoothed model's; the others' is the exact model's."""
 
 
-def temperature_at(settings, iteration: int) -> float:
-    """The smoothing temperature of optimiser step `iteration` (from 0): `settings.temperature`,
-    or for "annealed" a geometric cooling to `settings.final_temperature` at the last step."""
+def temperature_at(settings: FitSettings, iteration: int) -> float:
+    """The smoothing temperature of one optimiser step.
+
+    Arguments: `settings` the fit's (`jaxad.fit.Settings`); `iteration` the step, from 0.
+    Returns: T (units of integrated hazard): `settings.temperature`, or for "annealed" a
+    geometric cooling to `settings.final_temperature` at the last step."""
     if settings.estimator != "annealed" or settings.steps == 1:
         return settings.temperature
     fraction = iteration / (settings.steps - 1)
@@ -79,9 +86,13 @@ def _straight_through(problem, log_values, temperature, seeds):
     return value, gradient, exact, overflowed | exact_overflowed
 
 
-def control_seed_count(settings, seeds=None) -> int:
-    """|S′|, the seeds of the control variate's CRN differences: the first of `seeds`
-    (default the settings')."""
+def control_seed_count(settings: FitSettings, seeds: ArrayLike | None = None) -> int:
+    """|S′|, how many seeds the control variate's CRN differences run (the first of `seeds`).
+
+    Arguments: `settings` the fit's (`control_seeds`); `seeds` the step's seeds (default the
+    settings').
+    Returns: `settings.control_seeds`, or if None a quarter of the seeds but at least 2;
+    never more than the seeds."""
     count = len(settings.seeds if seeds is None else seeds)
     if settings.control_seeds is not None:
         return min(settings.control_seeds, count)
@@ -120,9 +131,18 @@ def _seed_array(problem, seeds):
     return jnp.asarray(np.asarray(problem.settings.seeds if seeds is None else seeds, np.uint32))
 
 
-def gradient_function(problem):
-    """(ln θ, key, T, seeds=None) → (loss, gradient, overflowed) for the problem's estimator,
-    compiled once per number of seeds (default the settings' seeds; others of the same number
+GradientFunction = Callable[..., tuple[jax.Array, jax.Array, jax.Array]]
+"""`gradient(log_values, key, temperature, seeds=None)` → (loss, ∇ loss, overflowed): ln θ
+(parameters,), a `jax.random` key, the smoothed model's T, the seeds (default the settings');
+the loss (dimensionless), its gradient in ln θ (parameters,) and whether any run overflowed
+its sizes (a bool scalar)."""
+
+
+def gradient_function(problem: Problem) -> GradientFunction:
+    """The problem's estimator (`problem.settings.estimator`) as one function.
+
+    Arguments: `problem` the fit's.
+    Returns: a `GradientFunction`, compiled once per number of seeds (others of the same number
     reuse the program). The exact-difference estimators report the mean of their perturbed
     losses as the loss."""
     estimator, step = problem.settings.estimator, problem.settings.perturbation
@@ -162,7 +182,10 @@ def gradient_function(problem):
 
 
 def runs_per_step(estimator: str, parameters: int) -> str:
-    """What one step of `estimator` runs, in words (for help texts and reports)."""
+    """What one step of an estimator runs, in words (for help texts and reports).
+
+    Arguments: `estimator` one of `ESTIMATORS`; `parameters` the number of fitted parameters.
+    Returns: e.g. "4 exact runs"."""
     return {"differences": f"{2 * parameters} exact runs",
             "spsa": "2 exact runs",
             "pathwise": "1 differentiated smoothed run",
