@@ -22,12 +22,15 @@ simulation's sems held fixed), and the information I = JᵀJ, so χ² ≈ χ²* 
 """
 
 import math
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
+from jaxtyping import Float
 
-from .fitproblem import Statistics, statistics
+from .fitproblem import Problem, Statistics, statistics
 
 IDENTIFIED_LOG_SIGMA = math.log(2.0)
 """σ of ln(combination) at or below which a combination (or a parameter) counts as identified."""
@@ -39,9 +42,20 @@ Z_95 = 1.959964
 """The 97.5% point of the standard normal."""
 
 
-def cell_sensitivities(problem, log_values, model, temperature):
-    """Per cell (cases, seeds): velocity and paused fraction at ln θ, and their derivatives
-    (cases, seeds, P) (module docstring); and whether any run overflowed."""
+Sensitivities = tuple[Float[np.ndarray, "cases seeds"], Float[np.ndarray, "cases seeds"],
+                      list[Float[np.ndarray, "cases seeds parameters"]], bool]
+"""`cell_sensitivities`' result: (velocity (µm/s), paused fraction, [∂velocity/∂ ln θ,
+∂paused/∂ ln θ], whether any run overflowed its sizes)."""
+
+
+def cell_sensitivities(problem: Problem, log_values: Float[ArrayLike, " parameters"],
+                       model: str, temperature: float) -> Sensitivities:
+    """Per-cell statistics at a point and their derivatives in ln θ (module docstring).
+
+    Arguments: `problem` the fit's; `log_values` ln θ; `model` "exact" (central differences
+    over ± `perturbation`; `temperature` unused) or "smoothed" (forward mode at `temperature`,
+    the smoothed model's T).
+    Returns: `Sensitivities`, per case and seed."""
     values = jnp.asarray(log_values, jnp.float32)
     if model == "exact":
         # the same compiled batch as the differences estimator's (2P points), run twice: at
@@ -77,8 +91,15 @@ def _linear_map(problem, noise):
     return np.asarray(coefficients.velocity), np.asarray(coefficients.paused)
 
 
-def combinations(information, names):
-    """The identified and unidentified combinations Π θ_k^{e_k} of `information` (JᵀJ)."""
+def combinations(information: Float[np.ndarray, "parameters parameters"],
+                 names: Sequence[str]) -> list[dict]:
+    """The combinations Π θ_k^{e_k} that the eigenvectors of the information name (module
+    docstring, "Combinations").
+
+    Arguments: `information` JᵀJ (per unit ln θ squared); `names` the parameters' scene keys.
+    Returns: one JSON-ready dict per eigenvector, the best constrained first: the
+    "combination" in words, its "exponents" e_k, the "eigenvalue", "log_sigma" σ of its ln,
+    whether it is "identified", and a one-line "text"."""
     eigenvalues, vectors = np.linalg.eigh(information)
     out = []
     for value, vector in sorted(zip(eigenvalues, vectors.T, strict=True), key=lambda x: -x[0]):
@@ -103,10 +124,16 @@ def _percentiles(samples, low, high):
             np.exp(np.percentile(clipped, [2.5, 97.5], axis=0)).T)
 
 
-def linearised(problem, sensitivities):
-    """The χ²'s Gauss–Newton model at a point from its `cell_sensitivities`: (J (residuals, P),
-    residuals r, the simulated `Statistics`, ∂r/∂velocity, ∂r/∂paused); χ² ≈ |r + J δ|² for a
-    step δ in ln θ."""
+def linearised(problem: Problem, sensitivities: Sensitivities
+               ) -> tuple[Float[np.ndarray, "residuals parameters"],
+                          Float[np.ndarray, " residuals"], Statistics,
+                          Float[np.ndarray, "residuals cases"],
+                          Float[np.ndarray, "residuals cases"]]:
+    """The χ²'s Gauss–Newton model at a point: χ² ≈ |r + J δ|² for a step δ in ln θ.
+
+    Arguments: `problem` the fit's; `sensitivities` its `cell_sensitivities` at the point.
+    Returns: (J = ∂r/∂ ln θ, the residuals r, the simulated `Statistics`, ∂r/∂(mean velocity),
+    ∂r/∂(mean paused fraction)); r as `jaxad.fitproblem.Problem.residuals`, dimensionless."""
     velocity, paused, (d_velocity, d_paused), _ = sensitivities
     simulated = statistics(jnp.asarray(velocity), jnp.asarray(paused))
     to_velocity, to_paused = _linear_map(problem, simulated)
@@ -115,17 +142,30 @@ def linearised(problem, sensitivities):
             to_paused)
 
 
-def gauss_newton_step(jacobian, residuals):
-    """The step δ = −(JᵀJ)⁺ Jᵀ r in ln θ that minimises |r + J δ|²."""
+def gauss_newton_step(jacobian: Float[np.ndarray, "residuals parameters"],
+                      residuals: Float[np.ndarray, " residuals"]
+                      ) -> Float[np.ndarray, " parameters"]:
+    """The step that minimises |r + J δ|².
+
+    Arguments: `jacobian` J = ∂r/∂ ln θ; `residuals` r.
+    Returns: δ = −(JᵀJ)⁺ Jᵀ r in ln θ (the least-norm one where JᵀJ is singular)."""
     return -np.linalg.pinv(jacobian.T @ jacobian, rcond=1e-10) @ jacobian.T @ residuals
 
 
-def analyse(problem, log_values, model, temperature, replicates=200, seed=0,
-            sensitivities=None):
-    """The uncertainty of ln θ* = `log_values` (module docstring): a dict with per-parameter
-    entries ("fitted"), the combinations, the eigenvalues, whether every direction is
-    identified, and the simulated `Statistics` at θ* (under "simulated"). `sensitivities`:
-    `cell_sensitivities` at θ* if already computed."""
+def analyse(problem: Problem, log_values: Float[ArrayLike, " parameters"], model: str,
+            temperature: float, replicates: int = 200, seed: int = 0,
+            sensitivities: Sensitivities | None = None) -> dict:
+    """The uncertainty of a fitted point (module docstring).
+
+    Arguments: `problem` the fit's; `log_values` ln θ*; `model` and `temperature` as
+    `cell_sensitivities`'; `replicates` the bootstrap's B (0: none); `seed` its random seed;
+    `sensitivities` `cell_sensitivities` at θ* if already computed.
+    Returns: a dict: per parameter ("fitted") its value (scene units), σ of its ln, curvature
+    and bootstrap intervals (68%, 95%; the bootstrap's None without replicates), whether it is
+    identified, its Gauss–Newton step and box; the "combinations"; the
+    "curvature_eigenvalues"; whether every direction is "identified"; the number of
+    "bootstrap_replicates"; and the simulated `Statistics` at θ* ("simulated", not
+    JSON-ready)."""
     if sensitivities is None:
         sensitivities = cell_sensitivities(problem, log_values, model, temperature)
     velocity, paused, (d_velocity, d_paused), _ = sensitivities
