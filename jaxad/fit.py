@@ -7,8 +7,8 @@
 - Model and χ² (`jaxad.fitproblem`): each row is the base scene with its keys set; rows of one
   static config run as one batch; the loss is χ² / Σ weight, σ² = sem_row² + sem_sim².
 - Gradients (`jaxad.estimators`): `Settings.estimator`, by default `DEFAULT_ESTIMATOR`, CRN
-  central differences of the exact model (the only estimator measured to recover parameters of
-  the exact model within 15%; docs/guide/fitting.md, "Choosing the estimator").
+  central differences of the exact model (docs/guide/fitting.md, "Choosing the estimator",
+  says why).
 - Optimiser: optax Adam in ln θ, clipped to each parameter's box, from `restarts` starts (the
   first at the given start, the others log-uniform in the box, seeded); its step cosine-decayed
   from `learning_rate` to `final_learning_rate`. The start and step of lowest estimator loss
@@ -21,14 +21,18 @@
 Units: velocities µm/s; parameters in the scene's units.
 """
 
+import argparse
 import dataclasses
 import sys
 import time
+from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jax.typing import ArrayLike
+from jaxtyping import Float
 
 from . import differentiable, uncertainty
 from .differentiable import mean_velocity_ratio  # noqa: F401  (the documented entry point)
@@ -56,6 +60,7 @@ from .fitproblem import (  # noqa: F401  (re-exported)
     FitError,
     FitParameter,
     Problem,
+    Statistics,
     statistics,
 )
 
@@ -80,11 +85,12 @@ class Settings:
     bootstrap interval; `start_seed` the random seed of the starts and of the bootstrap.
 
     The defaults are those of the full-length parameter recovery
-    (experiments/parameter_recovery.py, docs/results/gradients.md)."""
+    (experiments/parameter_recovery.py, docs/results/gradients.md).
+    Raises: `FitError` for a setting outside its range or an unknown estimator."""
 
     duration_s: float = 2.0
     dt_s: float | None = None
-    seeds: tuple = tuple(range(16))
+    seeds: tuple[int, ...] = tuple(range(16))
     steps: int = 30
     restarts: int = 1
     learning_rate: float = 0.2
@@ -98,9 +104,10 @@ class Settings:
     polish_steps: int = 3
     start_seed: int = 0
     warn_dt: bool = True
-    """Whether a `dt_s` above the measured 2% rule gives a `jaxad.scene.TimeStepWarning`:
-    false for a dt that jaxad chose itself (`QUICK`'s), so that no one is warned about a
-    setting they never made. A scene file's own dt above the rule always warns."""
+    """Whether a `dt_s` above the 2% rule (`jaxad.scene.default_dt_s`) gives a
+    `jaxad.scene.TimeStepWarning`: false for a dt that jaxad chose itself (`QUICK`'s), so that
+    no one is warned about a setting they never made. A scene file's own dt above the rule
+    always warns."""
 
     def __post_init__(self):
         for name in ("learning_rate", "perturbation", "duration_s", "temperature",
@@ -144,8 +151,9 @@ QUICK = Settings(duration_s=0.1, dt_s=1e-5, seeds=(0, 1), steps=8, restarts=2,
                  warn_dt=False)
 """A smoke test of the fitting pipeline (`jaxad fit --quick`) on this project's 2-core CI, not
 a fit: 8 steps on 0.1-s runs over 2 seeds are too few and too short for the optimiser to
-settle. Its dt is 1e-5 s, 2× the measured 2% rule's 5e-6 s at E10's 1000 1/s (a V/V_H bias of
-about −3%); jaxad chose it, so it gives no `jaxad.scene.TimeStepWarning` (`warn_dt`)."""
+settle. Its dt is 1e-5 s, 2× the 2% rule's 5e-6 s at E10's 1000 1/s (its bias there:
+docs/results/accuracy.md); jaxad chose it, so it gives no `jaxad.scene.TimeStepWarning`
+(`warn_dt`)."""
 
 
 SETTINGS_OPTIONS = {
@@ -169,9 +177,13 @@ SETTINGS_OPTIONS = {
 """Command-line options of a fit's `Settings` (option dest → field, type, help)."""
 
 
-def add_settings_options(parser, defaults: Settings, omit=()) -> None:
-    """Add `SETTINGS_OPTIONS` but those named in `omit` to an argparse `parser`; `defaults` is
-    shown in each help text, and an option left out keeps it (`settings_from_options`)."""
+def add_settings_options(parser: argparse.ArgumentParser, defaults: Settings,
+                         omit: Collection[str] = ()) -> None:
+    """Add the options of `SETTINGS_OPTIONS` to a parser.
+
+    Arguments: `parser` the argparse parser (or subparser); `defaults` the settings each help
+    text shows (an option left out keeps its value, `settings_from_options`); `omit` option
+    names (the dests of `SETTINGS_OPTIONS`) not to add."""
     for dest, (field, kind, text) in SETTINGS_OPTIONS.items():
         if dest in omit:
             continue
@@ -182,8 +194,13 @@ def add_settings_options(parser, defaults: Settings, omit=()) -> None:
                             help=text + ("" if shown is None else f" (default {shown})"))
 
 
-def settings_from_options(arguments, base: Settings) -> Settings:
-    """`base` with the fields given on the command line replaced."""
+def settings_from_options(arguments: argparse.Namespace, base: Settings) -> Settings:
+    """The settings a command line asks for.
+
+    Arguments: `arguments` parsed by a parser with `add_settings_options`; `base` the
+    settings of the options not given.
+    Returns: `base` with the fields given on the command line replaced (`--seeds N` gives the
+    seeds 0, 1, …, N − 1)."""
     given = {field: getattr(arguments, dest) for dest, (field, _, _) in SETTINGS_OPTIONS.items()
              if getattr(arguments, dest, None) is not None}
     if "seeds" in given:
@@ -191,9 +208,14 @@ def settings_from_options(arguments, base: Settings) -> Settings:
     return dataclasses.replace(base, **given)
 
 
-def progress_printer(label, settings, started):
-    """A `fit` progress callback printing "[label] start r/R, step i/steps: loss L (t s)" to
-    stderr, t in wall seconds since `started` (a `time.perf_counter()` value)."""
+def progress_printer(label: str, settings: Settings, started: float
+                     ) -> Callable[[int, int, float], None]:
+    """A progress callback for `fit` that prints to stderr.
+
+    Arguments: `label` the line's prefix; `settings` the fit's (for the numbers of starts and
+    steps); `started` a `time.perf_counter()` value (s).
+    Returns: `progress(restart, iteration, loss)`, printing "[label] start r/R, step i/steps:
+    loss L (t s)", t the wall seconds since `started`."""
     def report(restart, iteration, loss):
         print(f"[{label}] start {restart + 1}/{settings.restarts}, step {iteration + 1}/"
               f"{settings.steps}: loss {loss:.4g} ({time.perf_counter() - started:.0f} s)",
@@ -209,8 +231,13 @@ E10_PARAMETERS = (
 """E10's parameters: the selectin density, the integrin's k_f0 and γ."""
 
 
-def as_data(data, species_values=E10_SPECIES) -> FitData:
-    """`data` as `FitData`: itself, or E10 rows (`Row`) converted on E10's scene."""
+def as_data(data: FitData | Iterable[Row],
+            species_values: Mapping[str, Mapping[str, float]] = E10_SPECIES) -> FitData:
+    """A fit's data as `FitData`.
+
+    Arguments: `data` `FitData`, or E10 rows (`Row`); `species_values` E10's species constants
+    for rows (`jaxad.fitdata.from_genotype_rows`).
+    Returns: `data` itself, or the rows converted on E10's scene."""
     if isinstance(data, FitData):
         return data
     return from_genotype_rows(list(data), species_values)
@@ -279,8 +306,15 @@ def _sensitivities(problem, log_values, temperature):
                    "narrow the parameter box")
 
 
-def losses_at(problem, points, temperature):
-    """The model's loss (each point weighed by its own simulated sems) at `points` (n, P)."""
+def losses_at(problem: Problem, points: Float[ArrayLike, "points parameters"],
+              temperature: float) -> Float[np.ndarray, " points"]:
+    """The fit's model's loss at many points, in one batch, the plans grown while a run
+    overflows.
+
+    Arguments: `problem` the fit's; `points` ln θ; `temperature` the smoothed model's T (units
+    of integrated hazard; unused by the exact model).
+    Returns: the loss at each point, each weighed by its own simulated sems (dimensionless).
+    Raises: `FitError` if a run still overflows after `MAX_PLAN_GROWTHS` growths."""
     run = problem.compiled_cells(problem.settings.model, len(points))
     for _ in range(MAX_PLAN_GROWTHS + 1):
         velocity, paused, overflowed = run(jnp.asarray(points, jnp.float32),
@@ -293,7 +327,8 @@ def losses_at(problem, points, temperature):
     raise FitError(f"a fit run overflowed its capacity even after {MAX_PLAN_GROWTHS} growths")
 
 
-def polish(problem, log_values, temperature):
+def polish(problem: Problem, log_values: Float[ArrayLike, " parameters"], temperature: float
+           ) -> tuple[Float[np.ndarray, " parameters"], uncertainty.Sensitivities, list[dict]]:
     """Gauss–Newton steps from the optimiser's point ln θ = `log_values`, on the fit's seeds
     (common random numbers, so the loss is one function of θ).
 
@@ -305,8 +340,10 @@ def polish(problem, log_values, temperature):
     step stops short of the optimum along a shallow direction; this finishes the descent where
     the χ² is nearly quadratic.
 
-    Returns: (ln θ, its `cell_sensitivities`, one record per step tried: the loss before and
-    after, the fraction taken (0: none), and the step in ln θ)."""
+    Arguments: `problem` the fit's; `log_values` ln θ; `temperature` the smoothed model's T.
+    Returns: (ln θ, its `jaxad.uncertainty.cell_sensitivities`, one record per step tried:
+    "loss_before" and "loss_after", the "fraction" taken (0: none), and the "log_step" in
+    ln θ). Raises: `FitError` if a run still overflows after `MAX_PLAN_GROWTHS` growths."""
     low, high = problem.box
     point = np.asarray(log_values, np.float64)
     found = _sensitivities(problem, point, temperature)
@@ -333,8 +370,14 @@ def polish(problem, log_values, temperature):
     return point, found, records
 
 
-def measurement_report(problem, simulated) -> list:
-    """Per measurement: where it came from, its scene keys, measured and simulated values."""
+def measurement_report(problem: Problem, simulated: Statistics) -> list[dict]:
+    """The report's "measurements".
+
+    Arguments: `problem` the fit's; `simulated` its cases' statistics.
+    Returns: per measurement, a JSON-ready dict: where it came from ("row", "line", "label"),
+    its scene keys ("settings"), its "weight", the measured and simulated mean velocities with
+    their sems and σ (µm/s), the "standardised_residual", and the measured and simulated paused
+    fractions where it gives one."""
     out = []
     residuals = np.asarray(problem.residuals(simulated))
     for i, m in enumerate(problem.data.measurements):
@@ -356,19 +399,24 @@ def measurement_report(problem, simulated) -> list:
     return out
 
 
-def fit(data, fit_parameters=E10_PARAMETERS, settings=Settings(), species_values=E10_SPECIES,
-        progress=None) -> dict:
-    """Fit `fit_parameters` (`FitParameter`s) to `data` (`FitData`, or E10 `Row`s on E10's scene
-    with `species_values`); returns a JSON-ready dict.
+def fit(data: FitData | Iterable[Row],
+        fit_parameters: Sequence[FitParameter] = E10_PARAMETERS, settings: Settings = Settings(),
+        species_values: Mapping[str, Mapping[str, float]] = E10_SPECIES,
+        progress: Callable[[int, int, float], None] | None = None) -> dict:
+    """Fit scene keys to measurements (module docstring).
 
-    Its "loss" is that of the reported point's simulated statistics ("measurements"), in the
-    estimator's model ("model"); "optimiser_loss" and "loss_history" are the estimator's
-    values, which for the difference estimators are means over their perturbed points (above
-    the loss at the point by about ½ L'' h² near an optimum). "fitted" holds each parameter's
+    Arguments: `data` `FitData`, or E10 `Row`s on E10's scene with `species_values`
+    (`as_data`); `fit_parameters` the fitted `FitParameter`s; `settings` the run settings;
+    `progress(restart, iteration, loss)`, if given, is called after every optimiser step.
+    Returns: the report, a JSON-ready dict. Its "loss" is that of the reported point's
+    simulated statistics ("measurements"), in the estimator's model ("model");
+    "optimiser_loss" and "loss_history" are the estimator's values, which for the difference
+    estimators are means over their perturbed points (above the loss at the point by about
+    ½ L'' h² near an optimum). "fitted" holds each parameter's
     value, curvature and bootstrap intervals (68%, 95%), and whether it is identified;
     "combinations" the identified and unidentified combinations (`jaxad.uncertainty`).
-
-    `progress(restart, iteration, loss)` is called after every optimiser step if given."""
+    Raises: `FitError` for no parameters, a bad parameter or data (`Problem`), or a run that
+    still overflows after `MAX_PLAN_GROWTHS` growths."""
     data = as_data(data, species_values)
     if not fit_parameters:
         raise FitError("name at least one parameter to fit")
@@ -410,10 +458,15 @@ def fit(data, fit_parameters=E10_PARAMETERS, settings=Settings(), species_values
     }
 
 
-def predict(data, settings=Settings(), species_values=E10_SPECIES) -> list:
-    """The exact model's mean velocities (µm/s, with sem over `settings.seeds`) at every
-    measurement of `data` (`FitData` or E10 `Row`s), no fitting: `measurement_report`'s
-    entries."""
+def predict(data: FitData | Iterable[Row], settings: Settings = Settings(),
+            species_values: Mapping[str, Mapping[str, float]] = E10_SPECIES) -> list[dict]:
+    """The exact model at every measurement, no fitting.
+
+    Arguments: `data` and `species_values` as `fit`'s; `settings` the runs' settings (its
+    `seeds`, `duration_s`, `dt_s`).
+    Returns: `measurement_report`'s entries: the simulated mean velocities (µm/s) with their
+    sems over `settings.seeds`, beside the measured ones. Raises: `FitError` if a run still
+    overflows after `MAX_PLAN_GROWTHS` growths."""
     data = as_data(data, species_values)
     problem = Problem(data, (), settings, kinetics_modes=("exact",))
     for _ in range(MAX_PLAN_GROWTHS + 1):
