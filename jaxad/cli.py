@@ -23,6 +23,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from . import __version__
@@ -40,7 +41,7 @@ class OutputError(ValueError):
     """An output path that cannot be written (the CLI's exit code 2), found before the run."""
 
 
-def _output_file(option: str, path) -> Path:
+def _output_file(option: str, path: str | Path) -> Path:
     """`path` (a file that `option` names), checked before anything runs: not a folder, in an
     existing folder that this process may write into, and writable if it exists. Raises
     `OutputError` naming the option."""
@@ -63,7 +64,7 @@ def _output_file(option: str, path) -> Path:
     return path
 
 
-def _output_folder(option: str, path) -> Path:
+def _output_folder(option: str, path: str | Path) -> Path:
     """`path` (a folder that `option` names), created with its parents if missing, before
     anything runs; raises `OutputError` naming the option if it is a file, lies under a file,
     or cannot be created or written into."""
@@ -277,6 +278,7 @@ def _sweep(arguments):
 
 
 DIAGRAM_OUT = Path("jaxad-output") / "diagram"
+"""`jaxad diagram`'s default output folder (relative to the working directory)."""
 
 
 def _diagram(arguments):
@@ -348,7 +350,11 @@ def _state_at(data, x, y, point):
     return "invalid" if code == INVALID_CODE else STATES[code]
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
+    """The `jaxad` command's parser: one subcommand each for simulate, scene-keys, sweep, diagram
+    and fit (docs/reference/cli.md is generated from its help).
+
+    Returns: the parser."""
     parser = argparse.ArgumentParser(
         prog="jaxad", description=" ".join(__doc__.split("\n\n")[0].split()),
         epilog="Exit codes: 0 success, 2 bad input (a scene key, an option, or an output "
@@ -422,7 +428,12 @@ def build_parser():
     return parser
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the `jaxad` command; errors of input are printed as one line, not raised.
+
+    Arguments: `argv` the arguments after the program's name (default `sys.argv[1:]`).
+    Returns: the exit code (module docstring): 0 success, 1 an invalid run, 2 bad input or an
+    output that cannot be written, 130 (`INTERRUPTED`) on Ctrl-C."""
     from .fit import DataError, FitError
 
     parser = build_parser()
