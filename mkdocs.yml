@@ -91,6 +91,7 @@ nav:
           - jaxad.step: reference/api/step.md
           - jaxad.integrators: reference/api/integrators.md
           - jaxad.kinetics_modes: reference/api/kinetics_modes.md
+          - jaxad.pauses: reference/api/pauses.md
           - jaxad.validation: reference/api/validation.md
           - jaxad.checkpoint: reference/api/checkpoint.md
           - jaxad.reference: reference/api/reference.md

@@ -37,6 +37,7 @@ API_MODULES = {
     "step": "The pure step, composed from the scene's effects.",
     "integrators": "Time integrators of the motion: explicit, implicit Euler and Padé.",
     "kinetics_modes": "Kinetics modes: exact thresholds and their smoothed relaxation.",
+    "pauses": "The pause statistic: window velocity, hard or smoothed paused indicator.",
     "validation": "Checks of input given in Python.",
     "checkpoint": "Checkpoints inside a running chunk.",
     "reference": "The classic serial algorithm, the oracle and baseline.",

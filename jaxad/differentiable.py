@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import kinetics_modes
+from . import kinetics_modes, pauses
 from . import simulate as simulate_module
 from . import step as step_module
 
@@ -148,10 +148,9 @@ def _cell(run_plan, kinetics_rule, parameters, seed, pause_smoothing_um_per_s):
                                   distances[run_plan.window_segments - 1::run_plan.window_segments]
                                   [:windows]])
     window_time = run_plan.window_segments * run_plan.segment_steps * static.dt_s
-    window_velocity = jnp.diff(boundaries) / window_time
-    paused = jax.nn.sigmoid((static.pause_threshold_um_per_s - window_velocity)
-                            / pause_smoothing_um_per_s)
-    paused_fraction = jnp.mean(paused) if windows > 0 else jnp.zeros((), velocity.dtype)
+    window_velocity = pauses.window_velocity_um_per_s(jnp.diff(boundaries), window_time)
+    paused_fraction = pauses.paused_fraction(window_velocity, static.pause_threshold_um_per_s,
+                                             pause_smoothing_um_per_s)
     return velocity / hydrodynamic_velocity, paused_fraction, final.flags
 
 

@@ -44,6 +44,7 @@ from .numerics import (
     running_count,
     safe_sqrt,
 )
+from .pauses import pause_indicator, window_velocity_um_per_s
 from .physics import forces, formation, hydrodynamics, kinetics
 from .state import SPECIES
 
@@ -480,13 +481,13 @@ def _motion_reducers(static, reducers, shift_x, hydrodynamic_velocity, species_r
     window_distance = reducers.window_distance_um + shift_x
     window_count = reducers.window_steps + 1
     closed = window_count >= window_steps
-    window_velocity = window_distance / (window_steps * static.dt_s)
+    window_velocity = window_velocity_um_per_s(window_distance, window_steps * static.dt_s)
     ratio = window_velocity / hydrodynamic_velocity
     bin_index = jnp.clip(jnp.floor(ratio / HISTOGRAM_UPPER_RATIO * bins), 0, bins - 1)
     histogram = reducers.velocity_histogram + jnp.where(
         closed & (jnp.arange(bins) == bin_index.astype(jnp.int32)), 1, 0
     ).astype(reducers.velocity_histogram.dtype)
-    paused = closed & (window_velocity < static.pause_threshold_um_per_s)
+    paused = closed & pause_indicator(window_velocity, static.pause_threshold_um_per_s)
     return type(reducers)(
         window_distance_um=jnp.where(closed, 0.0, window_distance),
         window_steps=jnp.where(closed, 0, window_count),
