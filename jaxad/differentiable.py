@@ -64,11 +64,13 @@ def _segment_length(window_steps, total_steps):
     return best if 2 * best >= limit else limit
 
 
-def plan(scene, parameters=None, kinetics="smoothed", headroom=2.0):
+def plan(scene, parameters=None, kinetics="smoothed",
+         headroom=simulate_module.FIXED_HEADROOM):
     """Sizes for differentiating `scene` at (concrete) `parameters` (default the scene's).
 
     `kinetics` "smoothed" or "exact"; `headroom` multiplies the capacity and the event supply
-    that `jaxad.simulate` would choose, so that parameters moved by a fit still fit.
+    that `jaxad.simulate` would choose, so that parameters moved by a fit still fit
+    (`jaxad.simulate.fixed_for_steps`, the one sizing policy).
     `parameters` may be batched (leaves of shape (R,), as `run_rows` takes them): the sizes
     are then those of the most demanding of them."""
     if kinetics not in ("smoothed", "exact"):
@@ -80,12 +82,8 @@ def plan(scene, parameters=None, kinetics="smoothed", headroom=2.0):
     static = dataclasses.replace(scene.static, chunk_steps=total, events_per_chunk=0,
                                  trajectory_stride_steps=0,
                                  effects=scene.static.effects - {"trajectory"})
-    sized = simulate_module.sized_for_steps(static, batched, total, growable=False)
     static = dataclasses.replace(
-        sized, kinetics=kinetics,
-        events_per_chunk=1 << int(np.ceil(np.log2(headroom * sized.events_per_chunk))),
-    ).with_capacities({name: 1 << (max(slots, int(np.ceil(headroom * slots))) - 1).bit_length()
-                       for name, slots in sized.capacities.items()})
+        simulate_module.fixed_for_steps(static, batched, total, headroom), kinetics=kinetics)
     segment = _segment_length(static.pause_window_steps, total)
     segments = max(1, total // segment)
     window_segments = max(1, round(static.pause_window_steps / segment))

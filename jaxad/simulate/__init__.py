@@ -22,7 +22,9 @@ Sizes. Before a run, `sized_for_steps` estimates the bonds each species holds (t
 molecules of its full contact disk), bounds the formations per step and the pre-drawn events
 per chunk (at most `EVENTS_PER_CHUNK_START_CAP` to start), and shrinks each species' capacity
 to its estimate where that is below the scene's (fewer slots, less work per step); growth in
-place enlarges the capacity of a species, or the event supply, where a cell needs more.
+place enlarges the capacity of a species, or the event supply, where a cell needs more. A run
+that cannot grow (`jaxad.differentiable`) takes `fixed_for_steps`: the same sizes for the whole
+run, times a headroom, to powers of two.
 
 Overflow: growth in place. After every chunk the host reads the cells' bitmasks. When a cell
 newly says that a formation found no free slot, or that the chunk's pre-drawn events ran out,
@@ -62,16 +64,18 @@ from .result import SimulationResult
 from .sizing import (
     CAPACITY_HEADROOM,
     EVENTS_PER_CHUNK_START_CAP,
+    FIXED_HEADROOM,
     SLIP_SPEED_MARGIN,
     even_chunk_steps,
+    fixed_for_steps,
     sized_for_steps,
 )
 
 __all__ = [
-    "CAPACITY_HEADROOM", "EVENTS_PER_CHUNK_START_CAP", "EVENT_UNIFORM_DTYPE", "MAX_CAPACITY",
-    "MAX_GROWTHS", "SLIP_SPEED_MARGIN", "SimulationResult", "advance_chunk",
+    "CAPACITY_HEADROOM", "EVENTS_PER_CHUNK_START_CAP", "EVENT_UNIFORM_DTYPE", "FIXED_HEADROOM",
+    "MAX_CAPACITY", "MAX_GROWTHS", "SLIP_SPEED_MARGIN", "SimulationResult", "advance_chunk",
     "advance_chunk_batched", "as_batch", "batch_parameters", "capacity_ladder", "draw_events",
-    "empty_reducers", "even_chunk_steps", "hydrodynamic_velocity_batched", "initial_state",
-    "initial_state_batched", "missing_slots", "open_window_kept", "simulate", "sized_for_steps",
-    "sized_static",
+    "empty_reducers", "even_chunk_steps", "fixed_for_steps", "hydrodynamic_velocity_batched",
+    "initial_state", "initial_state_batched", "missing_slots", "open_window_kept", "simulate",
+    "sized_for_steps", "sized_static",
 ]

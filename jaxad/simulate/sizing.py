@@ -1,6 +1,8 @@
 """Sizing a run before it starts (`jaxad.simulate`, "Sizes"): the chunk length, formations per
 step, pre-drawn events per chunk and bond slots per species, from host-side bounds on the
-formation rate and the contact disk's molecules.
+formation rate and the contact disk's molecules. A run that grows in place starts from
+`sized_for_steps`; a run that cannot grow (`jaxad.differentiable`) takes `fixed_for_steps`, the
+same sizes with headroom, to powers of two.
 """
 
 import dataclasses
@@ -148,3 +150,25 @@ def sized_for_steps(static: StaticConfig, parameters, total_steps: int,
         for name, count in molecules.items()}
     return dataclasses.replace(static, **changes).with_capacities(capacities)
 
+
+
+FIXED_HEADROOM = 2.0
+"""Default factor of `fixed_for_steps` on the capacity and the event supply."""
+
+
+def fixed_for_steps(static: StaticConfig, parameters, total_steps: int,
+                    headroom: float = FIXED_HEADROOM) -> StaticConfig:
+    """Sizes for a run of `total_steps` that cannot grow in place (`jaxad.differentiable`).
+
+    Arguments: `static` the scene's config; `parameters` (leaves with a leading batch axis) the
+    cells to size for (the most demanding of them sets the sizes); `headroom` the factor on the
+    sizes `sized_for_steps` chooses without the start cap on the event supply, so that
+    parameters moved by a fit still fit.
+
+    Returns: `static` with those sizes: the event supply and each species' capacity times
+    `headroom` (a capacity never below `sized_for_steps`'), rounded up to a power of two."""
+    sized = sized_for_steps(static, parameters, total_steps, growable=False)
+    events = 1 << int(np.ceil(np.log2(headroom * sized.events_per_chunk)))
+    return dataclasses.replace(sized, events_per_chunk=events).with_capacities(
+        {name: 1 << (max(slots, int(np.ceil(headroom * slots))) - 1).bit_length()
+         for name, slots in sized.capacities.items()})
