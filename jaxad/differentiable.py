@@ -1,25 +1,25 @@
 """Differentiable runs: one checkpointed scan per cell, no host loop (layer 5, beside simulate).
 
 `jaxad.simulate` runs chunks from a host loop and grows the capacity where a cell overflowed;
-that cannot be differentiated. Here a whole run is one `lax.scan`, so `jax.grad` reaches the
-parameters through every step:
+that cannot be differentiated. Here a whole run is one chunk of the same scan
+(`jaxad.simulate.advance_chunk`), so `jax.grad` reaches the parameters through every step:
 
 - sizes are fixed before the run (`plan`): capacity and the event supply for the whole run are
-  those `jaxad.simulate` would choose, times `headroom`, from concrete parameters; the
-  overflow bits come back with the statistics (`DifferentiableRun.overflowed`) and are checked
-  after the run (`mean_velocity_ratio` raises through `equinox.error_if`);
-- the run is a scan over segments of `segment_steps` steps, each segment under
-  `jax.checkpoint`: the backward pass stores one cell state per segment and recomputes the
-  steps inside a segment (Griewank & Walther 2000, ch. 12; memory ∝ steps / segment + segment
-  instead of ∝ steps). The pre-drawn formation events stay outside the scanned carry, so they
-  are stored once, not once per segment;
+  those `jaxad.simulate` would choose, times `headroom` (`jaxad.simulate.fixed_for_steps`);
+  the overflow bits come back with the statistics (`DifferentiableRun.overflowed`) and are
+  checked after the run (`mean_velocity_ratio` raises through `equinox.error_if`);
+- the scan is cut into segments of `segment_steps` steps with the gradient option
+  `adjoint=CheckpointedGradients()` (`jaxad.simulate.scan`): the backward pass stores one cell
+  state per segment and recomputes the steps inside a segment (memory ∝ steps / segment +
+  segment instead of ∝ steps); the pre-drawn formation events stay outside the scanned carry,
+  so they are stored once, not once per segment;
 - the kinetics is `jaxad.kinetics_modes.SmoothedKinetics(temperature)` for pathwise gradients, or
   `ExactKinetics()` for the exact forward (finite differences and SPSA with common random
   numbers: a cell's events are keyed by its seed and event number, `jaxad.simulate`).
 
-Statistics per cell: V/V_H over the run and the paused fraction, whose hard window indicator
-v_window < threshold is replaced by σ((threshold − v_window)/s), s = `pause_smoothing_um_per_s`.
-Units: µm, s.
+Statistics per cell: V/V_H over the run and the paused fraction over the pause windows, each
+window's indicator that of `jaxad.pauses` smoothed to σ((threshold − v_window)/s),
+s = `pause_smoothing_um_per_s`. Units: µm, s.
 """
 
 import dataclasses
@@ -32,6 +32,10 @@ import numpy as np
 from . import kinetics_modes, pauses
 from . import simulate as simulate_module
 from . import step as step_module
+from .simulate import Adjoint, CheckpointedGradients
+
+CHECKPOINTED = CheckpointedGradients()
+"""The default `adjoint` of `run_cells` and `run_rows`."""
 
 MAX_SEGMENT_STEPS = 100
 """Longest checkpointed segment (steps). The backward pass holds one segment's step residuals
@@ -52,8 +56,14 @@ class Plan:
     window_segments: int
 
     @property
+    def steps(self):
+        """The steps simulated."""
+        return self.segment_steps * self.segments
+
+    @property
     def duration_s(self):
-        return self.segment_steps * self.segments * self.static.dt_s
+        """The time simulated (s)."""
+        return self.steps * self.static.dt_s
 
 
 def _segment_length(window_steps, total_steps):
@@ -90,74 +100,6 @@ def plan(scene, parameters=None, kinetics="smoothed",
     return Plan(static, segment, segments, window_segments)
 
 
-def _without_events(state):
-    clocks = {name: dataclasses.replace(clock, events=None)
-              for name, clock in state.formation.items()}
-    return dataclasses.replace(state, formation=clocks)
-
-
-def _with_events(state, events):
-    clocks = {name: dataclasses.replace(clock, events=events[name])
-              for name, clock in state.formation.items()}
-    return dataclasses.replace(state, formation=clocks)
-
-
-def cell_start(run_plan, kinetics_rule, parameters, seed):
-    """(initial state, one step) of one cell's differentiable run, the pair `run_cells` scans.
-
-    The state carries no pre-drawn formation events: `one_step(state)` reads them from outside
-    the scan, so a checkpointed scan stores them once, not once per stored state."""
-    static = run_plan.static
-    step = step_module.make_step(static, kinetics_rule)
-    hydrodynamic_velocity = parameters.hydrodynamic_velocity_um_per_s()
-    state = simulate_module.draw_events(
-        static, simulate_module.initial_state(static, parameters), seed)
-    events = {name: clock.events for name, clock in state.formation.items()}
-
-    def one_step(carry):
-        stepped = step(_with_events(carry, events), parameters, hydrodynamic_velocity)
-        return _without_events(stepped)
-
-    return _without_events(state), one_step
-
-
-def _cell(run_plan, kinetics_rule, parameters, seed, pause_smoothing_um_per_s):
-    """One cell's run: (V/V_H, paused fraction, flags), differentiable in `parameters`."""
-    static = run_plan.static
-    hydrodynamic_velocity = parameters.hydrodynamic_velocity_um_per_s()
-    state, one_step = cell_start(run_plan, kinetics_rule, parameters, seed)
-
-    @jax.checkpoint  # nested: the segment's backward stores one (eventless) state per step
-    def advance_one_step(carry, _):
-        return one_step(carry), None
-
-    @jax.checkpoint
-    def segment(carry):
-        return jax.lax.scan(advance_one_step, carry, None, length=run_plan.segment_steps)[0]
-
-    def advance(carry, _):
-        carry = segment(carry)
-        return carry, carry.distance_um - carry.distance_compensation
-
-    final, distances = jax.lax.scan(advance, state, None, length=run_plan.segments)
-    velocity = distances[-1] / run_plan.duration_s
-    windows = run_plan.segments // run_plan.window_segments
-    boundaries = jnp.concatenate([jnp.zeros((1,), distances.dtype),
-                                  distances[run_plan.window_segments - 1::run_plan.window_segments]
-                                  [:windows]])
-    window_time = run_plan.window_segments * run_plan.segment_steps * static.dt_s
-    window_velocity = pauses.window_velocity_um_per_s(jnp.diff(boundaries), window_time)
-    paused_fraction = pauses.paused_fraction(window_velocity, static.pause_threshold_um_per_s,
-                                             pause_smoothing_um_per_s)
-    return velocity / hydrodynamic_velocity, paused_fraction, final.flags
-
-
-@eqx.filter_jit
-def _cells(run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s):
-    return jax.vmap(_cell, in_axes=(None, None, None, 0, None))(
-        run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s)
-
-
 class DifferentiableRun(eqx.Module):
     """Per-cell statistics of `run_cells`: `velocity_ratio` V/V_H and the smoothed
     `paused_fraction` (B,), and `flags` (B,) the step's error bitmasks."""
@@ -170,6 +112,38 @@ class DifferentiableRun(eqx.Module):
         """(B,) bool: the run's sizes were too small (capacity or events); rerun with more
         `headroom`."""
         return (self.flags & step_module.undersized_flags(run_plan.static)) != 0
+
+
+def _compensated_distance(state):
+    """The distance travelled (µm, its compensated sum): the sample at each segment's end."""
+    return state.distance_um - state.distance_compensation
+
+
+def _cell(run_plan, kinetics_rule, parameters, seed, pause_smoothing_um_per_s, adjoint):
+    """One cell's run (`jaxad.simulate.advance_chunk` over the whole run, cut into the plan's
+    segments): a `DifferentiableRun` of scalars, differentiable in `parameters`."""
+    static = run_plan.static
+    hydrodynamic_velocity = parameters.hydrodynamic_velocity_um_per_s()
+    final, distances = simulate_module.advance_chunk(
+        static, run_plan.steps, simulate_module.initial_state(static, parameters), parameters,
+        seed, hydrodynamic_velocity, kinetics=kinetics_rule, adjoint=adjoint,
+        every=run_plan.segment_steps, record=_compensated_distance)
+    velocity = distances[-1] / run_plan.duration_s
+    windows = run_plan.segments // run_plan.window_segments
+    boundaries = jnp.concatenate([jnp.zeros((1,), distances.dtype),
+                                  distances[run_plan.window_segments - 1::run_plan.window_segments]
+                                  [:windows]])
+    window_time = run_plan.window_segments * run_plan.segment_steps * static.dt_s
+    window_velocity = pauses.window_velocity_um_per_s(jnp.diff(boundaries), window_time)
+    paused_fraction = pauses.paused_fraction(window_velocity, static.pause_threshold_um_per_s,
+                                             pause_smoothing_um_per_s)
+    return DifferentiableRun(velocity / hydrodynamic_velocity, paused_fraction, final.flags)
+
+
+@eqx.filter_jit
+def _cells(run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s, adjoint):
+    return jax.vmap(_cell, in_axes=(None, None, None, 0, None, None))(
+        run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s, adjoint)
 
 
 def kinetics_rule(run_plan, temperature):
@@ -187,31 +161,35 @@ DEFAULT_PAUSE_SMOOTHING_UM_PER_S = 0.25
 
 
 def run_cells(run_plan, parameters, seeds, temperature=DEFAULT_TEMPERATURE,
-              pause_smoothing_um_per_s=DEFAULT_PAUSE_SMOOTHING_UM_PER_S):
+              pause_smoothing_um_per_s=DEFAULT_PAUSE_SMOOTHING_UM_PER_S,
+              adjoint: Adjoint = CHECKPOINTED):
     """Run one cell per seed at the same `parameters` (unbatched leaves); a `DifferentiableRun`.
 
-    Differentiable in `parameters` (and `temperature`); jit-compiled once per plan."""
+    Differentiable in `parameters` (and `temperature`); jit-compiled once per plan and
+    `adjoint` (`jaxad.simulate.scan`: `CheckpointedGradients()`, the default, for gradients in
+    memory ∝ segments; `NoGradients()` for a forward run that is never differentiated)."""
     seeds = jnp.asarray(np.asarray(seeds, np.uint32))
-    return DifferentiableRun(*_cells(run_plan, kinetics_rule(run_plan, temperature), parameters,
-                                     seeds, pause_smoothing_um_per_s))
+    return _cells(run_plan, kinetics_rule(run_plan, temperature), parameters, seeds,
+                  pause_smoothing_um_per_s, adjoint)
 
 
 @eqx.filter_jit
-def _row_cells(run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s):
-    per_row = jax.vmap(_cell, in_axes=(None, None, None, 0, None))
-    return jax.vmap(per_row, in_axes=(None, None, 0, None, None))(
-        run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s)
+def _row_cells(run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s, adjoint):
+    per_row = jax.vmap(_cell, in_axes=(None, None, None, 0, None, None))
+    return jax.vmap(per_row, in_axes=(None, None, 0, None, None, None))(
+        run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s, adjoint)
 
 
 def run_rows(run_plan, parameters, seeds, temperature=DEFAULT_TEMPERATURE,
-             pause_smoothing_um_per_s=DEFAULT_PAUSE_SMOOTHING_UM_PER_S):
+             pause_smoothing_um_per_s=DEFAULT_PAUSE_SMOOTHING_UM_PER_S,
+             adjoint: Adjoint = CHECKPOINTED):
     """`run_cells` for R parameter sets at once: `parameters` batched (every leaf of shape
     (R,)), one cell per (set, seed); a `DifferentiableRun` whose fields are (R, len(seeds)).
     The same seed gives the same random numbers in every set (common random numbers); `seeds`
-    may be a (traced) uint32 array."""
+    may be a (traced) uint32 array; `adjoint` as in `run_cells`."""
     seeds = seeds if isinstance(seeds, jax.Array) else jnp.asarray(np.asarray(seeds, np.uint32))
-    return DifferentiableRun(*_row_cells(run_plan, kinetics_rule(run_plan, temperature),
-                                         parameters, seeds, pause_smoothing_um_per_s))
+    return _row_cells(run_plan, kinetics_rule(run_plan, temperature), parameters, seeds,
+                      pause_smoothing_um_per_s, adjoint)
 
 
 FORWARD_MODE_MAX_PARAMETERS = 2

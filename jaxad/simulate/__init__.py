@@ -40,10 +40,17 @@ cells that overflowed would pay a small batch's per-step overhead for the whole 
 cell triggered, `.capacity` is the final size (of the species with the most slots), and `.overflow`
 is true only where a loss could not be avoided.
 
+One scan. A chunk is `advance_chunk`: `scan_steps` of the step, cut into segments (the
+trajectory's stride here) with a sample at each segment's end. The differentiable run
+(`jaxad.differentiable`) calls the same function for its whole run with the gradient option
+`adjoint=CheckpointedGradients()` (each segment and step under `jax.checkpoint`, the events
+out of the carry, `without_events`); the chunks here take `NoGradients()`.
+
 Modules: `loop` (the host loop, checkpoints between chunks), `chunk` (the compiled chunk
-program), `sizing` (sizes before a run), `growth` (growth in place), `devices` (the batch cut
-over devices), `inputs` (checks of the input), `totals` (the run's host-side state as typed
-records) and `result` (`SimulationResult`).
+program), `scan` (the scan of steps and its gradient option), `sizing` (sizes before a run),
+`growth` (growth in place), `devices` (the batch cut over devices), `inputs` (checks of the
+input), `totals` (the run's host-side state as typed records) and `result`
+(`SimulationResult`).
 """
 
 from .chunk import (
@@ -56,11 +63,22 @@ from .chunk import (
     initial_state,
     initial_state_batched,
     open_window_kept,
+    trajectory_sample,
 )
 from .growth import MAX_CAPACITY, MAX_GROWTHS, capacity_ladder, missing_slots
 from .inputs import as_batch, batch_parameters
 from .loop import simulate, sized_static
 from .result import SimulationResult
+from .scan import (
+    NO_GRADIENTS,
+    Adjoint,
+    CheckpointedGradients,
+    NoGradients,
+    events_of,
+    scan_steps,
+    with_events,
+    without_events,
+)
 from .sizing import (
     CAPACITY_HEADROOM,
     EVENTS_PER_CHUNK_START_CAP,
@@ -72,10 +90,12 @@ from .sizing import (
 )
 
 __all__ = [
+    "NO_GRADIENTS", "Adjoint", "CheckpointedGradients", "NoGradients", "events_of", "scan_steps",
+    "with_events", "without_events",
     "CAPACITY_HEADROOM", "EVENTS_PER_CHUNK_START_CAP", "EVENT_UNIFORM_DTYPE", "FIXED_HEADROOM",
     "MAX_CAPACITY", "MAX_GROWTHS", "SLIP_SPEED_MARGIN", "SimulationResult", "advance_chunk",
     "advance_chunk_batched", "as_batch", "batch_parameters", "capacity_ladder", "draw_events",
     "empty_reducers", "even_chunk_steps", "fixed_for_steps", "hydrodynamic_velocity_batched",
     "initial_state", "initial_state_batched", "missing_slots", "open_window_kept", "simulate",
-    "sized_for_steps", "sized_static",
+    "sized_for_steps", "sized_static", "trajectory_sample",
 ]

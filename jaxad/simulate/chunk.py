@@ -1,6 +1,7 @@
 """The compiled program of a run: a cell's initial state, its pre-drawn events, and one chunk of
-steps as a `lax.scan`, vmapped over cells and jitted once per (static config, chunk length)
-(`jaxad.simulate`, "Seeds").
+steps (`advance_chunk`, the scan of `jaxad.simulate.scan`), vmapped over cells and jitted once
+per (static config, chunk length) (`jaxad.simulate`, "Seeds"); the differentiable run calls
+`advance_chunk` for its whole run (`jaxad.simulate`, "One scan").
 """
 
 import dataclasses
@@ -19,6 +20,7 @@ from ..state import (
     Reducers,
     SpeciesReducers,
 )
+from .scan import NO_GRADIENTS, Adjoint, scan_steps
 
 
 def empty_reducers(static: StaticConfig) -> Reducers:
@@ -114,7 +116,7 @@ def open_window_kept(static: StaticConfig, reducers: Reducers) -> Reducers:
                                last_window_paused=reducers.last_window_paused)
 
 
-def _record(state):
+def trajectory_sample(state: CellState) -> dict:
     """One trajectory sample: distance x (µm), tip gap (µm), bonds per species (the host adds
     the sample times)."""
     return {
@@ -126,28 +128,25 @@ def _record(state):
 
 
 def advance_chunk(static: StaticConfig, steps: int, state: CellState, parameters, seed,
-                  hydrodynamic_velocity):
-    """One cell `steps` steps on (a `lax.scan` of `jaxad.step.make_step`), its events drawn
-    afresh for `seed` and its chunk reducers zeroed (`open_window_kept`); returns (state,
-    trajectory records or None). `hydrodynamic_velocity`: V_H (µm/s)."""
-    step = step_module.make_step(static)
+                  hydrodynamic_velocity, kinetics=None, adjoint: Adjoint = NO_GRADIENTS,
+                  every: int | None = None, record=None):
+    """One cell `steps` steps on (`scan_steps` of `jaxad.step.make_step`), its events drawn
+    afresh for `seed` and its chunk reducers zeroed (`open_window_kept`); the one entry point
+    of the exact run's chunks and of the differentiable run.
+
+    Arguments: `hydrodynamic_velocity` V_H (µm/s); `kinetics` a `jaxad.kinetics_modes`
+    strategy (default the scene's); `adjoint` `NoGradients()` or `CheckpointedGradients()`
+    (`jaxad.simulate.scan`); `every`, `record`: sample `record(state)` every `every` steps
+    (default the trajectory: `static.trajectory_stride_steps`, `trajectory_sample`).
+
+    Returns: (state, samples or None)."""
+    step = (step_module.make_step(static) if kinetics is None
+            else step_module.make_step(static, kinetics))
     state = draw_events(static, state, seed)
     state = dataclasses.replace(state, reducers=open_window_kept(static, state.reducers))
-    advance = lambda s, _: (step(s, parameters, hydrodynamic_velocity), None)  # noqa: E731
-    stride = static.trajectory_stride_steps
-    if stride:
-        def recorded(s, _):
-            s, _ = jax.lax.scan(advance, s, None, length=stride)
-            return s, _record(s)
-
-        state, records = jax.lax.scan(recorded, state, None, length=steps // stride)
-        if steps % stride:  # the run's last, partial interval: one more sample at its end
-            state, _ = jax.lax.scan(advance, state, None, length=steps % stride)
-            records = jax.tree_util.tree_map(
-                lambda r, last: jnp.concatenate([r, last[None]]), records, _record(state))
-        return state, records
-    state, _ = jax.lax.scan(advance, state, None, length=steps)
-    return state, None
+    every = static.trajectory_stride_steps if every is None else every
+    return scan_steps(lambda s: step(s, parameters, hydrodynamic_velocity), state, steps,
+                      every, trajectory_sample if record is None else record, adjoint)
 
 
 advance_chunk_batched = jax.jit(

@@ -3,7 +3,6 @@ place where a cell overflows, checkpoints between chunks, progress, and the resu
 (`jaxad.simulate`).
 """
 
-import dataclasses
 import time
 
 import jax
@@ -19,6 +18,7 @@ from . import growth
 from .devices import DeviceBatch, place
 from .inputs import as_batch, batch_size, checked_parameters, checked_seeds
 from .result import SimulationResult, make_result
+from .scan import with_events, without_events
 from .sizing import sized_for_steps
 from .totals import Resumable, RunOutcome, RunTotals
 
@@ -100,7 +100,8 @@ def run_batch(static: StaticConfig, parameters, seeds: np.ndarray, total_steps: 
     resumed = _resumed(checkpoint, identity, total_steps)
     if resumed:
         static, totals = resumed.static, resumed.totals
-        batch = place(static, parameters, seeds, _with_events(static, resumed.state))
+        batch = place(static, parameters, seeds,
+                      with_events(resumed.state, _zero_events(static, len(seeds))))
     else:
         totals = RunTotals.zeros(static, len(seeds))
         batch = place(static, parameters, seeds)
@@ -115,7 +116,7 @@ def run_batch(static: StaticConfig, parameters, seeds: np.ndarray, total_steps: 
             chunk.triggered, chunk.growths,
             batch.gathered(chunk.records) if chunk.records[0] is not None else None)
         if checkpoint and totals.done_steps < total_steps and checkpoint.due():
-            state = _without_events(batch.gathered(batch.states))
+            state = batch.gathered([without_events(state) for state in batch.states])
             checkpoint.save(identity, Resumable(static=static, totals=totals, state=state))
         progress.update(totals.done_steps)
     return _outcome(static, seeds, totals, batch)
@@ -145,19 +146,8 @@ def _outcome(static, seeds, totals, batch: DeviceBatch) -> RunOutcome:
             batch.gather([part.hydrodynamic_velocity for part in batch.slices]), np.float64))
 
 
-def _without_events(state):
-    """A host-side batch `state` for a checkpoint, its pre-drawn formation events left out:
-    `draw_events` redraws them at the start of every chunk from the seed and event count, and
-    they are 95% of the bytes (E9's densest chunk: 35 of 37 MB)."""
-    return dataclasses.replace(state, formation={
-        name: dataclasses.replace(clock, events=clock.events[:, :0])
-        for name, clock in state.formation.items()})
-
-
-def _with_events(static, state):
-    """`_without_events`'s `state` with zeroed event arrays of `static`'s size, which the next
-    chunk overwrites before it reads them."""
-    return dataclasses.replace(state, formation={
-        name: dataclasses.replace(clock, events=np.zeros(
-            (len(clock.event_count), static.events_per_chunk, EVENT_FIELDS), static.dtype))
-        for name, clock in state.formation.items()})
+def _zero_events(static, cells):
+    """Zeroed pre-drawn events of `static`'s size for `cells` cells, by species name: what a
+    resumed batch holds until the next chunk draws its own (`draw_events`)."""
+    return {name: np.zeros((cells, static.events_per_chunk, EVENT_FIELDS), static.dtype)
+            for name in static.species_names}
