@@ -55,6 +55,7 @@ input), `totals` (the run's host-side state as typed records) and `result`
 
 from .chunk import (
     EVENT_UNIFORM_DTYPE,
+    TrajectorySample,
     advance_chunk,
     advance_chunk_batched,
     draw_events,
@@ -90,12 +91,12 @@ from .sizing import (
 )
 
 __all__ = [
-    "NO_GRADIENTS", "Adjoint", "CheckpointedGradients", "NoGradients", "events_of", "scan_steps",
-    "with_events", "without_events",
     "CAPACITY_HEADROOM", "EVENTS_PER_CHUNK_START_CAP", "EVENT_UNIFORM_DTYPE", "FIXED_HEADROOM",
-    "MAX_CAPACITY", "MAX_GROWTHS", "SLIP_SPEED_MARGIN", "SimulationResult", "advance_chunk",
-    "advance_chunk_batched", "as_batch", "batch_parameters", "capacity_ladder", "draw_events",
-    "empty_reducers", "even_chunk_steps", "fixed_for_steps", "hydrodynamic_velocity_batched",
-    "initial_state", "initial_state_batched", "missing_slots", "open_window_kept", "simulate",
-    "sized_for_steps", "sized_static", "trajectory_sample",
+    "MAX_CAPACITY", "MAX_GROWTHS", "NO_GRADIENTS", "SLIP_SPEED_MARGIN", "Adjoint",
+    "CheckpointedGradients", "NoGradients", "SimulationResult", "TrajectorySample",
+    "advance_chunk", "advance_chunk_batched", "as_batch", "batch_parameters", "capacity_ladder",
+    "draw_events", "empty_reducers", "even_chunk_steps", "events_of", "fixed_for_steps",
+    "hydrodynamic_velocity_batched", "initial_state", "initial_state_batched", "missing_slots",
+    "open_window_kept", "scan_steps", "simulate", "sized_for_steps", "sized_static",
+    "trajectory_sample", "with_events", "without_events",
 ]

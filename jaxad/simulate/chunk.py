@@ -6,6 +6,7 @@ per (static config, chunk length) (`jaxad.simulate`, "Seeds"); the differentiabl
 
 import dataclasses
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -116,15 +117,23 @@ def open_window_kept(static: StaticConfig, reducers: Reducers) -> Reducers:
                                last_window_paused=reducers.last_window_paused)
 
 
-def trajectory_sample(state: CellState) -> dict:
-    """One trajectory sample: distance x (µm), tip gap (µm), bonds per species (the host adds
-    the sample times)."""
-    return {
-        "distance_um": state.distance_um,
-        "tip_gap_um": state.tip_gap_um,
-        "bonds": {name: jnp.sum(bonds.active).astype(jnp.int32)
-                  for name, bonds in state.bonds.items()},
-    }
+class TrajectorySample(eqx.Module):
+    """One trajectory sample of a cell (the host adds the sample times), or of a batch with a
+    leading axis: `bonds` the bonds held per species name (int32), `distance_um` the distance x
+    (µm), `tip_gap_um` the tip gap (µm). The fields are in the order of their leaves in the
+    compiled chunk's outputs."""
+
+    bonds: dict
+    distance_um: jax.Array
+    tip_gap_um: jax.Array
+
+
+def trajectory_sample(state: CellState) -> TrajectorySample:
+    """The `TrajectorySample` of `state`."""
+    return TrajectorySample(
+        bonds={name: jnp.sum(bonds.active).astype(jnp.int32)
+               for name, bonds in state.bonds.items()},
+        distance_um=state.distance_um, tip_gap_um=state.tip_gap_um)
 
 
 def advance_chunk(static: StaticConfig, steps: int, state: CellState, parameters, seed,

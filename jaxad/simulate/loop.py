@@ -22,7 +22,7 @@ from .scan import with_events, without_events
 from .sizing import sized_for_steps
 from .totals import Resumable, RunOutcome, RunTotals
 
-CHECKPOINT_FORMAT = 2
+CHECKPOINT_FORMAT = 3
 """Version of what `run_batch` saves in a checkpoint (a `Resumable`); part of the checkpoint's
 fingerprint, so that a file of another format is set aside, never loaded."""
 

@@ -130,10 +130,10 @@ def _trajectory(static, totals):
     records = totals.records
     trajectory = {
         "time_s": np.asarray(totals.sample_steps) * static.dt_s,
-        "distance_um": np.concatenate([r["distance_um"] for r in records], axis=1),
-        "tip_gap_um": np.concatenate([r["tip_gap_um"] for r in records], axis=1),
+        "distance_um": np.concatenate([r.distance_um for r in records], axis=1),
+        "tip_gap_um": np.concatenate([r.tip_gap_um for r in records], axis=1),
     }
     for name in static.species_names:
-        trajectory[f"bonds_{name}"] = np.concatenate([r["bonds"][name] for r in records],
+        trajectory[f"bonds_{name}"] = np.concatenate([r.bonds[name] for r in records],
                                                      axis=1)
     return trajectory

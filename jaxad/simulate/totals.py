@@ -35,7 +35,7 @@ class RunTotals:
 
     `windows`, `paused_windows`, `pauses` (cells,) and `histogram` (cells, bins): float64 sums
     of the pause-window reducers; `species`: `SpeciesTotals` by name; `records`: each chunk's
-    trajectory records (host arrays), `sample_steps` the step of each sample; `flags` (cells,)
+    `TrajectorySample` (host arrays), `sample_steps` the step of each sample; `flags` (cells,)
     int64: the bitmasks at the last chunk's end; `capacity_growths` (cells,) int64: the growths
     each cell triggered; `growths`: the growths of the run (at most `MAX_GROWTHS`)."""
 
