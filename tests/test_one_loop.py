@@ -2,10 +2,10 @@
 
 - the gradient option changes no value: `advance_chunk` with `CheckpointedGradients()` gives
   the state and the samples of `NoGradients()` bit for bit, a last, shorter segment included;
-- the differentiable run (`jaxad.differentiable`, exact kinetics) and the host loop
-  (`jaxad.simulate`) are the same run of a seed: V/V_H agrees to float64 rounding, and the
-  smoothed paused fraction at a vanishing width s is the hard indicator's paused fraction
-  (`jaxad.pauses`), window for window;
+- the differentiable run (`jaxad.differentiable`, exact kinetics, either gradient option) and
+  the host loop (`jaxad.simulate`) are the same run of a seed: V/V_H agrees to float64
+  rounding, and the smoothed paused fraction at a vanishing width s is the hard indicator's
+  paused fraction (`jaxad.pauses`), window for window;
 - the one event stripping leaves every other leaf of a state as it was and puts the events back.
 """
 
@@ -93,6 +93,11 @@ def test_differentiable_exact_run_is_the_host_loops_run():
         assert run_plan.window_segments * run_plan.segment_steps == scene.static.pause_window_steps
         run = differentiable.run_cells(run_plan, scene.parameters(), seeds,
                                        pause_smoothing_um_per_s=1e-9)
+        plain = differentiable.run_cells(run_plan, scene.parameters(), seeds,
+                                         pause_smoothing_um_per_s=1e-9, adjoint=NoGradients())
+    for a, b in zip(jax.tree_util.tree_leaves(run), jax.tree_util.tree_leaves(plain),
+                    strict=True):  # the gradient option changes no value here either
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     result = simulate(scene, seeds=seeds)
     assert not np.any(np.asarray(run.overflowed(run_plan))) and np.all(result.valid)
     np.testing.assert_allclose(np.asarray(run.velocity_ratio), result.velocity_ratio,
