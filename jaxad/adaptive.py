@@ -12,7 +12,7 @@ boundaries need, in rounds, into a resumable store, on the lattice of the grid i
     start_stride = 8                 # lattice steps between the start points
     start_seeds = 3                  # seeds of a new point (at most `seeds`)
     error_rate = 0.05                # chance that a decided point is in the wrong state
-    refine_uncertain = false         # whether points undecided at the cap also refine
+    refine_uncertain = false         # whether points undecided at the cap run their y neighbours
 
 What a round runs follows from the finished rounds' results alone (`jaxad.refine`, whose
 docstring states the rules, the test and its error rate, and the stopping rule). A cell is the
@@ -24,7 +24,8 @@ Store. `DIR/manifest.json` is the sweep's (`jaxad.sweep.open_store`: scene text,
 plan); round r is a store of its own, `DIR/rounds/round-NNN/` (`manifest.json` with its cells
 and plan, `chunks/` as a grid's, every chunk hashed and checkpointed alike). A rerun replays
 the finished rounds from their files, checks that each stored round holds the cells that the
-rounds before it decide (`StoreMismatch` if not), resumes the first unfinished one, and goes on.
+rounds before it decide (`StoreMismatch` if not, as for a store whose rounds record other rules
+than `jaxad.refine.RULES`), resumes the first unfinished one, and goes on.
 
 The dataset (`assemble`) is laid out as the grid's: every lattice point along the axes, `seed`
 up to the cap, NaN in every per-cell variable where a cell did not run (`ran` says which ran),
@@ -61,7 +62,8 @@ OPTIONS = {
     "error_rate": Key(0.05, low=0.0, high=0.5, low_open=True,
                       doc="chance that a decided point is in the wrong state"),
     "refine_uncertain": Key(False, choices=(False, True),
-                            doc="whether a point undecided at the cap also refines its cell"),
+                            doc="whether a point undecided at the cap also has its two lattice "
+                                "neighbours along y run"),
 }
 
 
@@ -165,6 +167,12 @@ def _open_round(sweep, out, number, cells):
     path = folder / "manifest.json"
     if path.exists():
         manifest = json.loads(path.read_text())
+        if _rules(manifest) != refine.RULES:
+            raise grid.StoreMismatch(
+                f"{folder} was decided by the adaptive rules of version {_rules(manifest)}; "
+                f"this jaxad's are version {refine.RULES} (jaxad.refine.RULES), so the store "
+                f"cannot be resumed. Use another folder, or delete {out} to start over; "
+                "jaxad.sweep.assemble still reads it as it was run.")
         if manifest["cells"] != [int(c) for c in cells]:
             raise grid.StoreMismatch(
                 f"{folder} holds other cells than the rounds before it decide now: the rules "
@@ -173,10 +181,17 @@ def _open_round(sweep, out, number, cells):
     (folder / "chunks").mkdir(parents=True, exist_ok=True)
     manifest = {"format": grid.STORE_FORMAT, "sweep_hash": sweep.digest(),
                 "scene_text": sweep.text, "identity": json.loads(canonical_json(
-                    sweep.identity())), "round": number, "cells": [int(c) for c in cells],
+                    sweep.identity())), "round": number, "rules": refine.RULES,
+                "cells": [int(c) for c in cells],
                 "plan": grid.make_plan(sweep, cells)}
     grid.write_json(path, manifest)
     return manifest
+
+
+def _rules(manifest):
+    """The version of the rules that decided a round (`jaxad.refine.RULES`; 1 before rounds
+    recorded it)."""
+    return manifest.get("rules", 1)
 
 
 def _read_round(out, number):
@@ -267,25 +282,29 @@ def _round_header(sweep, number, cells, results):
 def assemble(out: str | Path) -> "xr.Dataset":
     """The adaptive store `out` as a dataset laid out as the grid's (module docstring), from
     its finished rounds as they were run. Attrs: `sweep_mode` "adaptive" (not `mode`, which
-    scipy's netCDF writer takes for its own), the options (`adaptive_*`), `rounds` (finished),
-    `complete` (1 when the rounds' results ask for no further cell, 0 while it runs),
+    scipy's netCDF writer takes for its own), the options (`adaptive_*`), `adaptive_rules` (the
+    `jaxad.refine.RULES` that decided its rounds), `rounds` (finished), `complete` (1 when the
+    rounds' results ask for no further cell, 0 while it runs or where other rules decided it),
     `simulated_cell_seconds`, `grid_cell_seconds` and `cells_run`. It never writes."""
     manifest, sweep = grid.stored_sweep(out)
-    results = _Results(sweep)
+    results, rules = _Results(sweep), refine.RULES
     for number in itertools.count():
         if not (round_path(out, number) / "manifest.json").exists():
             break
+        if number == 0:
+            rules = _rules(json.loads((round_path(out, 0) / "manifest.json").read_text()))
         cells = _read_round(out, number)
         if cells is None:
             break
         results.add(cells)
     if not results.parts:
         raise SceneError(f"{out}: the adaptive sweep has no finished round yet")
-    complete = not len(refine.next_cells(design(sweep), results.logs, results.seeds_run))
-    return _dataset(sweep, manifest, results, complete)
+    complete = rules == refine.RULES and not len(refine.next_cells(
+        design(sweep), results.logs, results.seeds_run))
+    return _dataset(sweep, manifest, results, complete, rules)
 
 
-def _dataset(sweep, manifest, results, complete):
+def _dataset(sweep, manifest, results, complete, rules):
     import xarray as xr
 
     chosen = options(sweep)
@@ -302,7 +321,7 @@ def _dataset(sweep, manifest, results, complete):
                          {"units": "1", "long_name": "seeds run at the point (0: not run)"})
     data.attrs.update(
         title="jaxad adaptive sweep", sweep_mode="adaptive", rounds=len(results.parts),
-        complete=int(complete), cells_run=cells_run,
+        complete=int(complete), cells_run=cells_run, adaptive_rules=rules,
         grid_cell_seconds=sweep.cells * sweep.scene.duration_s,
         adaptive_x="" if chosen.x is None else names[chosen.x], adaptive_y=names[chosen.y],
         adaptive_start_stride=chosen.start_stride, adaptive_start_seeds=chosen.start_seeds,
@@ -349,7 +368,7 @@ def label(data: "xr.Dataset") -> "xr.Dataset":
     that ran, and per point `seeds_run`, `decided` and `uncertain` (int8: the t interval of
     `jaxad.refine.point_statistics` inside one state; undecided at the cap),
     `log_velocity_ratio_ci_lower`/`_upper` (that interval), `log_velocity_ratio_field` (the
-    seed mean where run, interpolated in its leaf elsewhere: `jaxad.refine.lattice_field`),
+    seed mean where run, interpolated elsewhere: `jaxad.refine.lattice_field`),
     `interpolated` (int8: not run) and `point_state`, the state of that field."""
     from .analysis import _state_attrs, label_grid
 
@@ -438,6 +457,7 @@ def replayed(full: "xr.Dataset", x: str, y: str, **chosen: object) -> "xr.Datase
         if set((*dims, "seed")) <= set(variable.dims):
             data[name] = variable.where(data["ran"] == 1)
     data.attrs.update(rounds=rounds, complete=1, cells_run=int(ran.sum()),
+                      adaptive_rules=refine.RULES,
                       grid_cell_seconds=ran.size * full.attrs["duration_s"],
                       simulated_cell_seconds=int(ran.sum()) * full.attrs["duration_s"])
     return data

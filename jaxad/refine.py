@@ -23,26 +23,45 @@ A round's cells follow from the results of the rounds before it only (`next_cell
    decided into a state that its true geometric-mean V/V_H is not in with probability at most
    α (seeds independent, log V/V_H normal per point). An undecided point gets the seeds of
    the next look; one still undecided at the cap is *uncertain*.
-3. **Refinement (a tree, y first).** The start points cut each map into cells. A cell is
-   halved at its middle row once its two y-split points are run, else at its middle column
-   once its two x-split points are run (`leaves`). Only points whose state is decided or at
-   the cap count; a leaf with an undecided point waits for its seeds. A leaf with two states
-   in one column (or an invalid point; or an uncertain one, with `refine_uncertain`) is
-   halved along y, or along x once it is one step high, so that every column between gets
-   its bracket; one whose columns each hold one state, but not the same, is halved along x.
-   The new points run `start_seeds` seeds.
-4. **Brackets at the cap.** Where the seed-mean field crosses a level between two lattice
-   neighbours along y that are both run, both run every seed (the cap), so that the crossing
-   is the full grid's own: the same points, the same seeds.
+3. **Column searches.** Per family and level, each x value's column looks for the row c
+   after which the field is on the other side of the level (c = -1 or the last row: no
+   crossing), in `columns` order: the start columns from their own points, then the middle
+   column between two columns searched before it (its *parents*), coarse to fine. A start
+   column bisects the first pair of its successive run points on two sides of the level
+   (`_data_search`). Another column waits until both parents are resolved; where the field
+   is monotone in x and y, its c lies in the *envelope* between theirs,
+   [min(c_a, c_b), max(c_a, c_b)] (a parent without crossing counts as -1 or the last row,
+   by the side it lies on), and it bisects only that (`_envelope_search`); an envelope one
+   row high gives its bracket directly, and two parents that lie on one side without
+   crossing give the column nothing to run. Where the parents bound nothing (opposite
+   orientations, a gap) or the column's own points contradict the envelope, the column
+   searches from its own points, running its end rows first. A column waits for the seeds
+   of a run point whose t interval holds the level. A point a search adds runs the cap
+   where the looks are `start_seeds` and the cap alone (the test could save at most half
+   its seeds, and waiting would cost the search a round) or where it is on the bracket
+   whichever side it lies (two rows left for c); else `start_seeds`. With
+   `refine_uncertain`, both lattice neighbours along y of a point undecided at the cap run.
+4. **Brackets at the cap.** Once c is one row, rows c and c + 1 run every seed (the cap);
+   so do both points wherever the seed-mean field crosses a level between two lattice
+   neighbours along y that are both run. A crossing is then the full grid's own: the same
+   points, the same seeds.
 
 It stops when a round would add no cell: the lattice is finite and every round adds a cell.
-Where the field is monotone in x and y (more adhesion molecules, more adhesion), a leaf whose
-corners share a state lies in that state throughout, so the refinement finds every crossing a
-full grid would find, at the same lattice neighbours; a crossing that no run point shows (a
-field that turns back, or noise above the field's change over a leaf) is missed.
-A leaf not split is interpolated (bilinear in axis positions, `jaxad.analysis.axis_positions`)
-from its corners: a convex combination, which never crosses a level that its corners do not
-(`lattice_field`).
+A round's searches start from scratch on the results so far, so a side that more seeds
+turn, or a bracket that runs and disagrees with its envelope, redirects them.
+
+What is assumed, and missed. Where the field of seed means (each point at the seeds it ran)
+is monotone in x and y (more adhesion molecules, more adhesion), each column crosses a level
+at most once and its crossing lies in its parents' envelope, so the searches find every
+crossing the full grid finds, at the same lattice neighbours. Where it is not (a field that
+turns back; seed noise larger than the field's change across an envelope), a crossing
+outside the envelope, or in a column between two parents on one side, is missed, and a
+column that crosses twice shows the first crossing its run points show, not necessarily
+the grid's first (`tests/test_adaptive.py` shows both).
+A point not run is interpolated (`lattice_field`): linearly in y between the run points of
+its column either side (the nearest beyond the last), or, in a column with none, linearly
+in x between the nearest columns with some; between two run points on one side of a level
+it never crosses it.
 """
 
 import dataclasses
@@ -56,6 +75,10 @@ from .analysis import FIRM_ADHESION_RATIO, INVALID_CODE, NO_ADHESION_RATIO, cros
 
 LEVELS = (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO)
 LOG_LEVELS = tuple(math.log10(level) for level in LEVELS)
+RULES = 2
+"""Version of the rules above, raised whenever they change what a round runs: an adaptive
+store records the version that decided its rounds, and one decided by others is not resumed
+(`jaxad.adaptive`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,7 +100,8 @@ class Design:
     start_seeds: int = 2
     error_rate: float = 0.05
     refine_uncertain: bool = False
-    """Whether an uncertain point (undecided at the cap) also halves its leaf along y."""
+    """Whether an uncertain point (undecided at the cap) also has its two lattice neighbours
+    along y run."""
 
     @property
     def axes_order(self) -> tuple[int, ...]:
@@ -179,54 +203,6 @@ def _middle(low, high):
     return (low + high) // 2 if high - low >= 2 else None
 
 
-def _y_split(cell):
-    """The points that split `cell` along y at its middle row (None if one step high)."""
-    i0, i1, j0, j1 = cell
-    middle = _middle(j0, j1)
-    return None if middle is None else sorted({(i0, middle), (i1, middle)})
-
-
-def _x_split(cell):
-    """The points that split `cell` along x at its middle column (None if one step wide)."""
-    i0, i1, j0, j1 = cell
-    middle = _middle(i0, i1)
-    return None if middle is None else sorted({(middle, j0), (middle, j1)})
-
-
-def _halves(cell, along_y):
-    i0, i1, j0, j1 = cell
-    if along_y:
-        middle = _middle(j0, j1)
-        return [(i0, i1, j0, middle), (i0, i1, middle, j1)]
-    middle = _middle(i0, i1)
-    return [(i0, middle, j0, j1), (middle, i1, j0, j1)]
-
-
-def _start_cells(design):
-    nx, ny = design.map_shape
-    xs, ys = _axis_starts(nx, design.start_stride), _axis_starts(ny, design.start_stride)
-    xs = xs if len(xs) > 1 else xs * 2
-    ys = ys if len(ys) > 1 else ys * 2
-    return [(a, b, c, d) for a, b in zip(xs[:-1], xs[1:], strict=True)
-            for c, d in zip(ys[:-1], ys[1:], strict=True)]
-
-
-def leaves(run: np.ndarray, design: Design) -> list[tuple[int, int, int, int]]:
-    """The leaf cells (i0, i1, j0, j1) of one family's tree, given `run` (x, y) booleans: the
-    start cells, each halved along y where its y-split points are run, else along x where its
-    x-split points are run (module docstring)."""
-    stack, found = _start_cells(design), []
-    while stack:
-        cell = stack.pop()
-        for along_y, split in ((True, _y_split(cell)), (False, _x_split(cell))):
-            if split is not None and all(run[p] for p in split):
-                stack.extend(_halves(cell, along_y))
-                break
-        else:
-            found.append(cell)
-    return sorted(found)
-
-
 def start_points(design: Design) -> np.ndarray:
     """Flat indices (C order) of the start points of every family."""
     nx, ny = design.map_shape
@@ -236,74 +212,196 @@ def start_points(design: Design) -> np.ndarray:
     return np.flatnonzero(design.flat(marked))
 
 
-def _fill_rule(run, cells, positions):
+def columns(design: Design) -> list[tuple[int, tuple[int, int] | None]]:
+    """The order in which the columns (x indices) of a map are searched, as (column,
+    parents): the start columns with parents None, then the middle column of every pair of
+    columns searched before it, (column, (left, right)), coarse to fine (module docstring)."""
+    starts = _axis_starts(design.map_shape[0], design.start_stride)
+    order = [(column, None) for column in starts]
+    pairs = list(zip(starts[:-1], starts[1:], strict=True))
+    while pairs:
+        order += [(_middle(a, b), (a, b)) for a, b in pairs if _middle(a, b) is not None]
+        pairs = [half for a, b in pairs if _middle(a, b) is not None
+                 for half in ((a, _middle(a, b)), (_middle(a, b), b))]
+    return order
+
+
+def _split_row(low, high, gaps):
+    """The row in [low, high] nearest their middle that is not a gap (an invalid run point),
+    or None."""
+    rows = [r for r in range(low, high + 1) if r not in gaps]
+    middle = (low + high + 1) / 2
+    return min(rows, key=lambda r: (abs(r - middle), r)) if rows else None
+
+
+def _split_seeds(on_bracket, design):
+    """Seeds of a point that a column search adds: the cap where it lies on the bracket
+    whichever side it turns out on (two rows left for the crossing), or where the looks are
+    `start_seeds` and the cap alone (the cap at most twice `start_seeds`: the test could save
+    it no more seeds than waiting for its second look would cost the search a round); else
+    `start_seeds`."""
+    return design.seeds if on_bracket or len(design.looks()) <= 2 else design.start_seeds
+
+
+def _data_search(known, gaps, ny, design):
+    """One column's search from its own run points alone: (outcome, {row: seeds}). The first
+    pair of successive known rows on two sides is bisected down to lattice neighbours, whose
+    bracket runs at the cap; with none, the column's end rows run, and once both are known it
+    has no crossing. Outcomes: ("cross", c, side of rows ≤ c), ("none", side), ("gap",)."""
+    rows = sorted(known)
+    for low, high in zip(rows[:-1], rows[1:], strict=True):
+        if known[low] != known[high]:
+            if high - low == 1:
+                return ("cross", low, known[low]), {low: design.seeds, high: design.seeds}
+            row = _split_row(low + 1, high - 1, gaps)
+            return (("gap",), {}) if row is None else (None, {row: _split_seeds(
+                high - low == 2, design)})
+    ends = {r: _split_seeds(False, design) for r in (0, ny - 1)
+            if r not in known and r not in gaps}
+    if ends:
+        return None, ends
+    return (("none", known[rows[0]]) if rows else ("gap",)), {}
+
+
+def _envelope(left, right, ny):
+    """What two resolved columns say of a column between them, the field being monotone in x
+    and y: ("none", side) when neither crosses and both lie on one side (so does the column);
+    else (c_min, c_max, side) when their crossings bound its own, c being the last row on the
+    side `side` of the low rows (-1 and ny - 1: no crossing); None when they bound nothing (a
+    gap, opposite orientations, opposite sides without a crossing)."""
+    if "gap" in (left[0], right[0]):
+        return None
+    crossing = [o for o in (left, right) if o[0] == "cross"]
+    if not crossing:
+        return ("none", left[1]) if left[1] == right[1] else None
+    side = crossing[0][2]
+    if any(o[2] != side for o in crossing):
+        return None
+    rows = [o[1] if o[0] == "cross" else (ny - 1 if o[1] == side else -1) for o in (left, right)]
+    return min(rows), max(rows), side
+
+
+def _envelope_search(known, gaps, ny, design, envelope):
+    """One column's search inside `envelope` (`_envelope`), with its own run points:
+    (outcome, {row: seeds}), or None where they contradict it (then `_data_search`). The
+    crossing row c is bisected inside the envelope; once one row is left its two lattice
+    neighbours run at the cap (directly, where the envelope is one step high)."""
+    if envelope[0] == "none":
+        return (envelope, {}) if all(a == envelope[1] for a in known.values()) else None
+    low, high, side = envelope
+    low = max([low] + [r for r, a in known.items() if a == side])
+    high = min([high] + [r - 1 for r, a in known.items() if a != side])
+    if low > high:
+        return None
+    if low < high:
+        row = _split_row(low + 1, high, gaps)
+        return None if row is None else (None, {row: _split_seeds(
+            high - low == 1 and 0 <= low < ny - 2, design)})
+    if low < 0 or low >= ny - 1:
+        return ("none", side if low >= ny - 1 else not side), {}
+    return ("cross", low, side), {low: design.seeds, low + 1: design.seeds}
+
+
+def _searches(design, run, settled, mean, half):
+    """(x, y) seeds that one family's column searches want (0: none), for both levels: each
+    column in `columns` order, a start column from its own points (`_data_search`), another
+    inside the envelope of its two parents once both are resolved (`_envelope_search`). A
+    column waits for the seeds of a run point that is neither `settled` nor on one side of
+    the level (its t interval, `half` its half-width, holding the level)."""
+    nx, ny = run.shape
+    wanted = np.zeros((nx, ny), np.int64)
+    for level in LOG_LEVELS:
+        with np.errstate(invalid="ignore"):
+            sided = (mean - half > level) | (mean + half <= level)
+        waiting = (run & ~settled & ~sided).any(axis=1)
+        outcomes = {}
+        for column, parents in columns(design):
+            resolved = parents is None or all(outcomes[p] is not None for p in parents)
+            if waiting[column] or not resolved:
+                outcomes[column] = None
+                continue
+            here = run[column] & np.isfinite(mean[column])
+            known = {int(r): bool(mean[column, r] > level) for r in np.flatnonzero(here)}
+            gaps = set(np.flatnonzero(run[column] & ~here).tolist())
+            envelope = None if parents is None else _envelope(
+                outcomes[parents[0]], outcomes[parents[1]], ny)
+            found = None if envelope is None else _envelope_search(known, gaps, ny, design,
+                                                                    envelope)
+            outcomes[column], rows = found or _data_search(known, gaps, ny, design)
+            for row, seeds in rows.items():
+                wanted[column, row] = max(wanted[column, row], seeds)
+    return wanted
+
+
+def _fill_rule(run, positions):
     """For each lattice point of one family (x, y), four (run-point flat index, weight) pairs:
-    the point itself if run, else the bilinear weights of the corners of the smallest leaf in
-    `cells` that holds it. Returns (index (x·y, 4) int, weight (x·y, 4))."""
+    the point itself if run; else, in a column with run points, linear in y between the run
+    points either side of it (the nearest one beyond the last); in a column without, linear in
+    x between the nearest columns with run points, each filled so. Returns (index (x·y, 4)
+    int, weight (x·y, 4))."""
     nx, ny = run.shape
     px, py = positions
+    column_index = np.zeros((nx, ny, 2), np.int64)
+    column_weight = np.zeros((nx, ny, 2))
+    filled = [i for i in range(nx) if run[i].any()]
+    for i in filled:
+        rows = np.flatnonzero(run[i])
+        after = np.searchsorted(rows, np.arange(ny))  # the first run row at or above each row
+        exact = rows[np.minimum(after, len(rows) - 1)] == np.arange(ny)
+        a = rows[np.where(exact, after, np.clip(after - 1, 0, len(rows) - 1))]
+        b = rows[np.where(exact, after, np.minimum(after, len(rows) - 1))]
+        share = np.where(b > a, (py - py[a]) / np.where(b > a, py[b] - py[a], 1.0), 0.0)
+        column_index[i] = np.stack([i * ny + a, i * ny + b], axis=-1)
+        column_weight[i] = np.stack([1 - share, share], axis=-1)
     index = np.zeros((nx, ny, 4), np.int64)
     weight = np.zeros((nx, ny, 4))
-    for (i0, i1, j0, j1) in sorted(cells, key=lambda c: -(c[1] - c[0] + 1) * (c[3] - c[2] + 1)):
-        i, j = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
-        tx = (px[i] - px[i0]) / (px[i1] - px[i0]) if i1 > i0 else np.zeros(i.shape)
-        ty = (py[j] - py[j0]) / (py[j1] - py[j0]) if j1 > j0 else np.zeros(j.shape)
-        corners = [(i0, j0), (i1, j0), (i0, j1), (i1, j1)]
-        shares = [(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty]
-        for k, ((a, b), share) in enumerate(zip(corners, shares, strict=True)):
-            index[i, j, k] = a * ny + b
-            weight[i, j, k] = share
-    flat = np.arange(nx * ny).reshape(nx, ny)
-    index[run] = flat[run][:, None]
-    weight[run] = [1.0, 0.0, 0.0, 0.0]
+    for i in range(nx):
+        left = max((c for c in filled if c <= i), default=None)
+        right = min((c for c in filled if c >= i), default=None)
+        left, right = (right, right) if left is None else (left, left if right is None
+                                                           else right)
+        if left is None:
+            continue
+        share = (px[i] - px[left]) / (px[right] - px[left]) if right != left else 0.0
+        index[i] = np.concatenate([column_index[left], column_index[right]], axis=-1)
+        weight[i] = np.concatenate([(1 - share) * column_weight[left],
+                                    share * column_weight[right]], axis=-1)
     return index.reshape(-1, 4), weight.reshape(-1, 4)
 
 
 def lattice_field(values: np.ndarray, run: np.ndarray, design: Design) -> np.ndarray:
     """One family's field on its whole lattice (…, x, y) from `values` (…, x·y) known at the
-    run points (`run`, (x, y)): run points as they are, the others interpolated in their leaf
-    (`_fill_rule`); NaN where a corner with weight is NaN."""
-    index, weight = _fill_rule(run, leaves(run, design), design.positions)
+    run points (`run`, (x, y)): run points as they are, the others interpolated
+    (`_fill_rule`); NaN where a point with weight is NaN, or where the family ran nothing."""
+    index, weight = _fill_rule(run, design.positions)
     values = np.asarray(values, np.float64)
     taken = values[..., index]
     filled = np.where(weight > 0, weight * np.where(weight > 0, taken, 0.0), 0.0).sum(-1)
-    filled = np.where(np.any((weight > 0) & ~np.isfinite(taken), axis=-1), np.nan, filled)
+    filled = np.where(np.any((weight > 0) & ~np.isfinite(taken), axis=-1)
+                      | ~np.any(weight > 0, axis=-1), np.nan, filled)
     return filled.reshape(values.shape[:-1] + tuple(run.shape))
 
 
-def _refinement(cell, run, settled, state, uncertain):
-    """The points that refine leaf `cell` next, or none (module docstring, item 3).
-
-    Only run points that are `settled` count. Mixed along y (a column holds two states, or an
-    uncertain or invalid point): halve along y, or along x once one step high. Mixed along x
-    only (each column one state, the columns not): halve along x."""
-    i0, i1, j0, j1 = cell
-    here = run[i0:i1 + 1, j0:j1 + 1] & settled[i0:i1 + 1, j0:j1 + 1]
-    states = state[i0:i1 + 1, j0:j1 + 1]
-    doubtful = bool(((uncertain[i0:i1 + 1, j0:j1 + 1] | (states == INVALID_CODE))
-                     & here).any())
-    columns = [set(states[k][here[k]].tolist()) for k in range(here.shape[0])]
-    mixed_y = doubtful or any(len(c) > 1 for c in columns)
-    along_x = mixed_y or len(set().union(*columns)) > 1
-    if mixed_y and _y_split(cell) is not None:
-        return _y_split(cell)
-    if along_x and _x_split(cell) is not None:
-        return _x_split(cell)
-    return []
-
-
-def _brackets(mean, run, design):
+def _brackets(mean, run):
     """(x, y) booleans: the run points on either side of a crossing of a level along y
     between lattice neighbours that are both run."""
-    field = lattice_field(mean.ravel(), run, design)
+    field = np.where(run, mean, np.nan)
     marked = np.zeros(run.shape, bool)
     for level in LOG_LEVELS:
         above = field > level
         change = (above[:, :-1] != above[:, 1:]) & np.isfinite(field[:, :-1]) & np.isfinite(
-            field[:, 1:]) & run[:, :-1] & run[:, 1:]
+            field[:, 1:])
         marked[:, :-1] |= change
         marked[:, 1:] |= change
     return marked
+
+
+def _neighbours(marked):
+    """(x, y) booleans: the lattice neighbours along y of the `marked` points."""
+    near = np.zeros_like(marked)
+    near[:, 1:] |= marked[:, :-1]
+    near[:, :-1] |= marked[:, 1:]
+    return near
 
 
 def next_cells(design: Design, logs: np.ndarray, seeds_run: np.ndarray) -> np.ndarray:
@@ -322,17 +420,16 @@ def next_cells(design: Design, logs: np.ndarray, seeds_run: np.ndarray) -> np.nd
     below_cap = undecided & (seeds_run < design.seeds)
     target[below_cap] = [design.next_look(n) for n in seeds_run[below_cap]]
     settled = ran & ~below_cap
-    views = [design.family_view(a) for a in (ran, settled, stats["state"],
-                                               undecided & ~below_cap, stats["mean"])]
+    views = [design.family_view(a) for a in (ran, settled, undecided & ~below_cap,
+                                               stats["mean"], stats["half_width"])]
     wanted = design.family_view(target).copy()
     for family in range(design.families):
-        run, settle, state, uncertain, mean = (v[family] for v in views)
-        uncertain = uncertain if design.refine_uncertain else np.zeros_like(uncertain)
-        for cell in leaves(run, design):
-            for i, j in _refinement(cell, run, settle, state, uncertain):
-                if not run[i, j]:
-                    wanted[family, i, j] = max(wanted[family, i, j], design.start_seeds)
-        wanted[family][_brackets(mean, run, design)] = design.seeds
+        run, settle, uncertain, mean, half = (v[family] for v in views)
+        searched = _searches(design, run, settle, mean, half)
+        if design.refine_uncertain:
+            searched[_neighbours(uncertain) & ~run] = _split_seeds(False, design)
+        wanted[family] = np.maximum(wanted[family], searched)
+        wanted[family][_brackets(mean, run)] = design.seeds
     return _cells(design, seeds_run, design.flat(wanted))
 
 

@@ -130,7 +130,11 @@ def test_the_sequential_test_keeps_its_stated_error_rate():
     assert wrong / 4000 < 0.02, "Bonferroni is conservative: far below α here"
 
 
-def test_the_interpolated_field_is_exact_where_run_and_never_crosses_inside_a_leaf():
+def test_the_interpolated_field_is_exact_where_run_and_never_crosses_between_run_points():
+    """Run points keep their seed means; a point not run lies between the run points of its
+    column either side (or equals the nearest beyond the last); a column without run points
+    lies between the nearest columns with some, row by row: no level is crossed between two
+    run points on one side of it."""
     design, values = e2_like_design(start_seeds=3)
     logs = lattice_logs(design, values, design.seeds)
     seeds_run, _ = refine.replay(design, logs)
@@ -140,10 +144,112 @@ def test_the_interpolated_field_is_exact_where_run_and_never_crosses_inside_a_le
     filled = refine.lattice_field(mean, run, design)
     np.testing.assert_array_equal(filled[run], mean.reshape(16, 16)[run])
     assert np.isfinite(filled).all()
-    for (i0, i1, j0, j1) in refine.leaves(run, design):
-        corners = filled[[i0, i0, i1, i1], [j0, j1, j0, j1]]
-        inside = filled[i0:i1 + 1, j0:j1 + 1]
-        assert corners.min() - 1e-12 <= inside.min() and inside.max() <= corners.max() + 1e-12
+    with_points = [i for i in range(16) if run[i].any()]
+    for i in range(16):
+        if run[i].any():
+            rows = np.flatnonzero(run[i])
+            for j in range(16):
+                below, above = rows[rows <= j], rows[rows >= j]
+                ends = filled[i, [below[-1] if len(below) else above[0],
+                                  above[0] if len(above) else below[-1]]]
+                assert ends.min() - 1e-12 <= filled[i, j] <= ends.max() + 1e-12
+        else:
+            left = max(c for c in with_points if c < i)
+            right = min(c for c in with_points if c > i)
+            assert np.all(np.minimum(filled[left], filled[right]) - 1e-12 <= filled[i])
+            assert np.all(filled[i] <= np.maximum(filled[left], filled[right]) + 1e-12)
+
+
+def monotone_field(seed, shape=(16, 16)):
+    """A random log10(V/V_H) that falls along both axes (increasing terms in x, y and their
+    product, at random steps), from 0.3 to -2.9: it crosses both levels."""
+    generator = np.random.default_rng(seed)
+    u, v = (np.cumsum(generator.uniform(0, 1, n)) for n in shape)
+    u, v = u / u[-1], v / v[-1]
+    a, b, c = generator.uniform(0.5, 2, 3)
+    falling = -(a * u[:, None] + b * v[None, :] + c * u[:, None] * v[None, :])
+    return 0.3 + 3.2 * (falling - falling.max()) / (falling.max() - falling.min())
+
+
+def seed_logs(values, seeds=4, noise=0.1, seed=0):
+    """(points, seeds): `values` (x, y) plus seed noise whose mean over a point's seeds is 0,
+    so that the full grid's seed-mean field is `values` exactly (monotone where it is)."""
+    draws = np.random.default_rng(seed).normal(0, noise, (values.size, seeds))
+    return values.ravel()[:, None] + draws - draws.mean(axis=1, keepdims=True)
+
+
+def grid_and_adaptive_crossings(design, values, logs):
+    """Per level: (the full grid's crossing positions, the replayed adaptive map's), and the
+    seeds each point ran."""
+    seeds_run, _ = refine.replay(design, logs)
+    known = np.where(np.arange(design.seeds) < seeds_run[:, None], logs, np.nan)
+    grid = grid_dataset(values, logs)
+    found = {level: (analysis.boundary(grid, level, X, Y, resamples=2)["position"].values,
+                     refine.boundary_along_y(design, known, seeds_run, level, resamples=2)[0][0])
+             for level in refine.LEVELS}
+    return found, seeds_run
+
+
+# points that the quadtree of rules version 1 ran on `monotone_field(seed)` with `seed_logs`,
+# by start stride and seed (measured with that code): the envelopes run about half
+TREE_POINTS = {8: (117, 113, 113, 120), 4: (117, 111, 119, 116)}
+
+
+@pytest.mark.parametrize("start_stride", [4, 8])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_on_monotone_fields_the_map_finds_every_crossing_of_the_grid_with_fewer_points(
+        seed, start_stride):
+    """On a field monotone in x and y (seed noise around it, the grid's seed mean monotone),
+    the adaptive map's crossing at every x value and level is the full grid's own, found in
+    the envelopes of the columns searched before; it runs under 70% of the points that the
+    quadtree did."""
+    design, values = e2_like_design(start_stride=start_stride, start_seeds=3)
+    field_values = monotone_field(seed)
+    found, seeds_run = grid_and_adaptive_crossings(design, values, seed_logs(field_values))
+    for grid, adaptive_map in found.values():
+        assert np.isfinite(grid).sum() >= 4, "the field crosses the level"
+        np.testing.assert_array_equal(np.isnan(adaptive_map), np.isnan(grid))
+        np.testing.assert_allclose(adaptive_map, grid, rtol=0, atol=1e-12)
+    assert (seeds_run > 0).sum() < 0.7 * TREE_POINTS[start_stride][seed]
+
+
+def test_an_envelope_one_row_high_runs_its_bracket_and_nothing_else():
+    """A field that falls along y only (the same crossing row in every column): each column
+    between the start columns runs exactly the two rows either side of each crossing, at the
+    cap, and the start columns their start points and bisections."""
+    design, values = e2_like_design(start_stride=8, start_seeds=3)
+    field_values = np.tile(np.linspace(0.3, -2.9, 16), (16, 1))
+    seeds_run, _ = refine.replay(design, seed_logs(field_values))
+    ran = seeds_run.reshape(16, 16)
+    brackets = set()
+    for level in refine.LOG_LEVELS:
+        row = int(np.flatnonzero(field_values[0] <= level)[0]) - 1
+        brackets |= {row, row + 1}
+    for column in set(range(16)) - {0, 8, 15}:
+        assert set(np.flatnonzero(ran[column]).tolist()) == brackets
+        assert np.all(ran[column][sorted(brackets)] == design.seeds)
+
+
+def test_what_a_field_that_turns_back_hides_from_the_envelopes():
+    """The limits stated in jaxad.refine: where the field is not monotone, a column crossing a
+    level twice shows the crossing in its envelope, not the grid's first (a firm island below
+    the firm boundary in column 5); and a level crossed in a column whose parents both lie on
+    one side of it is missed (a pocket above V/V_H = 0.5 in column 3). Every other column
+    agrees with the grid."""
+    design, values = e2_like_design(start_stride=8, start_seeds=3)
+    field_values = np.tile(np.linspace(-0.8, -2.9, 16), (16, 1))  # rolling to firm at row 6
+    field_values[5, 2:4] = -2.5  # firm at rows 2–3 of column 5: it turns back
+    field_values[3, 0] = 0.0  # no adhesion at the bottom of column 3 only
+    found, _ = grid_and_adaptive_crossings(design, values, seed_logs(field_values, noise=0.02))
+    firm_grid, firm_map = found[analysis.FIRM_ADHESION_RATIO]
+    others = np.arange(16) != 5
+    np.testing.assert_allclose(firm_map[others], firm_grid[others], atol=1e-12)
+    positions = design.positions[1]
+    assert positions[1] < firm_grid[5] < positions[2], "the grid: its first crossing"
+    assert positions[6] < firm_map[5] < positions[7], "the map: the one in its envelope"
+    none_grid, none_map = found[analysis.NO_ADHESION_RATIO]
+    assert np.isfinite(none_grid[3]) and np.isnan(none_map[3]), "missed between its parents"
+    assert np.isnan(np.delete(none_grid, 3)).all() and np.isnan(none_map).all()
 
 
 def test_on_a_full_lattice_the_boundary_is_the_grids():
@@ -309,6 +415,24 @@ def test_a_round_that_the_rules_no_longer_decide_is_refused(stand_in, tmp_path):
     path.write_text(json.dumps(manifest))
     with pytest.raises(sweep.StoreMismatch, match="round-001"):
         sweep.run(parsed, tmp_path / "store", progress=False)
+
+
+def test_a_store_decided_by_other_rules_is_read_but_not_resumed(stand_in, tmp_path):
+    """A store whose rounds record no rules version (version 1, before it was recorded) is
+    refused with a message naming both versions; assemble reads it as it ran, not complete."""
+    parsed = sweep.parse_sweep(ADAPTIVE)
+    reference = sweep.run(parsed, tmp_path / "store", progress=False)
+    assert reference.attrs["adaptive_rules"] == refine.RULES
+    path = adaptive.round_path(tmp_path / "store", 0) / "manifest.json"
+    manifest = json.loads(path.read_text())
+    del manifest["rules"]
+    path.write_text(json.dumps(manifest))
+    with pytest.raises(sweep.StoreMismatch, match=f"rules of version 1; this jaxad's are "
+                                                  f"version {refine.RULES}"):
+        sweep.run(parsed, tmp_path / "store", progress=False)
+    old = sweep.assemble(tmp_path / "store")
+    assert old.attrs["adaptive_rules"] == 1 and old.attrs["complete"] == 0
+    np.testing.assert_array_equal(old["seeds_run"].values, reference["seeds_run"].values)
 
 
 def test_round_progress_lines_count_cells_against_the_grid(stand_in, tmp_path, capsys):
