@@ -3,8 +3,11 @@
 Each computes the generalized displacement Δq = (Δx, Δy, Δz, Δθ) from the sphere–wall
 resistance R (6 × 6), the bond and repulsion stiffness K = ∂F/∂q (6 × 6, negative
 semi-definite) and the load F (6,), and steps the tip gap (`moved_gap`); `jaxad.step`
-composes them into the time step.
+composes them into the time step. `AbstractIntegrator` is the interface: `displacement` is
+each scheme's own, `moved_gap` defaults to the step in ln ε that both implicit schemes share.
 """
+
+import abc
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -20,7 +23,33 @@ MAX_LOG_GAP_CHANGE = 5.0
 """Largest |Δ ln ε| of one implicit step (the gap may change by e⁵ ≈ 150× at most)."""
 
 
-class Explicit(eqx.Module):
+class AbstractIntegrator(eqx.Module):
+    """A time integrator of the sphere's motion over one step."""
+
+    @abc.abstractmethod
+    def displacement(self, resistance, stiffness, load, dt):
+        """Δq (6,): (Δx, Δy, Δz) in µm and Δθ in rad over `dt` (s), from the resistance R
+        (6, 6), the stiffness K = ∂F/∂q (6, 6) and the load F (6,), pN and pN·µm."""
+
+    def moved_gap(self, gap, normal_displacement, floor):
+        """(ε', whether the change was limited): ε' = max(ε exp(Δz/ε), `floor`), the normal
+        coordinate stepped in ln ε, never below `floor` (µm), and its change limited to
+        `MAX_LOG_GAP_CHANGE`.
+
+        The same linear solve gives Δ ln ε = Δz/ε (the z row and column scale by ε), so to
+        first order this is the z step. But the repulsion F0/ε is convex: its linearization
+        in z jumps past ε = 0 whenever the load exceeds twice the current repulsion (bonds
+        pulling with ~1e3 pN at a gap of 0.1 nm; docs/design/stability.md). In ln ε the step stays
+        positive, and `floor`, the gap where the repulsion balances the step's downward load
+        (`balance_gap`), stops it where the true motion would stop."""
+        change = normal_displacement / gap
+        clipped = jnp.clip(change, -MAX_LOG_GAP_CHANGE, MAX_LOG_GAP_CHANGE)
+        stepped = gap + gap * jnp.expm1(clipped)
+        limited = (jnp.abs(change) > MAX_LOG_GAP_CHANGE) & (stepped > floor)
+        return jnp.maximum(stepped, floor), limited
+
+
+class Explicit(AbstractIntegrator):
     """Explicit Euler: Δq = dt · M (F + F_shear), M = R⁻¹. Stable for dt ≲ 2e-6 s / bonds.
 
     The classic adhesive-dynamics integrator (Hammer & Apte 1992), kept as the accuracy
@@ -39,7 +68,7 @@ class Explicit(eqx.Module):
         return jnp.where(guarded, (1.0 - GAP_GUARD_FRACTION) * gap, proposed), guarded
 
 
-class Implicit(eqx.Module):
+class Implicit(AbstractIntegrator):
     """Linearly implicit Euler: (R − dt K) Δq = dt (F + F_shear), K = ∂F/∂q.
 
     Equivalent to (I − dt M K) Δq = dt (M F + u_shear) (cytosim's Meca::solve, Nedelec & Foethke
@@ -50,24 +79,8 @@ class Implicit(eqx.Module):
     def displacement(self, resistance, stiffness, load, dt):
         return solve_symmetric_positive_definite(resistance - dt * stiffness, dt * load)
 
-    def moved_gap(self, gap, normal_displacement, floor):
-        """ε' = max(ε exp(Δz/ε), floor): the normal coordinate stepped in ln ε, never below
-        `floor` (and whether the change was limited to `MAX_LOG_GAP_CHANGE`).
 
-        The same linear solve gives Δ ln ε = Δz/ε (the z row and column scale by ε), so to
-        first order this is the z step. But the repulsion F0/ε is convex: its linearization
-        in z jumps past ε = 0 whenever the load exceeds twice the current repulsion (bonds
-        pulling with ~1e3 pN at a gap of 0.1 nm; docs/design/stability.md). In ln ε the step stays
-        positive, and `floor`, the gap where the repulsion balances the step's downward load
-        (`balance_gap`), stops it where the true motion would stop."""
-        change = normal_displacement / gap
-        clipped = jnp.clip(change, -MAX_LOG_GAP_CHANGE, MAX_LOG_GAP_CHANGE)
-        stepped = gap + gap * jnp.expm1(clipped)
-        limited = (jnp.abs(change) > MAX_LOG_GAP_CHANGE) & (stepped > floor)
-        return jnp.maximum(stepped, floor), limited
-
-
-class Pade(Implicit):
+class Pade(AbstractIntegrator):
     """Linearly implicit with the L-stable [1/2] Padé approximant: second order in dt.
 
     The implicit Euler step Δq = (R − dt K)⁻¹ dt F approximates φ₁(z) = (eᶻ − 1)/z, z = dt R⁻¹K,
@@ -84,8 +97,8 @@ class Pade(Implicit):
     with K R⁻¹ K = Wᵀ W and K R⁻¹ F = Wᵀ w from R's Cholesky factor (W = L⁻¹ D K, w = L⁻¹ D F;
     `jaxad.numerics.whitened_columns`), then one more unrolled Cholesky solve. The extra work
     is per cell, not per slot: at 64 selectin slots the step costs 1.1–1.2× `Implicit`'s
-    (docs/results/accuracy.md, "A second-order step at high shear"). The gap is stepped as in
-    `Implicit.moved_gap`."""
+    (docs/results/accuracy.md, "A second-order step at high shear"). The gap is stepped in
+    ln ε, as by `Implicit` (`AbstractIntegrator.moved_gap`)."""
 
     def displacement(self, resistance, stiffness, load, dt):
         size = resistance.shape[-1]

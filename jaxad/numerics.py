@@ -6,7 +6,7 @@ argument is a JAX array or tracer and NumPy otherwise (the array-API idiom).
 """
 
 import functools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from types import ModuleType
 
 import numpy as np
@@ -65,6 +65,19 @@ def materialized(tree: PyTree) -> PyTree:
         return jnp.sum(jnp.stack([x, jnp.zeros_like(x)], axis=-1), axis=-1)
 
     return jax.tree_util.tree_map(once, tree)
+
+
+def named_phase(function: Callable) -> Callable:
+    """`function` run under a `jax.named_scope` of its name (leading underscores dropped), so
+    that profiles attribute the compiled step's kernels to its phases
+    (benchmarks/step_profile.py); the computation is unchanged. Returns the wrapped function."""
+    import jax
+
+    @functools.wraps(function)
+    def scoped(*arguments, **keywords):
+        with jax.named_scope(function.__name__.lstrip("_")):
+            return function(*arguments, **keywords)
+    return scoped
 
 
 def kahan_add(total: ArrayLike, compensation: ArrayLike, increment: ArrayLike

@@ -564,7 +564,7 @@ def test_slot_values_by_rank_select_and_gather_agree(events):
     """`_by_rank` picks, per slot, the value of the event of the slot's rank (the last event's
     beyond it) by a chain of selects up to `SELECTED_BY_RANK_UP_TO` events and by a gather
     beyond: both equal NumPy's indexing exactly, either side of the switch."""
-    from jaxad.step import SELECTED_BY_RANK_UP_TO, _by_rank
+    from jaxad.formation_phase import SELECTED_BY_RANK_UP_TO, _by_rank
 
     generator = np.random.default_rng(events)
     per_event = generator.normal(size=events).astype(np.float32)
