@@ -89,6 +89,7 @@ nav:
           - jaxad.parameters: reference/api/parameters.md
           - jaxad.state: reference/api/state.md
           - jaxad.step: reference/api/step.md
+          - jaxad.formation_phase: reference/api/formation_phase.md
           - jaxad.integrators: reference/api/integrators.md
           - jaxad.kinetics_modes: reference/api/kinetics_modes.md
           - jaxad.pauses: reference/api/pauses.md

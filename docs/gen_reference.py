@@ -35,6 +35,7 @@ API_MODULES = {
     "parameters": "The declarations of the physical parameters, and what is made of them.",
     "state": "The equinox modules: parameters, cell state, bond arrays, reducers.",
     "step": "The pure step, composed from the scene's effects.",
+    "formation_phase": "The step's formation phase: rate, events, placement in free slots.",
     "integrators": "Time integrators of the motion: explicit, implicit Euler and Padé.",
     "kinetics_modes": "Kinetics modes: exact thresholds and their smoothed relaxation.",
     "pauses": "The pause statistic: window velocity, hard or smoothed paused indicator.",

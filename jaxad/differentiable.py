@@ -13,8 +13,9 @@ that cannot be differentiated. Here a whole run is one chunk of the same scan
   state per segment and recomputes the steps inside a segment (memory ∝ steps / segment +
   segment instead of ∝ steps); the pre-drawn formation events stay outside the scanned carry,
   so they are stored once, not once per segment;
-- the kinetics is `jaxad.kinetics_modes.SmoothedKinetics(temperature)` for pathwise gradients, or
-  `ExactKinetics()` for the exact forward (finite differences and SPSA with common random
+- the kinetics is `jaxad.kinetics_modes.SmoothedKinetics` at `temperature` (written into the
+  parameters' `smoothing_temperature`) for pathwise gradients, or `ExactKinetics` for the
+  exact forward (finite differences and SPSA with common random
   numbers: a cell's events are keyed by its seed and event number, `jaxad.simulate`).
 
 Statistics per cell: V/V_H over the run and the paused fraction over the pause windows, each
@@ -29,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import kinetics_modes, pauses
+from . import pauses
 from . import simulate as simulate_module
 from . import step as step_module
 from .simulate import Adjoint, CheckpointedGradients
@@ -119,14 +120,14 @@ def _compensated_distance(state):
     return state.distance_um - state.distance_compensation
 
 
-def _cell(run_plan, kinetics_rule, parameters, seed, pause_smoothing_um_per_s, adjoint):
+def _cell(run_plan, parameters, seed, pause_smoothing_um_per_s, adjoint):
     """One cell's run (`jaxad.simulate.advance_chunk` over the whole run, cut into the plan's
     segments): a `DifferentiableRun` of scalars, differentiable in `parameters`."""
     static = run_plan.static
     hydrodynamic_velocity = parameters.hydrodynamic_velocity_um_per_s()
     final, distances = simulate_module.advance_chunk(
         static, run_plan.steps, simulate_module.initial_state(static, parameters), parameters,
-        seed, hydrodynamic_velocity, kinetics=kinetics_rule, adjoint=adjoint,
+        seed, hydrodynamic_velocity, adjoint=adjoint,
         every=run_plan.segment_steps, record=_compensated_distance)
     velocity = distances[-1] / run_plan.duration_s
     windows = run_plan.segments // run_plan.window_segments
@@ -135,22 +136,24 @@ def _cell(run_plan, kinetics_rule, parameters, seed, pause_smoothing_um_per_s, a
                                   [:windows]])
     window_time = run_plan.window_segments * run_plan.segment_steps * static.dt_s
     window_velocity = pauses.window_velocity_um_per_s(jnp.diff(boundaries), window_time)
-    paused_fraction = pauses.paused_fraction(window_velocity, static.pause_threshold_um_per_s,
+    paused_fraction = pauses.paused_fraction(window_velocity, parameters.pause_threshold_um_per_s,
                                              pause_smoothing_um_per_s)
     return DifferentiableRun(velocity / hydrodynamic_velocity, paused_fraction, final.flags)
 
 
 @eqx.filter_jit
-def _cells(run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s, adjoint):
-    return jax.vmap(_cell, in_axes=(None, None, None, 0, None, None))(
-        run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s, adjoint)
+def _cells(run_plan, parameters, seeds, pause_smoothing_um_per_s, adjoint):
+    return jax.vmap(_cell, in_axes=(None, None, 0, None, None))(
+        run_plan, parameters, seeds, pause_smoothing_um_per_s, adjoint)
 
 
-def kinetics_rule(run_plan, temperature):
-    """The step's kinetics for `run_plan`: smoothed at `temperature`, or exact."""
-    if run_plan.static.kinetics == "smoothed":
-        return kinetics_modes.SmoothedKinetics(jnp.asarray(temperature, run_plan.static.dtype))
-    return kinetics_modes.ExactKinetics()
+def at_temperature(run_plan, parameters, temperature):
+    """`parameters` (batched or not) with `smoothing_temperature` = `temperature` (units of
+    integrated hazard; a float or a traced scalar, in `run_plan`'s dtype), the T of the
+    smoothed kinetics (`jaxad.kinetics_modes.kinetics_for`); the exact kinetics reads none."""
+    current = parameters.smoothing_temperature
+    return eqx.tree_at(lambda p: p.smoothing_temperature, parameters, jnp.broadcast_to(
+        jnp.asarray(temperature, run_plan.static.dtype), jnp.shape(current)))
 
 
 DEFAULT_TEMPERATURE = 0.1
@@ -169,15 +172,15 @@ def run_cells(run_plan, parameters, seeds, temperature=DEFAULT_TEMPERATURE,
     `adjoint` (`jaxad.simulate.scan`: `CheckpointedGradients()`, the default, for gradients in
     memory ∝ segments; `NoGradients()` for a forward run that is never differentiated)."""
     seeds = jnp.asarray(np.asarray(seeds, np.uint32))
-    return _cells(run_plan, kinetics_rule(run_plan, temperature), parameters, seeds,
+    return _cells(run_plan, at_temperature(run_plan, parameters, temperature), seeds,
                   pause_smoothing_um_per_s, adjoint)
 
 
 @eqx.filter_jit
-def _row_cells(run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s, adjoint):
-    per_row = jax.vmap(_cell, in_axes=(None, None, None, 0, None, None))
-    return jax.vmap(per_row, in_axes=(None, None, 0, None, None, None))(
-        run_plan, kinetics_rule, parameters, seeds, pause_smoothing_um_per_s, adjoint)
+def _row_cells(run_plan, parameters, seeds, pause_smoothing_um_per_s, adjoint):
+    per_row = jax.vmap(_cell, in_axes=(None, None, 0, None, None))
+    return jax.vmap(per_row, in_axes=(None, 0, None, None, None))(
+        run_plan, parameters, seeds, pause_smoothing_um_per_s, adjoint)
 
 
 def run_rows(run_plan, parameters, seeds, temperature=DEFAULT_TEMPERATURE,
@@ -188,7 +191,7 @@ def run_rows(run_plan, parameters, seeds, temperature=DEFAULT_TEMPERATURE,
     The same seed gives the same random numbers in every set (common random numbers); `seeds`
     may be a (traced) uint32 array; `adjoint` as in `run_cells`."""
     seeds = seeds if isinstance(seeds, jax.Array) else jnp.asarray(np.asarray(seeds, np.uint32))
-    return _row_cells(run_plan, kinetics_rule(run_plan, temperature), parameters, seeds,
+    return _row_cells(run_plan, at_temperature(run_plan, parameters, temperature), seeds,
                       pause_smoothing_um_per_s, adjoint)
 
 

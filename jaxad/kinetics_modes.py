@@ -157,8 +157,12 @@ class SmoothedKinetics(AbstractKinetics):
             assigned, overshoot, bonds.formation_progress))
 
 
-def kinetics_for(static):
-    """The kinetics strategy a scene selects (`[scene] kinetics`, `smoothing_temperature`)."""
+def kinetics_for(static, parameters):
+    """The kinetics mode of a step: `static.kinetics` ("exact" or "smoothed", `[scene]
+    kinetics`; a `jaxad.scene.StaticConfig` field, since it changes the compiled program)
+    picks the class, and the smoothed mode's temperature is `parameters.smoothing_temperature`
+    (`[scene] smoothing_temperature`; a runtime leaf of `jaxad.state.Parameters`, so a new T
+    compiles nothing). Returns an `AbstractKinetics`."""
     if static.kinetics == "smoothed":
-        return SmoothedKinetics(static.smoothing_temperature)
+        return SmoothedKinetics(parameters.smoothing_temperature)
     return ExactKinetics()

@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import tomllib
 
 from . import parameters as declared
-from .parameters import NONNEGATIVE, POSITIVE, SPECIES_TABLE, Key, SceneError
+from .parameters import POSITIVE, SPECIES_TABLE, Key, SceneError
 from .parameters import check as _check
 from .parameters import describe as _describe
 from .presets import (  # noqa: F401  (re-exported: the model conventions of the scene keys)
@@ -181,8 +181,6 @@ SETTINGS = {
                                      **POSITIVE),
         "kinetics": Key("exact", choices=KINETICS_MODES,
                         doc="bond kinetics: exact events, or smoothed for gradients"),
-        "smoothing_temperature": Key(0.1, high=10.0, doc="T of smoothed kinetics (units of "
-                                     "integrated hazard)", **POSITIVE),
     },
     "flow": {},
     "cell": {},
@@ -209,9 +207,6 @@ SETTINGS = {
     "analysis": {
         "pause_window_s": Key(0.033, high=100.0, unit="s", doc="window of a pause",
                               **POSITIVE),
-        "pause_threshold_um_per_s": Key(1.0, high=1e5, unit="µm/s",
-                                        doc="window velocity below which a cell is paused",
-                                        **NONNEGATIVE),
     },
     SPECIES_TABLE: {
         "limiting": Key("wall", choices=("wall", "cell"), doc="which side's density limits"),
@@ -247,7 +242,8 @@ class StaticConfig:
     chosen by `jaxad.simulate`); `trajectory_stride_steps` is 0 unless "trajectory" is on;
     `pause_window_steps` the steps per pause window; `depletion`, `on_rate` and `slip_form`
     the model conventions (`DEPLETION_RULES`, `ON_RATE_CONVENTIONS`, `SLIP_FORMS`);
-    `kinetics` and `smoothing_temperature` the kinetics mode (`KINETICS_MODES`);
+    `kinetics` the kinetics mode (`KINETICS_MODES`; its temperature is a runtime value,
+    `jaxad.state.Parameters.smoothing_temperature`, as is the pause threshold);
     `tether_species` the species whose bonds extrude membrane tethers (effect
     "tether_extraction"; empty without it).
     """
@@ -260,7 +256,6 @@ class StaticConfig:
     capacity: int
     chunk_steps: int
     pause_window_steps: int
-    pause_threshold_um_per_s: float
     trajectory_stride_steps: int = 0
     depletion: str = "contact_disk"
     on_rate: str = "per_molecule"
@@ -270,7 +265,6 @@ class StaticConfig:
     events_per_chunk: int = 0
     histogram_bins: int = 50
     kinetics: str = "exact"
-    smoothing_temperature: float = 0.1
     tether_species: tuple = ()
     species_capacities: tuple = ()
 
@@ -429,7 +423,6 @@ def _static_config(sections, species):
         capacity=run["capacity"],
         chunk_steps=run["chunk_steps"],
         pause_window_steps=max(1, round(analysis["pause_window_s"] / run["dt_s"])),
-        pause_threshold_um_per_s=analysis["pause_threshold_um_per_s"],
         trajectory_stride_steps=(
             max(1, round(run["trajectory_interval_s"] / run["dt_s"]))
             if "trajectory" in effects else 0
@@ -439,7 +432,6 @@ def _static_config(sections, species):
         slip_form=model["slip_form"],
         capture_limit=model["capture_limit"],
         kinetics=run["kinetics"],
-        smoothing_temperature=run["smoothing_temperature"],
         tether_species=tuple(
             name for name in species if name in sections["tether_extraction"]["species"]
         ) if "tether_extraction" in effects else (),

@@ -121,6 +121,11 @@ class Parameters(eqx.Module):
     - `tether_crossover_force_pn` f_c (pN) and `tether_viscosity_pn_s_per_um` η (pN·s/µm)
       of membrane-tether extraction (`jaxad.physics.forces.tether_extension`; used when the
       scene enables "tether_extraction");
+    - two runtime settings that are no physical parameter but must not recompile the step when
+      they change, so they are leaves here rather than in `jaxad.scene.StaticConfig` (neither
+      fittable): `pause_threshold_um_per_s` (µm/s), the window velocity below which a cell is
+      paused (`[analysis]`), and `smoothing_temperature` T (units of integrated hazard), the
+      temperature of smoothed kinetics (`[scene]`, `jaxad.kinetics_modes.kinetics_for`);
     - `species`: name → `SpeciesParameters`, only for the species the scene simulates.
 
     The declarations' order is that of a scene's values (`jaxad.scene.Scene.values`), which a
@@ -180,6 +185,12 @@ class Parameters(eqx.Module):
     tether_viscosity_pn_s_per_um: jax.Array = parameter(
         "tether_extraction.effective_viscosity_pn_s_per_um", 11.0, high=1e6, unit="pN·s/µm",
         **POSITIVE, code_unit="pN·s/µm", doc="η in F = f_c + η × tether growth speed")
+    pause_threshold_um_per_s: jax.Array = parameter(
+        "analysis.pause_threshold_um_per_s", 1.0, high=1e5, unit="µm/s", **NONNEGATIVE,
+        code_unit="µm/s", fittable=False, doc="window velocity below which a cell is paused")
+    smoothing_temperature: jax.Array = parameter(
+        "scene.smoothing_temperature", 0.1, high=10.0, unit="", **POSITIVE, fittable=False,
+        doc="T of smoothed kinetics (units of integrated hazard)")
     species: dict
 
     @property

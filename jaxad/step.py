@@ -250,8 +250,10 @@ def _species_reducers(reducer, breakage, formation):
 
 
 @named_phase
-def _motion_reducers(static, reducers, shift_x, hydrodynamic_velocity, species_reducers):
-    """Pause windows and the window-velocity histogram after this step's move `shift_x` (µm)."""
+def _motion_reducers(static, reducers, shift_x, hydrodynamic_velocity, pause_threshold_um_per_s,
+                     species_reducers):
+    """Pause windows and the window-velocity histogram after this step's move `shift_x` (µm):
+    a window closed slower than `pause_threshold_um_per_s` (µm/s) is paused."""
     window_steps, bins = static.pause_window_steps, static.histogram_bins
     window_distance = reducers.window_distance_um + shift_x
     window_count = reducers.window_steps + 1
@@ -262,7 +264,7 @@ def _motion_reducers(static, reducers, shift_x, hydrodynamic_velocity, species_r
     histogram = reducers.velocity_histogram + jnp.where(
         closed & (jnp.arange(bins) == bin_index.astype(jnp.int32)), 1, 0
     ).astype(reducers.velocity_histogram.dtype)
-    paused = closed & pause_indicator(window_velocity, static.pause_threshold_um_per_s)
+    paused = closed & pause_indicator(window_velocity, pause_threshold_um_per_s)
     return type(reducers)(
         window_distance_um=jnp.where(closed, 0.0, window_distance),
         window_steps=jnp.where(closed, 0, window_count),
@@ -275,16 +277,19 @@ def _motion_reducers(static, reducers, shift_x, hydrodynamic_velocity, species_r
     )
 
 
-def make_step(static, kinetics_strategy=None):
+def make_step(static):
     """Compose the step for `static` (a `jaxad.scene.StaticConfig`); module docstring.
 
-    `kinetics_strategy`: `ExactKinetics()` or `SmoothedKinetics(temperature)`; by default the
-    scene's choice (`kinetics_for`)."""
+    Returns `step(state, parameters, hydrodynamic_velocity) -> state`: a `CellState`, its
+    `Parameters` and V_H (µm/s) to the next `CellState`. The integrator is the scene's
+    (`static.integrator`, `jaxad.integrators.INTEGRATORS`); the kinetics mode is
+    `kinetics_for(static, parameters)`: its kind is compiled, its temperature is a runtime
+    leaf of `parameters`, as is the pause threshold, so changing either compiles nothing."""
     integrator = INTEGRATORS[static.integrator]
-    kinetics_mode = kinetics_for(static) if kinetics_strategy is None else kinetics_strategy
 
     def step(state, parameters, hydrodynamic_velocity):
         p = parameters
+        kinetics_mode = kinetics_for(static, p)
         mechanics = _mechanics(static, kinetics_mode, state, p)
         motion = _move(static, integrator, state, p, mechanics)
         flags = state.flags | motion.flags
@@ -311,7 +316,8 @@ def make_step(static, kinetics_strategy=None):
             flags=flags | jnp.where(finite, 0, FLAG_NONFINITE),
             first_nonfinite_step=first_nonfinite_step(state, finite),
             reducers=_motion_reducers(static, state.reducers, motion.shift[0],
-                                      hydrodynamic_velocity, species_reducers),
+                                      hydrodynamic_velocity, p.pause_threshold_um_per_s,
+                                      species_reducers),
         )
 
     return step

@@ -162,7 +162,7 @@ wall_density_per_um2 = 1.0
     distance = np.concatenate([np.zeros((3, 1)), result.trajectory["distance_um"]], axis=1)
     closed = (distance.shape[1] - 1) // window
     moved = distance[:, window:closed * window + 1:window] - distance[:, 0:closed * window:window]
-    paused = moved / (window * 1e-3) < scene.static.pause_threshold_um_per_s
+    paused = moved / (window * 1e-3) < float(scene.parameters().pause_threshold_um_per_s)
     starts = paused & ~np.concatenate([np.zeros((3, 1), bool), paused[:, :-1]], axis=1)
     assert np.array_equal(result.windows, np.full(3, closed))
     np.testing.assert_array_equal(result.paused_fraction * result.windows, paused.sum(axis=1))

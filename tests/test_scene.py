@@ -198,7 +198,7 @@ def test_default_run_settings():
     assert static.effects == frozenset({"gravity", "repulsion", "slip_on_rate"})
     assert static.capacity == 64 and static.chunk_steps == 5000
     assert static.pause_window_steps == round(0.033 / 5e-5)
-    assert static.pause_threshold_um_per_s == 1.0
+    assert float(scene.parameters().pause_threshold_um_per_s) == 1.0  # a runtime leaf
     assert static.trajectory_stride_steps == 0
     assert static.species == (("selectin", "wall"), ("integrin", "wall"))
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from jaxad import differentiable
-from jaxad.kinetics_modes import ExactKinetics, SmoothedKinetics
+from jaxad.kinetics_modes import ExactKinetics, SmoothedKinetics, kinetics_for
 from jaxad.scene import example_scene_path, load_scene, parse_scene
 from jaxad.simulate import initial_state, simulate
 from jaxad.step import make_step
@@ -25,26 +25,25 @@ from jaxad.step import make_step
 SEEDS = np.arange(4)
 
 
-def _selectin_scene(duration_s, **species):
+def _selectin_scene(duration_s, settings="", **species):
     values = dict(wall_density_per_um2=10.0, **species)
     table = "\n".join(f"{key} = {value!r}" for key, value in values.items())
-    return parse_scene(f"[scene]\nduration_s = {duration_s}\n[species.selectin]\n{table}\n")
+    return parse_scene(f"[scene]\nduration_s = {duration_s}\n{settings}\n"
+                       f"[species.selectin]\n{table}\n")
 
 
-def _primitives(static, kinetics):
+def _primitives(static):
     parameters = load_scene(example_scene_path("two_receptor")).parameters()
     state = initial_state(static, parameters)
-    jaxpr = jax.make_jaxpr(make_step(static, kinetics))(state, parameters, jnp.float32(300.0))
+    jaxpr = jax.make_jaxpr(make_step(static))(state, parameters, jnp.float32(300.0))
     return {str(equation.primitive) for equation in jaxpr.jaxpr.eqns}, state
 
 
 def test_exact_step_traces_no_smoothing():
     scene = load_scene(example_scene_path("two_receptor"))
-    static = scene.with_static(events_per_chunk=16).static
-    exact, exact_state = _primitives(static, ExactKinetics())
+    exact, exact_state = _primitives(scene.with_static(events_per_chunk=16).static)
     smoothed, smoothed_state = _primitives(
-        scene.with_static(events_per_chunk=16, kinetics="smoothed").static,
-        SmoothedKinetics(0.1))
+        scene.with_static(events_per_chunk=16, kinetics="smoothed").static)
     assert "logistic" not in exact and "logistic" in smoothed
     assert all(b.formation_progress is None for b in exact_state.bonds.values())
     assert all(b.formation_progress is not None for b in smoothed_state.bonds.values())
@@ -54,7 +53,13 @@ def test_scene_selects_smoothed_kinetics():
     scene = parse_scene("[scene]\nkinetics = 'smoothed'\nsmoothing_temperature = 0.05\n"
                         "[species.selectin]\n")
     assert scene.static.kinetics == "smoothed"
-    assert scene.static.smoothing_temperature == 0.05
+    parameters = scene.parameters()
+    assert float(parameters.smoothing_temperature) == pytest.approx(0.05, rel=1e-7)
+    mode = kinetics_for(scene.static, parameters)
+    assert isinstance(mode, SmoothedKinetics)
+    assert mode.temperature is parameters.smoothing_temperature  # the runtime leaf itself
+    assert isinstance(kinetics_for(parse_scene("[species.selectin]\n").static, parameters),
+                      ExactKinetics)
 
 
 def test_small_temperature_approaches_exact_statistics():
@@ -63,8 +68,8 @@ def test_small_temperature_approaches_exact_statistics():
     residual: a few events whose thresholds fall within that shift)."""
     scene = _selectin_scene(0.05)
     exact = simulate(scene, seeds=SEEDS, progress=False)
-    smoothed = simulate(scene.with_static(kinetics="smoothed", smoothing_temperature=1e-4),
-                        seeds=SEEDS, progress=False)
+    smoothed_scene = _selectin_scene(0.05, "kinetics = 'smoothed'\nsmoothing_temperature = 1e-4")
+    smoothed = simulate(smoothed_scene, seeds=SEEDS, progress=False)
     assert exact.formations["selectin"].sum() > 8, "the comparison needs events"
     assert abs(smoothed.formations["selectin"].sum() - exact.formations["selectin"].sum()) <= 1
     relative = (smoothed.velocity_ratio.mean() - exact.velocity_ratio.mean()) \

@@ -137,20 +137,19 @@ def trajectory_sample(state: CellState) -> TrajectorySample:
 
 
 def advance_chunk(static: StaticConfig, steps: int, state: CellState, parameters, seed,
-                  hydrodynamic_velocity, kinetics=None, adjoint: Adjoint = NO_GRADIENTS,
+                  hydrodynamic_velocity, adjoint: Adjoint = NO_GRADIENTS,
                   every: int | None = None, record=None):
     """One cell `steps` steps on (`scan_steps` of `jaxad.step.make_step`), its events drawn
     afresh for `seed` and its chunk reducers zeroed (`open_window_kept`); the one entry point
     of the exact run's chunks and of the differentiable run.
 
-    Arguments: `hydrodynamic_velocity` V_H (µm/s); `kinetics` a `jaxad.kinetics_modes`
-    strategy (default the scene's); `adjoint` `NoGradients()` or `CheckpointedGradients()`
-    (`jaxad.simulate.scan`); `every`, `record`: sample `record(state)` every `every` steps
+    Arguments: `hydrodynamic_velocity` V_H (µm/s); `adjoint` `NoGradients()` or
+    `CheckpointedGradients()` (`jaxad.simulate.scan`); `every`, `record`: sample
+    `record(state)` every `every` steps
     (default the trajectory: `static.trajectory_stride_steps`, `trajectory_sample`).
 
     Returns: (state, samples or None)."""
-    step = (step_module.make_step(static) if kinetics is None
-            else step_module.make_step(static, kinetics))
+    step = step_module.make_step(static)  # the kinetics mode: static's kind, parameters' T
     state = draw_events(static, state, seed)
     state = dataclasses.replace(state, reducers=open_window_kept(static, state.reducers))
     every = static.trajectory_stride_steps if every is None else every
