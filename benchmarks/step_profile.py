@@ -9,8 +9,9 @@ through the compiled program's metadata. Prints one JSON object:
   durations per step (the trace adds a little time per kernel, so the sum exceeds an
   untraced step; compare shares, not absolute times);
 - `by_phase`: per phase of the step (`jaxad.step`'s `_mechanics`, `_move`, `_break_bonds`,
-  `_formation_rate`, `_formation_events`, `_form_bonds`, the reducers; each runs under a
-  `jax.named_scope`), its kernels per step and share of the traced time, largest first;
+  the reducers, and `jaxad.formation_phase`'s `_formation_rate`, `_formation_events`,
+  `form_bonds`; each runs under a `jax.named_scope`, `jaxad.numerics.named_phase`), its
+  kernels per step and share of the traced time, largest first;
 - `top_kernels`: the `--top` largest kernels, with their output shape and phase.
 
 One device (one core), so that kernels do not overlap in the trace.
@@ -61,7 +62,8 @@ DT_S = 1e-5
 
 PHASES = ("mechanics", "move", "break_bonds", "formation_rate", "formation_events",
           "form_bonds", "species_reducers", "motion_reducers", "state_is_finite")
-"""The step's phases (`jaxad.step`'s functions under `jax.named_scope`), innermost first."""
+"""The step's phases (`jaxad.step`'s and `jaxad.formation_phase`'s functions under
+`jax.named_scope`), innermost first."""
 
 
 def _phase_of_kernels(hlo_text):

@@ -25,8 +25,8 @@ wall_density_per_um2 = 10.0
 """
 
 THRESHOLDS_UM_PER_S = (0.0, 1.0, 30.0, 1e5)
-"""0 pauses no forward-moving cell, 1e5 µm/s (above V_H ≈ 300 µm/s) every window; between,
-rolling at 10 sLeˣ/µm² pauses in some windows."""
+"""0 pauses only a window in which the cell went back, 1e5 µm/s (above V_H ≈ 300 µm/s) every
+window; between, rolling at 10 sLeˣ/µm² pauses in some windows."""
 
 
 def _recounted_paused_windows(scene, result, threshold):
@@ -44,8 +44,8 @@ def _recounted_paused_windows(scene, result, threshold):
 def test_pause_threshold_changes_no_program_and_the_paused_fraction():
     """Four thresholds, one trace of the step: the first scene compiles the chunk program and
     the others reuse it. The runs move identically (the threshold is analysis only), and each
-    one's paused windows are those of its own threshold, recounted from the trajectory: none at
-    0, all at 1e5 µm/s, and a count between that grows with the threshold."""
+    one's paused windows are those of its own threshold, recounted from the trajectory: all at
+    1e5 µm/s, and counts that grow with the threshold and differ between thresholds."""
     scenes = [parse_scene(PAUSE_SCENE.format(threshold=t)) for t in THRESHOLDS_UM_PER_S]
     assert len({scene.static for scene in scenes}) == 1
     jax.clear_caches()  # an earlier test may have traced the same program
@@ -64,8 +64,8 @@ def test_pause_threshold_changes_no_program_and_the_paused_fraction():
                                       _recounted_paused_windows(scene, result, threshold))
         paused.append(counted)
     paused = np.asarray(paused)
-    assert np.all(paused[0] == 0) and np.all(paused[-1] == results[-1].windows)
-    assert np.all(np.diff(paused, axis=0) >= 0) and np.any(paused[1:-1] > 0)
+    assert np.all(paused[-1] == results[-1].windows)
+    assert np.all(np.diff(paused, axis=0) >= 0) and len({tuple(row) for row in paused}) >= 3
 
 
 def test_smoothing_temperature_changes_no_program():
