@@ -23,6 +23,10 @@ SPECIES = ("selectin", "integrin")
 EVENT_FIELDS = 5
 """Uniforms drawn per formation event: hazard gap before it, piece, position, angle, lifetime."""
 
+RUNTIME_SETTINGS = ("pause_threshold_um_per_s", "smoothing_temperature")
+"""The `Parameters` leaves that are settings rather than physical parameters (runtime values so
+that changing them compiles nothing; they were `jaxad.scene.StaticConfig` fields before)."""
+
 
 class SpeciesParameters(eqx.Module):
     """Kinetic, mechanical and density parameters of one receptor–ligand pair

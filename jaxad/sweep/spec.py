@@ -24,6 +24,7 @@ from ..scene import (
     dt_above_rule,
     read_scene_text,
 )
+from ..state import RUNTIME_SETTINGS
 from .axes import (
     CASES_KEY,
     SHEAR_RATE_PATH,
@@ -164,8 +165,12 @@ def _resolved(scene) -> dict:
         # a scene file never sets it (sizing does): left out, so that the hashes of the stores
         # made before the field existed still match
         del static["species_capacities"]
+    # the runtime settings are hashed where they were when the committed stores were made, in
+    # the static config, so that those stores' hashes still match
+    static.update((name, value) for name, value in scene.values if name in RUNTIME_SETTINGS)
+    values = tuple(pair for pair in scene.values if pair[0] not in RUNTIME_SETTINGS)
     return {"duration_s": scene.duration_s, "seed": scene.seed, "static": static,
-            "values": json.loads(canonical_json(scene.values))}
+            "values": json.loads(canonical_json(values))}
 
 
 def load_sweep(path: str | Path) -> Sweep:
