@@ -396,8 +396,7 @@ def run_reference(scene: "Scene", seed: int | None = None, duration_s: float | N
     Returns: a `ReferenceResult`.
     """
     static = scene.static
-    effects = static.effects
-    check_effects(effects)
+    check_effects(static.effects)
     constants = ReferenceConstants.from_scene(scene)
     dt = float(static.dt_s if dt_s is None else dt_s)
     if not dt > 0.0:
@@ -425,21 +424,8 @@ def run_reference(scene: "Scene", seed: int | None = None, duration_s: float | N
             q = state.orientation
             state.orientation = 1.5 * q - 0.5 * q @ q.T @ q
         new_gap = float(state.centre_um[2]) - lowest_centre
-        for species in constants.species:
-            bonds = _break(state.bonds[species.name], species, tensions[species.name],
-                           constants, dt, rng, tally)
-            slip_factor = 1.0
-            if "slip_on_rate" in effects:
-                slip_factor = float(kinetics.slip_on_rate_factor(
-                    slip_speed, constants.slip_encounter_length_um,
-                    constants.slip_diffusivity_um2_per_s, form=static.slip_form,
-                    max_enhancement=species.max_enhancement,
-                    rest_fraction=constants.slip_rest_fraction,
-                    on_rate_per_s=species.unstressed_on_rate_per_s))
-            bonds = _form_in_disk(state, bonds, species, new_gap, slip_factor, constants,
-                                  static.depletion, dt, rng, tally)
-            state.bonds[species.name] = bonds
-            tally.bond_steps[species.name] += bonds.count
+        _break_and_form(state, constants, static, tensions, slip_speed, new_gap, dt, rng,
+                        tally)
         state.step_index += 1
         state.time_s += dt
         if record and (step + 1) % trajectory_stride_steps == 0:
@@ -466,6 +452,27 @@ def run_reference(scene: "Scene", seed: int | None = None, duration_s: float | N
         wall_time_s=wall_time,
         trajectory=_trajectory(samples, names) if record else None,
     )
+
+
+def _break_and_form(state, constants, static, tensions, slip_speed, new_gap, dt, rng, tally):
+    """One step's kinetics of every species, in place on `state`: breakage under the bonds'
+    `tensions` (pN), then formation in the contact disk at the gap `new_gap` (µm), its on rate
+    multiplied by the slip factor at `slip_speed` (µm/s) where the scene has that effect."""
+    for species in constants.species:
+        bonds = _break(state.bonds[species.name], species, tensions[species.name],
+                       constants, dt, rng, tally)
+        slip_factor = 1.0
+        if "slip_on_rate" in static.effects:
+            slip_factor = float(kinetics.slip_on_rate_factor(
+                slip_speed, constants.slip_encounter_length_um,
+                constants.slip_diffusivity_um2_per_s, form=static.slip_form,
+                max_enhancement=species.max_enhancement,
+                rest_fraction=constants.slip_rest_fraction,
+                on_rate_per_s=species.unstressed_on_rate_per_s))
+        bonds = _form_in_disk(state, bonds, species, new_gap, slip_factor, constants,
+                              static.depletion, dt, rng, tally)
+        state.bonds[species.name] = bonds
+        tally.bond_steps[species.name] += bonds.count
 
 
 class _Tally:
