@@ -370,7 +370,7 @@ def label(data: "xr.Dataset") -> "xr.Dataset":
     `log_velocity_ratio_ci_lower`/`_upper` (that interval), `log_velocity_ratio_field` (the
     seed mean where run, interpolated elsewhere: `jaxad.refine.lattice_field`),
     `interpolated` (int8: not run) and `point_state`, the state of that field."""
-    from .analysis import _state_attrs, label_grid
+    from .analysis import label_grid, state_attrs
 
     labelled = label_grid(data)
     dims = [d for d in data["velocity_ratio"].dims if d != "seed"]
@@ -407,7 +407,7 @@ def label(data: "xr.Dataset") -> "xr.Dataset":
     labelled["log_velocity_ratio_field"] = (dims, as_grid(filled), {
         "units": "1", "long_name": f"{ratio}: seed mean where run, interpolated elsewhere"})
     labelled["point_state"] = (dims, refine.state_of_log(as_grid(filled)),
-                               _state_attrs("state of the geometric-mean V / V_H over seeds "
+                               state_attrs("state of the geometric-mean V / V_H over seeds "
                                             "(interpolated where not run)"))
     return labelled
 

@@ -146,7 +146,9 @@ def state_counts(codes: ArrayLike) -> dict[str, int]:
     return counts | {INVALID: int(np.sum(codes == INVALID_CODE))}
 
 
-def _state_attrs(long_name):
+def state_attrs(long_name: str) -> dict:
+    """CF attributes of a state-code variable named `long_name`: its flag values
+    (`INVALID_CODE`, then `STATES`' codes) and their meanings."""
     return {"long_name": long_name, "units": "1",
             "flag_values": np.arange(INVALID_CODE, len(STATES), dtype=np.int8),
             "flag_meanings": " ".join((INVALID, *STATES))}
@@ -196,14 +198,14 @@ def label_grid(dataset: "xr.Dataset") -> "xr.Dataset":
 
     data = dataset.copy()
     codes = state_codes(data["velocity_ratio"].values)
-    data["state"] = (data["velocity_ratio"].dims, codes, _state_attrs("adhesive state"))
+    data["state"] = (data["velocity_ratio"].dims, codes, state_attrs("adhesive state"))
     fractions = np.stack([(codes == k).mean(axis=data["velocity_ratio"].get_axis_num("seed"))
                           for k in range(len(STATES))], axis=-1)
     point_dims = tuple(d for d in data["velocity_ratio"].dims if d != "seed")
     data["state_fraction"] = ((*point_dims, "state_code"), fractions,
                               {"units": "1", "long_name": "fraction of seeds in each state"})
     data = data.assign_coords(state_code=("state_code", np.arange(len(STATES), dtype=np.int8),
-                                          _state_attrs("adhesive state")))
+                                          state_attrs("adhesive state")))
     logs = log_velocity_ratio(data)
     statistics = {
         "log_velocity_ratio": (logs, "log10(V / V_H)"),
@@ -218,7 +220,7 @@ def label_grid(dataset: "xr.Dataset") -> "xr.Dataset":
             standard_error(by_seed), dims=point_dims).assign_attrs(
             units="1", long_name=f"{long_name}, standard error of the mean over seeds")
     data["point_state"] = (point_dims, state_codes(10 ** data["log_velocity_ratio_mean"].values),
-                           _state_attrs("state of the geometric-mean V / V_H over seeds"))
+                           state_attrs("state of the geometric-mean V / V_H over seeds"))
     return data
 
 

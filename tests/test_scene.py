@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import pytest
 
+from jaxad import parameters as parameters_module
 from jaxad import scene as scene_module
 from jaxad.scene import (
     DT_LIMIT_S,
@@ -414,7 +415,7 @@ def test_every_numeric_key_is_validated(section, name, key):
     """Every numeric key rejects wrong types, non-finite values and values out of its range
     with a message naming the key and the range, and accepts its closed bounds."""
     path = f"{section}.{name}"
-    allowed = scene_module._describe(key)
+    allowed = parameters_module.describe(key)
     integer = isinstance(key.default, int) and not isinstance(key.default, bool)
     bad = ['"1"', "true", "[1]", "nan", "inf", "-inf"]
     if integer:
@@ -439,7 +440,7 @@ def test_every_numeric_key_is_validated(section, name, key):
 
 def test_range_texts():
     """Spot checks that the range text says which bounds are open."""
-    describe = scene_module._describe
+    describe = parameters_module.describe
     assert describe(SCHEMA["scene"]["duration_s"]) == "(0, 100000] s"
     assert describe(SCHEMA["flow"]["shear_rate_per_s"]) == "(0, 100000] 1/s"
     assert describe(SCHEMA["scene"]["integrator"]) == "one of 'implicit', 'explicit', 'pade'"

@@ -13,13 +13,12 @@ import tomllib
 
 from .. import __version__
 from ..checkpoint import canonical_json
+from ..parameters import check, describe
 from ..scene import (
     SCHEMA,
     Key,
     Scene,
     SceneError,
-    _check,
-    _describe,
     default_dt_s,
     dt_above_rule,
     read_scene_text,
@@ -57,11 +56,11 @@ def options_table() -> str:
     """The `[sweep]` keys as Markdown table rows (the format of `jaxad.scene.schema_table`).
 
     Returns: the rows, one a line."""
-    rows = [f"| sweep.{name} | {key.default!r} | {_describe(key)} | {key.doc} |"
+    rows = [f"| sweep.{name} | {key.default!r} | {describe(key)} | {key.doc} |"
             for name, key in OPTIONS.items()]
     from ..adaptive import OPTIONS as ADAPTIVE_OPTIONS
 
-    rows += [f"| sweep.adaptive.{name} | {key.default!r} | {_describe(key)} | {key.doc} |"
+    rows += [f"| sweep.adaptive.{name} | {key.default!r} | {describe(key)} | {key.doc} |"
              for name, key in ADAPTIVE_OPTIONS.items()]
     rows.append("| sweep.SECTION.KEY | — | a strictly increasing list, or {log_from, to, points}"
                 " or {from, to, points}, optional with_zero | an axis: any numeric key outside "
@@ -209,7 +208,7 @@ def parse_sweep(text: str, source: str = "<string>") -> Sweep:
     rule_chose_dt = "dt_s" not in document.get("scene", {}) and "dt_s" in filled.get("scene", {})
     by_shear_rate = rule_chose_dt and "trajectory" not in scene.static.effects
     document = filled
-    options = {name: _check(f"sweep.{name}", key, table.get(name, key.default))
+    options = {name: check(f"sweep.{name}", key, table.get(name, key.default))
                for name, key in OPTIONS.items()}
     adaptive = table.get(ADAPTIVE_TABLE, {})
     if not isinstance(adaptive, dict):
