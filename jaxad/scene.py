@@ -20,7 +20,8 @@ an explicit dt_s above the rule is run as given, with a `TimeStepWarning`. The c
     [flow]    shear_rate_per_s, viscosity_poise, temperature_kelvin
     [cell]    radius_um, roughness_nm, density_difference_g_per_cm3
     [wall]    roughness_nm
-    [model]   preset ("calibrated" | "literal"), depletion, on_rate, slip_form, capture_limit
+    [model]   preset ("calibrated" | "literal" | "previous"), depletion, on_rate, slip_form,
+              capture_limit
     [bonds]   spring_constant_dyn_per_cm, rest_length_nm
     [repulsion] force_scale_pn_um, decay_length_angstrom
     [slip_on_rate] encounter_length_nm, diffusivity_um2_per_s, max_enhancement, rest_fraction
