@@ -259,19 +259,20 @@ def _optimise(problem, gradient, start, key, progress):
     log_values = jnp.asarray(start, jnp.float32)
     state = optimiser.init(log_values)
     history, path, best = [], [], (np.inf, np.asarray(start), 0)
+
+    def rebuild():  # a grown plan needs its gradient function compiled again
+        nonlocal gradient
+        gradient = gradient_function(problem)
+
     for iteration in range(settings.steps):
         key, subkey = jax.random.split(key)
         temperature = jnp.asarray(temperature_at(settings, iteration), jnp.float32)
-        value, slope, overflowed = gradient(log_values, subkey, temperature)
-        growths = 0
-        while bool(overflowed):
-            if growths == MAX_PLAN_GROWTHS:
-                raise FitError("a differentiable run overflowed its capacity even after "
-                               f"{MAX_PLAN_GROWTHS} growths; narrow the parameter box")
-            problem.grow()
-            growths += 1
-            gradient = gradient_function(problem)
-            value, slope, overflowed = gradient(log_values, subkey, temperature)
+
+        def evaluate(values=log_values, key=subkey, temperature=temperature):
+            value, slope, overflowed = gradient(values, key, temperature)
+            return (value, slope), overflowed
+
+        value, slope = _without_overflow(problem, evaluate, "a differentiable run", rebuild)
         value = float(value)
         history.append(value)
         path.append(np.asarray(log_values))
@@ -293,17 +294,30 @@ POLISH_TOLERANCE = 0.01
 """`polish` stops when its Gauss–Newton step is below this in every ln θ (1%)."""
 
 
+def _without_overflow(problem, attempt, what, after_growth=None):
+    """`attempt()` → (result, overflowed), rerun after `Problem.grow` (and `after_growth()`,
+    if given) while a run overflowed its plan's sizes; returns the result. Raises `FitError`
+    naming `what` once `MAX_PLAN_GROWTHS` growths did not suffice."""
+    for growths in range(MAX_PLAN_GROWTHS + 1):
+        result, overflowed = attempt()
+        if not bool(overflowed):
+            return result
+        if growths < MAX_PLAN_GROWTHS:
+            problem.grow()
+            if after_growth is not None:
+                after_growth()
+    raise FitError(f"{what} overflowed its capacity even after {MAX_PLAN_GROWTHS} growths"
+                   + ("; narrow the parameter box" if problem.fit_parameters else ""))
+
+
 def _sensitivities(problem, log_values, temperature):
     """`uncertainty.cell_sensitivities` at ln θ in the fit's model, the plans grown while a
     run overflows."""
-    for _ in range(MAX_PLAN_GROWTHS + 1):
+    def attempt():
         found = uncertainty.cell_sensitivities(problem, log_values, problem.settings.model,
                                                temperature)
-        if not found[3]:
-            return found
-        problem.grow()
-    raise FitError(f"a fit run overflowed its capacity even after {MAX_PLAN_GROWTHS} growths; "
-                   "narrow the parameter box")
+        return found, found[3]
+    return _without_overflow(problem, attempt, "a fit run")
 
 
 def losses_at(problem: Problem, points: Float[ArrayLike, "points parameters"],
@@ -315,16 +329,14 @@ def losses_at(problem: Problem, points: Float[ArrayLike, "points parameters"],
     of integrated hazard; unused by the exact model).
     Returns: the loss at each point, each weighed by its own simulated sems (dimensionless).
     Raises: `FitError` if a run still overflows after `MAX_PLAN_GROWTHS` growths."""
-    run = problem.compiled_cells(problem.settings.model, len(points))
-    for _ in range(MAX_PLAN_GROWTHS + 1):
-        velocity, paused, overflowed = run(jnp.asarray(points, jnp.float32),
-                                           jnp.float32(temperature))
-        if not bool(overflowed):
-            return np.array([float(problem.residual_loss(statistics(v, p)))
-                             for v, p in zip(velocity, paused, strict=True)])
-        problem.grow()
-        run = problem.compiled_cells(problem.settings.model, len(points))
-    raise FitError(f"a fit run overflowed its capacity even after {MAX_PLAN_GROWTHS} growths")
+    def attempt():  # compiled once per plan version (`Problem.compiled_cells`)
+        velocity, paused, overflowed = problem.compiled_cells(
+            problem.settings.model, len(points))(jnp.asarray(points, jnp.float32),
+                                                 jnp.float32(temperature))
+        return (velocity, paused), overflowed
+    velocity, paused = _without_overflow(problem, attempt, "a fit run")
+    return np.array([float(problem.residual_loss(statistics(v, p)))
+                     for v, p in zip(velocity, paused, strict=True)])
 
 
 def polish(problem: Problem, log_values: Float[ArrayLike, " parameters"], temperature: float
@@ -469,12 +481,7 @@ def predict(data: FitData | Iterable[Row], settings: Settings = Settings(),
     overflows after `MAX_PLAN_GROWTHS` growths."""
     data = as_data(data, species_values)
     problem = Problem(data, (), settings, kinetics_modes=("exact",))
-    for _ in range(MAX_PLAN_GROWTHS + 1):
-        simulated, overflowed = problem.simulate(jnp.zeros((0,), jnp.float32), "exact")
-        if not bool(overflowed):
-            break
-        problem.grow()
-    else:
-        raise FitError("a prediction run overflowed its capacity even after "
-                       f"{MAX_PLAN_GROWTHS} growths")
+    simulated = _without_overflow(
+        problem, lambda: problem.simulate(jnp.zeros((0,), jnp.float32), "exact"),
+        "a prediction run")
     return measurement_report(problem, simulated)

@@ -358,3 +358,24 @@ def test_default_estimator_recovers_the_exact_models_parameters(case):
     for name, entry in result["recovery"].items():
         assert entry["within_tolerance"], (name, entry)
         assert entry["truth_in_interval_95"], (name, entry)
+
+
+def test_overflowing_runs_grow_the_plans_then_give_up_naming_the_run():
+    """`fit._without_overflow`, the one retry of every fit run: a run that overflows twice
+    is rerun after two growths (each followed by the caller's rebuild), and one that always
+    overflows raises after exactly `MAX_PLAN_GROWTHS` growths, naming the run."""
+    class Grows:
+        fit_parameters = ("a parameter",)
+        grown = 0
+
+        def grow(self):
+            self.grown += 1
+
+    problem, rebuilt, outcomes = Grows(), [], iter([True, True, False])
+    result = fit._without_overflow(problem, lambda: ("ran", next(outcomes)), "a test run",
+                                   lambda: rebuilt.append(problem.grown))
+    assert result == "ran" and problem.grown == 2 and rebuilt == [1, 2]
+    problem = Grows()
+    with pytest.raises(fit.FitError, match="a test run overflowed .* narrow the parameter box"):
+        fit._without_overflow(problem, lambda: (None, True), "a test run")
+    assert problem.grown == fit.MAX_PLAN_GROWTHS
