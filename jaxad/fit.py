@@ -345,9 +345,9 @@ def polish(problem: Problem, log_values: Float[ArrayLike, " parameters"], temper
     (common random numbers, so the loss is one function of θ).
 
     Each step δ = −(JᵀJ)⁺Jᵀr (`jaxad.uncertainty`), shortened to `POLISH_MAX_LOG_STEP`, is
-    tried at 2P fractions 1, ½, ¼, … of itself in one batch (the batch size of the
-    sensitivities' runs, so no new program is compiled), clipped to the box; the lowest loss
-    is taken if it is below the point's, else polishing stops. It also stops after
+    tried at 2P fractions 1, ½, ¼, … of itself in one batch (for the exact model the
+    batch of the sensitivities' runs, so no new program is compiled), clipped to the box;
+    the lowest loss is taken if it is below the point's, else polishing stops. It also stops after
     `Settings.polish_steps` steps or when δ is below `POLISH_TOLERANCE`. Adam with a decaying
     step stops short of the optimum along a shallow direction; this finishes the descent where
     the χ² is nearly quadratic.
