@@ -136,9 +136,22 @@ def test_roofline_tiny_reports_fractions_of_each_peak(capsys):
     report = json.loads(capsys.readouterr().out)
     (row,) = report["rows"]
     assert row["capacity"] == 16 and row["batch"] == 16
-    for name in ("fraction_of_peak_flops", "fraction_of_peak_bandwidth", "fraction_of_roof",
-                 "fraction_of_cached_bandwidth", "fraction_of_elementwise_probe"):
-        assert 0 < row[name] <= 1, (name, row[name])
+    # Each fraction is a ratio of two rates timed on a shared machine, so none is capped at 1:
+    # at 16 cells the step's bytes sit in cache and may outrun a probe (seen in CI: 1.2 of the
+    # elementwise probe). What must hold is that each is the ratio of the row's own fields, and
+    # that it is within 100x of 1, which a unit slip (s for us, bytes for elements) would break.
+    rate = row["cell_steps_per_s"]
+    expected = {
+        "fraction_of_peak_flops": row["achieved_flops_per_s"] / row["peak_flops_per_s"],
+        "fraction_of_peak_bandwidth": row["achieved_bytes_per_s"] / row["peak_bytes_per_s"],
+        "fraction_of_cached_bandwidth": row["achieved_bytes_per_s"] / row["cached_bytes_per_s"],
+        "fraction_of_elementwise_probe": rate / row["elementwise_probe_cell_steps_per_s"],
+    }
+    for name, value in expected.items():
+        assert row[name] == pytest.approx(value, rel=1e-12), name
+        assert 1e-6 < row[name] < 100, (name, row[name])
+    assert row["achieved_flops_per_s"] == pytest.approx(rate * row["flops_per_cell_step"])
+    assert 1e-6 < row["fraction_of_roof"] < 100
     assert row["flops_per_cell_step"] > 1000 and row["bytes_per_cell_step"] > 1000
     assert row["transcendentals_per_cell_step"] >= 16, "Bell's exponential per slot at least"
     assert row["roof"] in ("bandwidth", "flops")
