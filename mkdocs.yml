@@ -82,6 +82,7 @@ nav:
           - jaxad.plot: reference/api/plot.md
           - jaxad.fit: reference/api/fit.md
           - jaxad.fitdata: reference/api/fitdata.md
+          - jaxad.fitsettings: reference/api/fitsettings.md
           - jaxad.fitproblem: reference/api/fitproblem.md
           - jaxad.estimators: reference/api/estimators.md
           - jaxad.uncertainty: reference/api/uncertainty.md

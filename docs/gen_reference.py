@@ -26,6 +26,7 @@ API_MODULES = {
     "plot": "Figures: state maps, boundaries, trajectories, distributions, pause curves.",
     "fit": "Fitting scene keys to measured velocities: settings, the optimiser, the report.",
     "fitdata": "The fit's data: the general CSV format, E10's genotype rows as a preset.",
+    "fitsettings": "A fit's run settings, the estimators' names, their command-line options.",
     "fitproblem": "The fit's model: fitted scene keys, batched rows, the χ².",
     "estimators": "Gradient estimators: differences, SPSA, pathwise, annealed, "
                   "straight-through, control variate.",
@@ -110,7 +111,7 @@ def api_pages():
         "Generated from the docstrings by mkdocstrings. Layers, bottom to top (imports go one",
         "way only): `units`, `numerics` → `physics` → `parameters` → `state`, `presets`, "
         "`scene`, `validation` → `step`",
-        "→ `simulate`, `differentiable` → `sweep` → `analysis` → `fitdata` → `fitproblem`",
+        "→ `simulate`, `differentiable` → `sweep` → `analysis` → `fitdata` → `fitsettings` → `fitproblem`",
         "→ `estimators`, `uncertainty` → `fit` → `plot`, `cli`.",
         "",
         "| module | what it holds |",

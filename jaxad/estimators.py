@@ -38,16 +38,15 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from . import differentiable
-from .fitproblem import FitSettings, Problem, statistics
+from .fitproblem import Problem, statistics
+from .fitsettings import (  # noqa: F401  (ESTIMATORS: the names, documented here)
+    ESTIMATORS,
+    SMOOTHED_ESTIMATORS,
+    Settings,
+)
 
-ESTIMATORS = ("differences", "spsa", "pathwise", "annealed", "straight-through",
-              "control-variate")
-"""The gradient estimators' names (`Settings.estimator`; module docstring)."""
-SMOOTHED_ESTIMATORS = ("pathwise", "annealed")
-"""Estimators whose loss is the smoothed model's; the others' is the exact model's."""
 
-
-def temperature_at(settings: FitSettings, iteration: int) -> float:
+def temperature_at(settings: Settings, iteration: int) -> float:
     """The smoothing temperature of one optimiser step.
 
     Arguments: `settings` the fit's (`jaxad.fit.Settings`); `iteration` the step, from 0.
@@ -86,7 +85,7 @@ def _straight_through(problem, log_values, temperature, seeds):
     return value, gradient, exact, overflowed | exact_overflowed
 
 
-def control_seed_count(settings: FitSettings, seeds: ArrayLike | None = None) -> int:
+def control_seed_count(settings: Settings, seeds: ArrayLike | None = None) -> int:
     """|S′|, how many seeds the control variate's CRN differences run (the first of `seeds`).
 
     Arguments: `settings` the fit's (`control_seeds`); `seeds` the step's seeds (default the

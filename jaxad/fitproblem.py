@@ -25,7 +25,7 @@ import dataclasses
 import math
 import warnings
 from collections.abc import Callable, Sequence
-from typing import NamedTuple, Protocol
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -35,6 +35,7 @@ from jaxtyping import Bool, Float, Int
 
 from . import differentiable
 from .fitdata import FitData, check_columns_against, column_key, with_settings
+from .fitsettings import FitError, Settings
 from .parameters import SceneError, describe, key_paths
 from .scene import TimeStepWarning, dt_above_rule, parse_scene
 from .state import SPECIES, Parameters, SpeciesParameters
@@ -44,41 +45,6 @@ FITTABLE = key_paths(Parameters, fittable_only=True) + key_paths(SpeciesParamete
 """The scene keys a fit may vary (species keys as species.NAME.KEY), from the parameters'
 declarations (`jaxad.parameters`). A fit also checks that the key reaches the model as a power
 law (`Problem`)."""
-
-
-class FitError(ValueError):
-    """A fit was asked for something invalid (unknown parameter, empty box, no usable rows)."""
-
-
-class FitSettings(Protocol):
-    """What `Problem`, `jaxad.estimators` and `jaxad.uncertainty` read of a fit's run settings:
-    `jaxad.fit.Settings` has these fields (its docstring gives their meaning and units). The
-    protocol is declared here, not imported, so that imports go one way (`fit` is above)."""
-
-    @property
-    def duration_s(self) -> float: ...
-    @property
-    def dt_s(self) -> float | None: ...
-    @property
-    def seeds(self) -> Sequence[int]: ...
-    @property
-    def steps(self) -> int: ...
-    @property
-    def temperature(self) -> float: ...
-    @property
-    def final_temperature(self) -> float: ...
-    @property
-    def estimator(self) -> str: ...
-    @property
-    def perturbation(self) -> float: ...
-    @property
-    def control_seeds(self) -> int | None: ...
-    @property
-    def polish_steps(self) -> int: ...
-    @property
-    def warn_dt(self) -> bool: ...
-    @property
-    def model(self) -> str: ...
 
 
 LEGACY_NAMES = {"density_per_um2": "wall_density_per_um2"}
@@ -185,7 +151,7 @@ class Problem:
     """
 
     data: FitData
-    settings: FitSettings
+    settings: Settings
     fit_parameters: tuple[FitParameter, ...]
     log_start: Float[np.ndarray, " parameters"]
     """ln θ at the parameters' starts."""
@@ -214,7 +180,7 @@ class Problem:
     """Each measurement's weight in the χ²."""
 
     def __init__(self, data: FitData, fit_parameters: Sequence[FitParameter],
-                 settings: FitSettings, kinetics_modes: Sequence[str] | None = None) -> None:
+                 settings: Settings, kinetics_modes: Sequence[str] | None = None) -> None:
         """Arguments: `data` the measurements; `fit_parameters` the fitted `FitParameter`s (none
         for a prediction); `settings` the run settings (a `jaxad.fit.Settings`);
         `kinetics_modes` the run plans to build ("smoothed", "exact"; default both).
