@@ -77,7 +77,7 @@ nav:
           - jaxad.simulate: reference/api/simulate.md
           - jaxad.sweep: reference/api/sweep.md
           - jaxad.adaptive: reference/api/adaptive.md
-          - jaxad.refine: reference/api/refine.md
+          - jaxad.analysis.refine: reference/api/analysis.refine.md
           - jaxad.analysis: reference/api/analysis.md
           - jaxad.plot: reference/api/plot.md
           - jaxad.fit: reference/api/fit.md

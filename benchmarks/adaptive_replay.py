@@ -1,8 +1,8 @@
 """What the adaptive sweep would run on a full grid's lattice, replayed from the grid's store:
 its share of the grid's simulated cell-seconds, its rounds, and its boundaries against the
 grid's 68% bands at every x value. Nothing is simulated: a cell's result depends only on its
-parameters and seed, so the adaptive rules (`jaxad.refine.replay`) read the cells they would
-run from the grid's store.
+parameters and seed, so the adaptive rules (`jaxad.analysis.refine.replay`) read the cells
+they would run from the grid's store.
 
     python benchmarks/adaptive_replay.py STORE --x SELECTIN_DIM --y ICAM_DIM
         [--start-stride 8] [--start-seeds 3] [--error-rate 0.05] [--refine-uncertain]

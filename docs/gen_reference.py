@@ -14,15 +14,15 @@ import mkdocs_gen_files
 # argparse wraps help text to the terminal's width; fix it so the page does not depend on it
 os.environ["COLUMNS"] = "100"
 
-from jaxad import cli, scene, sweep  # noqa: E402
+from jaxad import LAYERS, cli, scene, sweep  # noqa: E402
 
 API_MODULES = {
     "scene": "Scenes: the TOML description of one experiment, validated.",
     "simulate": "Running a batch of cells: `simulate`, `SimulationResult`, sizing and growth.",
     "sweep": "Grids of scenes, the resumable store, Dask.",
     "adaptive": "Adaptive boundary mapping: rounds on a grid's lattice, into a store.",
-    "refine": "The adaptive map's decisions: seeds, refinement, brackets, boundaries.",
-    "analysis": "States, seed statistics, boundaries and bands.",
+    "analysis": "States, seed statistics, boundaries and bands, paired comparisons.",
+    "analysis.refine": "The adaptive map's decisions: seeds, refinement, brackets, boundaries.",
     "plot": "Figures: state maps, boundaries, trajectories, distributions, pause curves.",
     "fit": "Fitting scene keys to measured velocities: settings, the optimiser, the report.",
     "fitdata": "The fit's data: the general CSV format, E10's genotype rows as a preset.",
@@ -108,11 +108,9 @@ def api_pages():
     index = [
         "# Python API",
         "",
-        "Generated from the docstrings by mkdocstrings. Layers, bottom to top (imports go one",
-        "way only): `units`, `numerics` → `physics` → `parameters` → `state`, `presets`, "
-        "`scene`, `validation` → `step`",
-        "→ `simulate`, `differentiable` → `sweep` → `analysis` → `fitdata` → `fitsettings` → `fitproblem`",
-        "→ `estimators`, `uncertainty` → `fit` → `plot`, `cli`.",
+        "Generated from the docstrings by mkdocstrings. Layers, bottom to top (`jaxad.LAYERS`;"
+        " a module imports only its own layer and those below it): "
+        + " → ".join(", ".join(f"`{name}`" for name in layer) for layer in LAYERS) + ".",
         "",
         "| module | what it holds |",
         "|---|---|",

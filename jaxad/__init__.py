@@ -1,10 +1,11 @@
 """jaxad: batched, differentiable adhesive dynamics of leukocytes in shear flow.
 
-Layers, bottom to top (imports go one way only, docs/design/overview.md, "Layers"): `units`,
-`numerics` → `physics` → `parameters` → `state`, `scene` → `step` → `simulate` → `sweep` →
-`analysis` → `refine` → `adaptive` → `fit` → `plot`, `cli`. The one exception: `sweep.run`,
-`sweep.assemble`, `analysis.label_states` and `analysis.boundary` hand an adaptive sweep's
-store or dataset to `adaptive` through an import inside the function.
+Layers, bottom to top (`LAYERS`; a module imports only its own layer and those below it, with
+no import cycle anywhere: tests/test_imports.py; docs/design/overview.md, "Layers"): `units`,
+`numerics`, `published` → `physics` → `parameters`, `presets`, `state`, `scene`, `validation`
+→ `step`, `formation_phase`, `integrators`, `kinetics_modes`, `pauses`, `reference` →
+`simulate`, `differentiable`, `checkpoint`, `progress` → `analysis` → `sweep` → `fitdata`,
+`fitsettings`, `fitproblem`, `estimators`, `uncertainty`, `fit` → `adaptive`, `plot`, `cli`.
 """
 
 import os as _os
@@ -12,6 +13,19 @@ import os as _os
 import jax as _jax
 
 __version__ = "0.1.0"
+
+LAYERS = (
+    ("units", "numerics", "published"),
+    ("physics",),
+    ("parameters", "presets", "state", "scene", "validation"),
+    ("step", "formation_phase", "integrators", "kinetics_modes", "pauses", "reference"),
+    ("simulate", "differentiable", "checkpoint", "progress"),
+    ("analysis",),
+    ("sweep",),
+    ("fitdata", "fitsettings", "fitproblem", "estimators", "uncertainty", "fit"),
+    ("adaptive", "plot", "cli"),
+)
+"""The modules and packages of jaxad by layer, bottom to top (the module docstring)."""
 
 # One XLA host device per core, so that `jaxad.simulate` can run batch slices on every core
 # concurrently (XLA runs one CPU device's loop on one thread). Set JAXAD_CPU_DEVICES to

@@ -289,8 +289,8 @@ def _diagram(arguments):
     path = Path(arguments.scene) if arguments.scene else example_scene_path(default)
     sweep = load_sweep(path)
     if arguments.adaptive:
-        from .adaptive import with_adaptive_mode
         from .sweep import parse_sweep
+        from .sweep.rounds import with_adaptive_mode
 
         sweep = parse_sweep(with_adaptive_mode(sweep.text), source=str(path))
     if len(sweep.axes) != 2:

@@ -1,4 +1,5 @@
-"""Adaptive boundary mapping (jaxad/refine.py, jaxad/adaptive.py): the decisions on fields whose
+"""Adaptive boundary mapping (jaxad/analysis/refine.py, jaxad/analysis/lattice.py,
+jaxad/sweep/rounds.py, gathered in jaxad/adaptive.py): the decisions on fields whose
 boundaries are known, the stated error rate of the sequential test, the partly run lattice's
 boundaries against a full grid's, and the store (rounds, resuming, reproducibility) with a
 stand-in engine whose cells depend on their parameters and seed only. The real engine's run is
@@ -11,7 +12,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from jaxad import adaptive, analysis, refine, sweep
+from jaxad import adaptive, analysis, sweep
+from jaxad.analysis import refine
 from jaxad.scene import SceneError
 
 X, Y = "selectin_wall_density_per_um2", "integrin_wall_density_per_um2"
@@ -110,7 +112,7 @@ def test_brackets_run_every_seed_and_uniform_leaves_stay_coarse():
 def test_the_sequential_test_keeps_its_stated_error_rate():
     """Points whose true mean lies near a threshold, noise 0.3 decades per seed, looks at 2, 4
     and 8 seeds: the fraction decided into a state their true mean is not in stays below
-    α = 0.1 (module docstring of jaxad.refine: Bonferroni over the looks)."""
+    α = 0.1 (module docstring of jaxad.analysis.refine: Bonferroni over the looks)."""
     design = refine.Design(shape=(1, 4000), positions=(np.zeros(1), np.arange(4000.0)),
                            seeds=8, start_seeds=2, error_rate=0.1)
     generator = np.random.default_rng(3)
@@ -231,11 +233,11 @@ def test_an_envelope_one_row_high_runs_its_bracket_and_nothing_else():
 
 
 def test_what_a_field_that_turns_back_hides_from_the_envelopes():
-    """The limits stated in jaxad.refine: where the field is not monotone, a column crossing a
-    level twice shows the crossing in its envelope, not the grid's first (a firm island below
-    the firm boundary in column 5); and a level crossed in a column whose parents both lie on
-    one side of it is missed (a pocket above V/V_H = 0.5 in column 3). Every other column
-    agrees with the grid."""
+    """The limits stated in jaxad.analysis.refine: where the field is not monotone, a column
+    crossing a level twice shows the crossing in its envelope, not the grid's first (a firm
+    island below the firm boundary in column 5); and a level crossed in a column whose parents
+    both lie on one side of it is missed (a pocket above V/V_H = 0.5 in column 3). Every other
+    column agrees with the grid."""
     design, values = e2_like_design(start_stride=8, start_seeds=3)
     field_values = np.tile(np.linspace(-0.8, -2.9, 16), (16, 1))  # rolling to firm at row 6
     field_values[5, 2:4] = -2.5  # firm at rows 2–3 of column 5: it turns back

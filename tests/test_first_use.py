@@ -299,7 +299,7 @@ def _fake_sweep_run(monkeypatch, tmp_path, done=(), compile_s=30.0):
 
     monkeypatch.setattr(sweep.execute, "run_stored_chunk", run_stored_chunk)
     monkeypatch.setattr(sweep.execute, "chunk_done", lambda _out, index, **_: index in done)
-    monkeypatch.setattr(sweep.execute, "assemble", lambda _out: None)
+    monkeypatch.setattr(sweep.entry, "assemble", lambda _out: None)
     sweep.run(parsed, out, stream=log)
     return plan, log.text, seen
 

@@ -1,4 +1,4 @@
-"""Sweeps (layer 6): a Cartesian grid of scene parameters × seeds, run in batched chunks into a
+"""Sweeps (layer 7): a Cartesian grid of scene parameters × seeds, run in batched chunks into a
 resumable store of netCDF files, assembled into one labelled `xarray.Dataset`.
 
 A scene file's `[sweep]` table names the axes, each a numeric scene key, plus run options:
@@ -59,15 +59,18 @@ With `scheduler=` (a Dask address) every pending chunk is one task writing into 
 The manifest's `format` is `STORE_FORMAT`; a store of format 1 (whose chunk files call the
 growth count `reruns`) is still resumed and assembled.
 
-Modules: `spec` (the `[sweep]` table and `Sweep`), `axes` and `document` (its axes and
-TOML document), `plan` (buckets, chunks and memory estimates), `store` (the hashed store),
-`variables` (a chunk's netCDF variables), `execute` (running chunks), `cluster` (Dask) and
-`assembly` (the dataset); the progress line over chunks is `jaxad.progress.SweepProgress`.
+Modules, bottom to top: `document` and `axes` (the TOML document and the axes),
+`adaptive_options` (the `[sweep.adaptive]` options), `spec` (the `[sweep]` table and `Sweep`),
+`plan` (buckets, chunks and memory estimates), `store` (the hashed store), `variables` (a
+chunk's netCDF variables), `cluster` (Dask), `execute` (running chunks), `assembly` (a grid's
+dataset), `rounds` (an adaptive sweep's rounds, `jaxad.adaptive`) and `entry` (`run` and
+`assemble` of either mode); the progress line over chunks is `jaxad.progress.SweepProgress`.
 """
 
-from .assembly import assemble, axis_coordinates, grid_dataset
+from .assembly import assemble_grid, axis_coordinates, grid_dataset
 from .axes import CASES_KEY, SHEAR_RATE_PATH, Axis, CaseAxis, axis_key
-from .execute import run, run_chunk, run_chunks, run_stored_chunk
+from .entry import assemble, run
+from .execute import run_chunk, run_chunks, run_stored_chunk
 from .plan import (
     DEFAULT_CHUNK_CELLS,
     SweepTooLarge,
@@ -96,9 +99,9 @@ from .store import (
 
 __all__ = [
     "CASES_KEY", "DEFAULT_CHUNK_CELLS", "OPTIONS", "SHEAR_RATE_PATH", "STORE_FORMAT", "Axis",
-    "CaseAxis", "StoreMismatch", "Sweep", "SweepTooLarge", "assemble", "axis_coordinates",
-    "axis_key", "bond_need", "bucket_scene", "cell_bytes", "checkpoint_path", "chunk_done",
-    "chunk_paths", "chunk_work", "grid_dataset", "load_sweep", "make_plan",
+    "CaseAxis", "StoreMismatch", "Sweep", "SweepTooLarge", "assemble", "assemble_grid",
+    "axis_coordinates", "axis_key", "bond_need", "bucket_scene", "cell_bytes", "checkpoint_path",
+    "chunk_done", "chunk_paths", "chunk_work", "grid_dataset", "load_sweep", "make_plan",
     "memory_limit_bytes", "open_store", "options_table", "parse_sweep", "point_parameters",
     "read_chunk", "result_bytes", "run", "run_chunk", "run_chunks", "run_stored_chunk",
     "stored_sweep", "write_json", "write_netcdf",

@@ -1,5 +1,5 @@
 """A store's results as one `xarray.Dataset` laid out over the sweep's axes and `seed`, with
-coordinates, units, the dt each point ran and the attrs that say what ran (`assemble`).
+coordinates, units, the dt each point ran and the attrs that say what ran (`assemble_grid`).
 """
 
 from pathlib import Path
@@ -50,36 +50,19 @@ def axis_coordinates(axis: Axis | CaseAxis) -> dict:
     return coords
 
 
-def assemble(out: str | Path, partial: bool = False) -> "xr.Dataset":
-    """The store's results as one `xarray.Dataset`: dimensions = the sweep's axes, `seed`
-    (and `velocity_ratio_bin`, `time_s` where recorded); coordinates with units; the scene
-    text, sweep hash and the jaxad version that ran it in attrs. Every chunk must be complete,
-    unless `partial`.
+def assemble_grid(out: str | Path, partial: bool = False) -> "xr.Dataset":
+    """A grid sweep's store as one `xarray.Dataset`, as `jaxad.sweep.assemble` describes it
+    (which checks that `out` holds a store, and hands an adaptive sweep's to
+    `jaxad.sweep.rounds.assemble`).
 
-    It reads the store as it was run and does not check it against today's code, so it also
-    assembles a store that `run` would refuse to resume (one an earlier default dt rule ran:
-    `time_step_s` and `dt_s` are the dt it ran). The attr `simulated_cell_seconds` is the
-    simulated time of the cells read (cells × `duration_s`). It never writes to the store, so
-    it may read one that a sweep is still running.
-
-    `partial`: read the chunks finished so far, for a look at a long sweep before it ends.
-    The cells of the others are NaN in every per-cell variable (integer ones become float64),
-    `finished` (int8 0/1 per cell) says which cells ran, and the attrs `cells_finished` and
-    `cells_total` count them.
-
-    Arguments: `out` the store's folder; `partial` as above.
+    Arguments: `out` the store's folder; `partial` whether to read the chunks finished so far
+    (the others' cells NaN, `finished` says which ran).
     Returns: the dataset.
-    Raises: `SceneError` if `out` holds no store, if a chunk is missing (not `partial`) or if
-    none has finished (`partial`)."""
+    Raises: `SceneError` if a chunk is missing (not `partial`) or if none has finished
+    (`partial`)."""
     import xarray as xr
 
-    if not (Path(out) / "manifest.json").is_file():
-        raise SceneError(f"{out} holds no sweep store (no manifest.json); run the sweep first")
     manifest, sweep = stored_sweep(out)
-    if manifest.get("mode") == "adaptive":
-        from .. import adaptive
-
-        return adaptive.assemble(out)
     parts = []
     for index in range(len(manifest["plan"]["chunks"])):
         if chunk_done(out, index, delete_incomplete=False):

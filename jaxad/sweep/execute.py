@@ -1,6 +1,7 @@
 """Running a sweep's chunks into its store: one chunk as one batched `simulate` call with its
 bucket's fixed sizes, its record (hash, wall and compile seconds) written after its file, and
-the pending chunks one after another here or as Dask tasks (`jaxad.sweep.cluster`).
+the pending chunks of a plan one after another here or as Dask tasks (`jaxad.sweep.cluster`).
+A grid's plan and each adaptive round's run through `run_chunks` (`jaxad.sweep.run`).
 """
 
 import json
@@ -17,7 +18,6 @@ from ..checkpoint import Checkpoint, canonical_json
 from ..progress import SweepProgress
 from ..simulate import simulate
 from ..simulate.inputs import host_rows
-from .assembly import assemble
 from .cluster import run_on_dask
 from .plan import bucket_scene, chunk_work, point_parameters
 from .spec import Sweep
@@ -26,7 +26,6 @@ from .store import (
     chunk_done,
     chunk_paths,
     file_sha256,
-    open_store,
     stored_sweep,
     write_json,
     write_netcdf,
@@ -113,31 +112,6 @@ def run_stored_chunk(out: str | Path, index: int, progress: Progress = False) ->
     return info
 
 
-def run(sweep: Sweep, out: str | Path, progress: bool = True, scheduler: object = None,
-        stream: TextIO | None = None) -> "xr.Dataset":
-    """Run every chunk of `sweep` not yet in the store `out`, then assemble the dataset.
-
-    `scheduler`: a Dask scheduler address, `dask.distributed.Client` or cluster object (such as
-    dask-jobqueue's `SLURMCluster`) to run one chunk per task; default: here, one chunk after
-    another. An adaptive sweep (`[sweep] mode = "adaptive"`) runs its rounds instead and
-    returns their dataset (`jaxad.adaptive.run`).
-
-    Arguments: `sweep` the sweep; `out` the store's folder; `progress` whether to show the
-    progress line over chunks, on `stream` (None: stderr); `scheduler` as above.
-    Returns: `assemble(out)`.
-    """
-    if sweep.mode == "adaptive":
-        from .. import adaptive
-
-        return adaptive.run(sweep, out, progress=progress, scheduler=scheduler, stream=stream)
-    stream = sys.stderr if stream is None else stream
-    manifest = open_store(sweep, out)
-    header = (f"[jaxad sweep] {sweep.cells} cells ({sweep.points} points × {sweep.seeds} "
-              "seeds)")
-    run_chunks(sweep, out, manifest["plan"], progress, scheduler, stream, header)
-    return assemble(out)
-
-
 def run_chunks(sweep: Sweep, out: str | Path, plan: dict, progress: bool = True,
                scheduler: object = None, stream: TextIO | None = None,
                header: str = "[jaxad sweep]") -> None:
@@ -145,7 +119,7 @@ def run_chunks(sweep: Sweep, out: str | Path, plan: dict, progress: bool = True,
 
     Arguments: `sweep` the sweep; `out` the store's folder, whose manifest holds `plan` and the
     text of `sweep`; `plan` the plan (`make_plan`); `progress`, `scheduler` and `stream` as
-    `run`'s; `header` the progress line's start."""
+    `jaxad.sweep.run`'s; `header` the progress line's start."""
     stream = sys.stderr if stream is None else stream
     chunks = plan["chunks"]
     pending = [i for i in range(len(chunks)) if not chunk_done(out, i)]

@@ -24,6 +24,8 @@ from ..scene import (
     read_scene_text,
 )
 from ..state import RUNTIME_SETTINGS
+from .adaptive_options import OPTIONS as ADAPTIVE_OPTIONS
+from .adaptive_options import options as adaptive_options
 from .axes import (
     CASES_KEY,
     SHEAR_RATE_PATH,
@@ -49,7 +51,8 @@ OPTIONS = {
                     "lattice (jaxad.adaptive; seeds is then the cap per point)"),
 }
 ADAPTIVE_TABLE = "adaptive"
-"""`[sweep.adaptive]`: the options of an adaptive sweep (`jaxad.adaptive.OPTIONS`)."""
+"""`[sweep.adaptive]`: the options of an adaptive sweep (`ADAPTIVE_OPTIONS`,
+`jaxad.sweep.adaptive_options`)."""
 
 
 def options_table() -> str:
@@ -58,15 +61,12 @@ def options_table() -> str:
     Returns: the rows, one a line."""
     rows = [f"| sweep.{name} | {key.default!r} | {describe(key)} | {key.doc} |"
             for name, key in OPTIONS.items()]
-    from ..adaptive import OPTIONS as ADAPTIVE_OPTIONS
-
     rows += [f"| sweep.adaptive.{name} | {key.default!r} | {describe(key)} | {key.doc} |"
              for name, key in ADAPTIVE_OPTIONS.items()]
     rows.append("| sweep.SECTION.KEY | — | a strictly increasing list, or {log_from, to, points}"
                 " or {from, to, points}, optional with_zero | an axis: any numeric key outside "
                 "[scene] and [analysis] |")
     return "\n".join(rows)
-
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,7 +89,7 @@ class Sweep:
     time_step_by_shear_rate: bool = False
     mode: str = "grid"
     adaptive: tuple[tuple[str, object], ...] = ()
-    """The `[sweep.adaptive]` table as (key, value) pairs (`jaxad.adaptive.options`)."""
+    """The `[sweep.adaptive]` table as (key, value) pairs (`jaxad.sweep.adaptive_options`)."""
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -227,8 +227,6 @@ def parse_sweep(text: str, source: str = "<string>") -> Sweep:
                    time_step_by_shear_rate=by_shear_rate, adaptive=tuple(adaptive.items()),
                    **options)
     if parsed.mode == "adaptive" or adaptive:
-        from ..adaptive import options as adaptive_options
-
         adaptive_options(parsed)  # refuses bad options before anything runs
     return parsed
 

@@ -1,6 +1,6 @@
 """Adaptive boundary mapping, the decisions: which cells of a sweep's lattice to run next,
 given the results so far, and the boundaries of a partly run lattice with bootstrap bands.
-Pure NumPy on arrays; `jaxad.adaptive` runs the rounds into a store.
+Pure NumPy on arrays; `jaxad.sweep.rounds` runs the rounds into a store.
 
 The lattice is a grid sweep's grid (`jaxad.sweep.Sweep`: every axis's values, `seeds` the cap
 on seeds per point). Two of its axes are the map (`Design.order`: by default the last two), x
@@ -71,14 +71,20 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .analysis import FIRM_ADHESION_RATIO, INVALID_CODE, NO_ADHESION_RATIO, crossings
+from .states import (
+    BAND_PERCENTILES,
+    FIRM_ADHESION_RATIO,
+    INVALID_CODE,
+    NO_ADHESION_RATIO,
+    crossings,
+)
 
 LEVELS = (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO)
 LOG_LEVELS = tuple(math.log10(level) for level in LEVELS)
 RULES = 2
 """Version of the rules above, raised whenever they change what a round runs: an adaptive
 store records the version that decided its rounds, and one decided by others is not resumed
-(`jaxad.adaptive`)."""
+(`jaxad.sweep.rounds`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -472,8 +478,6 @@ def boundary_along_y(design: Design, logs: np.ndarray, seeds_run: np.ndarray, le
     (`resampled_means`). Returns (estimate, lower, upper, crossed), each (families, x): axis
     positions of y (NaN where no crossing), the band at `jaxad.analysis.BAND_PERCENTILES` (NaN
     where under half of the resamples cross), and the fraction of resamples that cross."""
-    from .analysis import BAND_PERCENTILES
-
     means = resampled_means(design, logs, seeds_run, resamples, seed)
     run = design.family_view(np.asarray(seeds_run) > 0)
     nx, ny = design.map_shape
