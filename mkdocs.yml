@@ -81,6 +81,7 @@ nav:
           - jaxad.analysis.refine: reference/api/analysis.refine.md
           - jaxad.analysis: reference/api/analysis.md
           - jaxad.plot: reference/api/plot.md
+          - jaxad.fit_plots: reference/api/fit_plots.md
           - jaxad.fit: reference/api/fit.md
           - jaxad.fitdata: reference/api/fitdata.md
           - jaxad.fitsettings: reference/api/fitsettings.md

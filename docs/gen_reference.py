@@ -25,6 +25,7 @@ API_MODULES = {
     "analysis": "States, seed statistics, boundaries and bands, paired comparisons.",
     "analysis.refine": "The adaptive map's decisions: seeds, refinement, brackets, boundaries.",
     "plot": "Figures: state maps, boundaries, trajectories, distributions, pause curves.",
+    "fit_plots": "Figures of a fit: data against fit, bars per measurement, the loss curve.",
     "fit": "Fitting scene keys to measured velocities: settings, the optimiser, the report.",
     "fitdata": "The fit's data: the general CSV format, E10's genotype rows as a preset.",
     "fitsettings": "A fit's run settings, the estimators' names, their command-line options.",

@@ -25,7 +25,7 @@ import json
 import time
 from pathlib import Path
 
-from jaxad import fit, plot
+from jaxad import fit, fit_plots, plot
 
 
 def _species_with(species_values, report):
@@ -77,7 +77,7 @@ def main(argv=None):
     out = Path(arguments.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "e10.json").write_text(json.dumps(report, indent=1))
-    plot.save(plot.fit_bars({"measurements": selectin["measurements"] + prediction}),
+    plot.save(fit_plots.fit_bars({"measurements": selectin["measurements"] + prediction}),
               out / "e10_velocities.png")
     print(json.dumps(report, indent=1))
     return report

@@ -6,7 +6,7 @@ no import cycle anywhere: tests/test_imports.py; docs/design/overview.md, "Layer
 `validation` → `step`, `formation_phase`, `integrators`, `kinetics_modes`, `pauses`,
 `reference_state`, `reference` → `simulate`, `differentiable`, `checkpoint`, `progress` →
 `analysis` → `sweep` → `fitdata`, `fitsettings`, `fitproblem`, `estimators`, `uncertainty`,
-`fit` → `adaptive`, `plot`, `cli`.
+`fit` → `adaptive`, `plot`, `fit_plots`, `cli`.
 """
 
 import os as _os
@@ -25,7 +25,7 @@ LAYERS = (
     ("analysis",),
     ("sweep",),
     ("fitdata", "fitsettings", "fitproblem", "estimators", "uncertainty", "fit"),
-    ("adaptive", "plot", "cli"),
+    ("adaptive", "plot", "fit_plots", "cli"),
 )
 """The modules and packages of jaxad by layer, bottom to top (the module docstring)."""
 

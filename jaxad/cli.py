@@ -214,7 +214,7 @@ def _fit_data(arguments):
 
 
 def _fit(arguments):
-    from . import fit, plot
+    from . import fit, fit_plots, plot
 
     settings = fit.settings_from_options(arguments, fit.QUICK if arguments.quick
                                          else fit.Settings())
@@ -226,8 +226,8 @@ def _fit(arguments):
     report["figures"] = [str(out / "fit.png"), str(out / "loss.png")]
     try:
         (out / "fit.json").write_text(json.dumps(report, indent=1))
-        plot.save(plot.fit_figure(report), out / "fit.png")
-        plot.save(plot.loss_curve(report), out / "loss.png")
+        plot.save(fit_plots.fit_figure(report), out / "fit.png")
+        plot.save(fit_plots.loss_curve(report), out / "loss.png")
     except OSError as error:  # checked before the fit, so rare: the report still goes out
         print(json.dumps(report))
         raise OutputError(f"--out {out}: writing failed after the fit "
