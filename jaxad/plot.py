@@ -256,21 +256,29 @@ takes one, so that it stays within the axes' width (E6's, E7's and E9's labels, 
 characters, take one)."""
 
 
+NO_CROSSING_NOTE = "(no crossing on the grid)"
+"""Appended to the legend label of a family that `overlay_boundaries` has no curve for."""
+
+
 def overlay_boundaries(families: Sequence[tuple[str, "xr.Dataset"]], x: str, y: str,
                        level: float, ax: Axes | None = None, title: str | None = None) -> Axes:
     """Boundaries V/V_H = `level` of several sweeps, one curve and band per (label, dataset) of
-    `families`, over the axes `x`, `y`. Returns: the axes."""
+    `families`, over the axes `x`, `y`. A family whose boundary crosses no column of the grid
+    draws nothing, and its legend entry says so. Returns: the axes."""
     ax = ax or plt.subplots(figsize=(6.4, 5.0))[1]
     first = families[0][1]
     x_positions, _ = _position_axes(ax, first, x, y)
+    labels = []
     for number, (label, dataset) in enumerate(families):
         found = boundary(dataset, level, x, y)
         middle, lower, upper = _boundary_positions(found, _is_log(dataset[y]))
+        if not np.isfinite(middle).any():
+            label = f"{label} {NO_CROSSING_NOTE}"
+        labels.append(label)
         ax.plot(x_positions, middle, "o-", color=f"C{number}", lw=1.6, ms=3, label=label)
         ax.fill_between(x_positions, lower, upper, color=f"C{number}", alpha=0.2, lw=0)
     ax.set_title(title or BOUNDARY_TITLES.get(level, f"Where the velocity is {100 * level:g}% "
                                                    "of free flow"))
-    labels = [label for label, _ in families]
     placement = _legend_below(ax, labels) if len(labels) > LEGEND_INSIDE_MAX else {}
     ax.legend(fontsize=8, title="68% bootstrap bands", title_fontsize=7, **placement)
     return ax

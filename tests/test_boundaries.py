@@ -177,6 +177,20 @@ def test_figures_are_drawn(draw, tmp_path, saved_figures):
             np.testing.assert_allclose(y, found["position"].values)
 
 
+def test_a_family_without_crossing_says_so_in_the_legend():
+    """A family that never reaches the level (V/V_H above 0.5 everywhere: no firm boundary)
+    draws no curve; its legend entry says so, where a bare label would read as a curve that
+    is missing. The family with a crossing keeps its plain label."""
+    import matplotlib.pyplot as plt
+
+    crossing = synthetic(lambda x, y: np.minimum(1.0, 3.0 / (1 + y * np.sqrt(x))))
+    free = synthetic(lambda x, y: np.full_like(x * y, 0.9))
+    ax = plot.overlay_boundaries([("crossing", crossing), ("free", free)], X, Y, 0.02)
+    labels = [text.get_text() for text in ax.get_legend().get_texts()]
+    plt.close(ax.figure)
+    assert labels == ["crossing", f"free {plot.NO_CROSSING_NOTE}"]
+
+
 @pytest.mark.parametrize("families", [2, plot.LEGEND_INSIDE_MAX + 2])
 def test_a_long_boundary_legend_goes_below_the_axes(families):
     """Up to `LEGEND_INSIDE_MAX` curves the legend sits inside the axes; E6's six families

@@ -383,11 +383,20 @@ def test_committed_study_stores_still_match_their_sweeps(manifest, monkeypatch):
     previous_model = any(any(model in path for model in MODEL_PATHS)
                          for path in _leaf_differences(record["identity"],
                                                        parsed[today].identity()))
-    matching = [date for date, rest in differences.items() if not rest]
+    planned = sorted({bucket["dt_s"] for bucket in record.get("plan", {}).get("buckets", ())})
+
+    def ran(date):
+        """Whether the store ran `date`'s rule: the same identity, and (the identity holds only
+        the smallest dt of a shear-rate axis) the same planned time steps."""
+        steps = sorted(set(time_steps[date].tolist()))
+        return not differences[date] and (not planned or (
+            len(steps) == len(planned) and np.allclose(steps, planned, rtol=1e-9, atol=0)))
+
+    matching = [date for date in DT_RULES if ran(date)]
     assert matching, differences
     if not previous_model:  # a store of today's model hashes the same under its rule
         assert parsed[matching[0]].digest() == record["sweep_hash"]
-    if today not in matching:  # an earlier rule ran it (a pade store may match several)
+    if today not in matching:  # an earlier rule ran it
         # dt and what follows from it (the pause window in steps), not the grid or the values
         rest = differences[today]
         assert any(path.endswith("static.dt_s") for path in rest), rest
@@ -418,6 +427,28 @@ def test_a_store_of_an_earlier_dt_rule_is_refused_but_still_assembles(tmp_path, 
     with pytest.raises(SceneError, match="holds no sweep store"):
         sweep.assemble(tmp_path / "elsewhere")
 
+
+
+def test_a_new_dt_rule_is_refused_where_the_hash_cannot_see_it(tmp_path, monkeypatch):
+    """Over a shear-rate axis each point runs the rule's dt at its own G, and the sweep's hash
+    holds only the base scene's dt, the smallest. Under pade, the earlier rule (3e-5 s cap)
+    and today's (5e-5 s) give the same dt at 1000 1/s (1.5e-5 s) and different ones at
+    100 1/s (3e-5 and 5e-5 s): E6's pade store was hashed the same under both. The store must
+    still be refused, by its planned dt, or a resumed store would mix two rules' chunks."""
+    text = ("[scene]\nduration_s = 0.0003\neffects = []\nintegrator = \"pade\"\n"
+            "[species.selectin]\n[sweep]\nseeds = 1\nflow.shear_rate_per_s = [100, 1000]\n")
+    monkeypatch.setattr(timestep, "DEFAULT_DT_S", 3e-5)
+    monkeypatch.setattr(timestep, "DEFAULT_DT_SHEAR_PRODUCT", 3e-3)
+    earlier = sweep.parse_sweep(text)
+    earlier_steps, earlier_digest = earlier.point_time_steps().tolist(), earlier.digest()
+    sweep.run(earlier, tmp_path / "store", progress=False)
+    monkeypatch.undo()
+    today = sweep.parse_sweep(text)
+    assert today.digest() == earlier_digest, "the premise: the hash does not see the change"
+    assert today.point_time_steps().tolist() != earlier_steps
+    with pytest.raises(sweep.StoreMismatch, match=r"planned with dt.*3e-05.*5e-05.*assemble"):
+        sweep.run(today, tmp_path / "store", progress=False)
+    assert sweep.assemble(tmp_path / "store")["time_step_s"].values.tolist() == earlier_steps
 
 SHARDED = """
 [scene]

@@ -10,6 +10,8 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from ..checkpoint import canonical_json, replace_atomically
 from ..scene import SceneError, TimeStepWarning
 from .plan import make_plan
@@ -93,9 +95,10 @@ def open_store(sweep: Sweep, out: str | Path) -> dict:
         if manifest.get("sweep_hash") != sweep.digest():
             raise StoreMismatch(
                 f"{out} holds a different sweep, so it cannot be resumed: "
-                + _differences(manifest.get("identity", {}), sweep.identity())
-                + f". Use another --out folder, or delete {out} to start over; to read its "
-                "results as they were run, use jaxad.sweep.assemble (a study: --from-store).")
+                + _differences(manifest.get("identity", {}), sweep.identity()) + ". "
+                + _not_resumed_advice(out))
+        if "plan" in manifest:
+            _check_planned_time_steps(manifest["plan"], sweep, out)
         return manifest
     (out / "chunks").mkdir(parents=True, exist_ok=True)
     manifest = {"format": STORE_FORMAT, "sweep_hash": sweep.digest(), "scene_text": sweep.text,
@@ -106,6 +109,27 @@ def open_store(sweep: Sweep, out: str | Path) -> dict:
         manifest["plan"] = make_plan(sweep)
     write_json(manifest_path, manifest)
     return manifest
+
+
+def _check_planned_time_steps(plan: dict, sweep: Sweep, out: Path) -> None:
+    """Refuse a store whose planned time steps are not those the current dt rule gives the
+    sweep's points. Over a shear-rate axis the sweep's hash holds only the base scene's dt (the
+    smallest), so a rule that moves only the others (a new cap) would otherwise resume the store
+    at its old dt under the new rule's name. Raises: `StoreMismatch` naming both sets of dt."""
+    planned = sorted({float(bucket["dt_s"]) for bucket in plan.get("buckets", ())})
+    today = sorted(set(sweep.point_time_steps().tolist()))
+    if planned and not (len(planned) == len(today) and np.allclose(planned, today, rtol=1e-9,
+                                                                    atol=0)):
+        raise StoreMismatch(
+            f"{out} was planned with dt_s {[float(f'{v:.6g}') for v in planned]} s, and today's "
+            f"dt rule gives its points {[float(f'{v:.6g}') for v in today]} s, so it cannot be "
+            "resumed. " + _not_resumed_advice(out))
+
+
+def _not_resumed_advice(out: Path) -> str:
+    """What to do with a store that cannot be resumed."""
+    return (f"Use another --out folder, or delete {out} to start over; to read its results as "
+            "they were run, use jaxad.sweep.assemble (a study: --from-store).")
 
 
 def _differences(old, new, prefix=""):
