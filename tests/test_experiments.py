@@ -126,13 +126,17 @@ def _families(data, families):
 def _check_boundary_panels(panels, data, families, x, y, printed):
     """Each panel (one per level, firm adhesion then adhesion) draws every family's boundary
     along `y` at the crossings `jaxad.analysis.boundary` finds in the dataset, over the axis
-    `x`, and prints it."""
+    `x`, and prints it. A family without a crossing draws no curve, and its legend label
+    says so (`plot.NO_CROSSING_NOTE`)."""
     for panel, level in zip(panels, (FIRM_ADHESION_RATIO, NO_ADHESION_RATIO), strict=True):
         families_drawn = list(_families(data, families))
-        assert [name for *_, name in panel.lines] == [label for label, _ in families_drawn]
-        for label, member in families_drawn:
-            found = boundary(member, level, x, y)
-            curve_x, curve_y = panel.line(label)
+        crossings = {label: boundary(member, level, x, y) for label, member in families_drawn}
+        assert [name for *_, name in panel.lines] == [
+            label if np.isfinite(found["position"].values).any()
+            else f"{label} {plot.NO_CROSSING_NOTE}" for label, found in crossings.items()]
+        for (label, _), (*_, legend) in zip(families_drawn, panel.lines, strict=True):
+            found = crossings[label]
+            curve_x, curve_y = panel.line(legend)
             np.testing.assert_allclose(curve_x, axis_positions(data[x].values, True))
             np.testing.assert_allclose(curve_y, found["position"].values)  # NaN: no crossing
             assert any(line.startswith(f"V/V_H = {level:g} boundary, {label}: ")
