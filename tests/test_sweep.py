@@ -36,6 +36,7 @@ from jaxad.scene import (
     parse_scene,
 )
 from jaxad.simulate import simulate
+from jaxad.sweep.store import plan_runs_time_steps
 
 ROOT = Path(__file__).resolve().parent.parent
 BASE = """
@@ -383,16 +384,10 @@ def test_committed_study_stores_still_match_their_sweeps(manifest, monkeypatch):
     previous_model = any(any(model in path for model in MODEL_PATHS)
                          for path in _leaf_differences(record["identity"],
                                                        parsed[today].identity()))
-    planned = sorted({bucket["dt_s"] for bucket in record.get("plan", {}).get("buckets", ())})
-
-    def ran(date):
-        """Whether the store ran `date`'s rule: the same identity, and (the identity holds only
-        the smallest dt of a shear-rate axis) the same planned time steps."""
-        steps = sorted(set(time_steps[date].tolist()))
-        return not differences[date] and (not planned or (
-            len(steps) == len(planned) and np.allclose(steps, planned, rtol=1e-9, atol=0)))
-
-    matching = [date for date in DT_RULES if ran(date)]
+    # a rule the store ran: the same identity and (the identity holds only the smallest dt of
+    # a shear-rate axis) the same planned time steps
+    matching = [date for date in DT_RULES if not differences[date]
+                and plan_runs_time_steps(record.get("plan", {}), time_steps[date])]
     assert matching, differences
     if not previous_model:  # a store of today's model hashes the same under its rule
         assert parsed[matching[0]].digest() == record["sweep_hash"]
@@ -428,7 +423,6 @@ def test_a_store_of_an_earlier_dt_rule_is_refused_but_still_assembles(tmp_path, 
         sweep.assemble(tmp_path / "elsewhere")
 
 
-
 def test_a_new_dt_rule_is_refused_where_the_hash_cannot_see_it(tmp_path, monkeypatch):
     """Over a shear-rate axis each point runs the rule's dt at its own G, and the sweep's hash
     holds only the base scene's dt, the smallest. Under pade, the earlier rule (3e-5 s cap)
@@ -449,6 +443,7 @@ def test_a_new_dt_rule_is_refused_where_the_hash_cannot_see_it(tmp_path, monkeyp
     with pytest.raises(sweep.StoreMismatch, match=r"planned with dt.*3e-05.*5e-05.*assemble"):
         sweep.run(today, tmp_path / "store", progress=False)
     assert sweep.assemble(tmp_path / "store")["time_step_s"].values.tolist() == earlier_steps
+
 
 SHARDED = """
 [scene]

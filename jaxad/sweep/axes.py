@@ -22,6 +22,7 @@ analysis.pause_threshold_um_per_s), which are values of each cell."""
 SHEAR_RATE_PATH = "flow.shear_rate_per_s"
 """The shear rate's scene key, whose axis sets each point's dt (`jaxad.sweep`, "Time step")."""
 
+
 def dimension_name(path: str) -> str:
     """The dataset dimension (or coordinate) of the scene key `path`: without "species." and
     with "." → "_" (species.selectin.wall_density_per_um2 → selectin_wall_density_per_um2)."""

@@ -111,18 +111,30 @@ def open_store(sweep: Sweep, out: str | Path) -> dict:
     return manifest
 
 
+def planned_time_steps(plan: dict) -> list[float]:
+    """The distinct time steps (s) a grid store's `plan` runs, ascending ([] for no buckets)."""
+    return sorted({float(bucket["dt_s"]) for bucket in plan.get("buckets", ())})
+
+
+def plan_runs_time_steps(plan: dict, time_steps: np.ndarray) -> bool:
+    """Whether `plan` runs exactly the distinct time steps of `time_steps` (s, one per point,
+    as `Sweep.point_time_steps`); True for a plan without buckets."""
+    planned, given = planned_time_steps(plan), sorted(set(np.asarray(time_steps).tolist()))
+    return not planned or (len(planned) == len(given)
+                           and bool(np.allclose(planned, given, rtol=1e-9, atol=0)))
+
+
 def _check_planned_time_steps(plan: dict, sweep: Sweep, out: Path) -> None:
     """Refuse a store whose planned time steps are not those the current dt rule gives the
     sweep's points. Over a shear-rate axis the sweep's hash holds only the base scene's dt (the
     smallest), so a rule that moves only the others (a new cap) would otherwise resume the store
     at its old dt under the new rule's name. Raises: `StoreMismatch` naming both sets of dt."""
-    planned = sorted({float(bucket["dt_s"]) for bucket in plan.get("buckets", ())})
-    today = sorted(set(sweep.point_time_steps().tolist()))
-    if planned and not (len(planned) == len(today) and np.allclose(planned, today, rtol=1e-9,
-                                                                    atol=0)):
+    today = sweep.point_time_steps()
+    if not plan_runs_time_steps(plan, today):
+        shown = lambda values: [float(f"{v:.6g}") for v in values]  # noqa: E731
         raise StoreMismatch(
-            f"{out} was planned with dt_s {[float(f'{v:.6g}') for v in planned]} s, and today's "
-            f"dt rule gives its points {[float(f'{v:.6g}') for v in today]} s, so it cannot be "
+            f"{out} was planned with dt_s {shown(planned_time_steps(plan))} s, and today's dt "
+            f"rule gives its points {shown(sorted(set(today.tolist())))} s, so it cannot be "
             "resumed. " + _not_resumed_advice(out))
 
 
