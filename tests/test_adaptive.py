@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from jaxad import adaptive, analysis, sweep
+from jaxad import adaptive, analysis, sweep, timestep
 from jaxad.analysis import refine
 from jaxad.scene import SceneError
 
@@ -435,6 +435,25 @@ def test_a_store_decided_by_other_rules_is_read_but_not_resumed(stand_in, tmp_pa
     old = sweep.assemble(tmp_path / "store")
     assert old.attrs["adaptive_rules"] == 1 and old.attrs["complete"] == 0
     np.testing.assert_array_equal(old["seeds_run"].values, reference["seeds_run"].values)
+
+
+def test_a_round_planned_under_another_dt_rule_is_refused(stand_in, tmp_path):
+    """The grid store's dt check holds for each adaptive round, whose plan is its own: over a
+    shear-rate axis the sweep's hash sees only the smallest dt, so an earlier rule (3e-5 s
+    cap) hashes the same as today's (5e-5 s), and only the rounds' planned dt tell them
+    apart (tests/test_sweep.py checks the same for a grid store)."""
+    text = ADAPTIVE.replace("[scene]\n", '[scene]\nintegrator = "pade"\n').replace(
+        "[sweep]\n", "[sweep]\nflow.shear_rate_per_s = [100, 1000]\n")
+    with stand_in.context() as earlier_rule:
+        earlier_rule.setattr(timestep, "DEFAULT_DT_S", 3e-5)
+        earlier_rule.setattr(timestep, "DEFAULT_DT_SHEAR_PRODUCT", 3e-3)
+        earlier = sweep.parse_sweep(text)
+        reference = sweep.run(earlier, tmp_path / "store", progress=False)
+    today = sweep.parse_sweep(text)
+    assert today.digest() == earlier.digest(), "the premise: the hash does not see the change"
+    with pytest.raises(sweep.StoreMismatch, match=r"round-000 was planned with dt.*3e-05"):
+        sweep.run(today, tmp_path / "store", progress=False)
+    xr.testing.assert_identical(sweep.assemble(tmp_path / "store"), reference)
 
 
 def test_round_progress_lines_count_cells_against_the_grid(stand_in, tmp_path, capsys):

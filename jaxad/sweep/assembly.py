@@ -16,15 +16,16 @@ if TYPE_CHECKING:  # xarray is imported where it is used
     import xarray as xr
 
 
-def _stored_time_steps(manifest, sweep):
-    """The time step (s) every grid point ran (C order over the axes), as the store's plan and
-    identity recorded it, not as today's default rule would choose it: a store keeps the dt of
-    the rule it ran (docs/results/studies.md, "Time step rules")."""
-    buckets = manifest["plan"]["buckets"]
+def stored_time_steps(plans: list[dict], sweep: Sweep) -> np.ndarray:
+    """The time step (s) every grid point ran (C order over the axes; NaN where none of
+    `plans` runs it), as the store's plans recorded it, not as today's default rule would
+    choose it: a store keeps the dt of the rule it ran (docs/results/studies.md, "Time step
+    rules"). `plans`: the grid store's plan, or the plans of an adaptive store's rounds."""
     time_steps = np.full(sweep.points, np.nan)
-    for chunk in manifest["plan"]["chunks"]:
-        points = np.asarray(chunk["cells"], np.int64) // sweep.seeds
-        time_steps[points] = buckets[chunk["bucket"]]["dt_s"]
+    for plan in plans:
+        for chunk in plan["chunks"]:
+            points = np.asarray(chunk["cells"], np.int64) // sweep.seeds
+            time_steps[points] = plan["buckets"][chunk["bucket"]]["dt_s"]
     return time_steps
 
 
@@ -81,7 +82,7 @@ def assemble_grid(out: str | Path, partial: bool = False) -> "xr.Dataset":
         cells["finished"].attrs.update(units="1", long_name="the cell's chunk has finished")
     if not np.array_equal(cells["cell"].values, np.arange(sweep.cells)):
         raise SceneError(f"{out}: the chunks do not cover every cell once; delete the store")
-    dataset = grid_dataset(sweep, manifest, cells, _stored_time_steps(manifest, sweep),
+    dataset = grid_dataset(sweep, manifest, cells, stored_time_steps([manifest["plan"]], sweep),
                            cells_run)
     if partial:
         dataset.attrs.update(cells_finished=cells_finished, cells_total=sweep.cells)

@@ -18,13 +18,14 @@ from ..analysis import axis_positions, log_velocity_ratio, refine
 from ..checkpoint import canonical_json
 from ..parameters import SceneError
 from .adaptive_options import options
-from .assembly import grid_dataset
+from .assembly import grid_dataset, stored_time_steps
 from .execute import run_chunks
 from .plan import make_plan
 from .spec import Sweep, parse_sweep
 from .store import (
     STORE_FORMAT,
     StoreMismatch,
+    check_planned_time_steps,
     chunk_done,
     open_store,
     read_chunk,
@@ -88,6 +89,8 @@ def _open_round(sweep, out, number, cells):
             raise StoreMismatch(
                 f"{folder} holds other cells than the rounds before it decide now: the rules "
                 f"changed since it ran. Use another folder, or delete {out} to start over.")
+        check_planned_time_steps(manifest["plan"], sweep.point_time_steps()[
+            np.asarray(cells, np.int64) // sweep.seeds], Path(out), folder)
         return manifest
     (folder / "chunks").mkdir(parents=True, exist_ok=True)
     manifest = {"format": STORE_FORMAT, "sweep_hash": sweep.digest(),
@@ -199,24 +202,28 @@ def assemble(out: str | Path) -> "xr.Dataset":
     decided it), `simulated_cell_seconds`, `grid_cell_seconds` and `cells_run`. It never
     writes."""
     manifest, sweep = stored_sweep(out)
-    results, rules = _Results(sweep), refine.RULES
+    results, rules, plans = _Results(sweep), refine.RULES, []
     for number in itertools.count():
-        if not (round_path(out, number) / "manifest.json").exists():
+        path = round_path(out, number) / "manifest.json"
+        if not path.exists():
             break
+        round_manifest = json.loads(path.read_text())
         if number == 0:
-            rules = _rules(json.loads((round_path(out, 0) / "manifest.json").read_text()))
+            rules = _rules(round_manifest)
         cells = _read_round(out, number)
         if cells is None:
             break
         results.add(cells)
+        plans.append(round_manifest["plan"])
     if not results.parts:
         raise SceneError(f"{out}: the adaptive sweep has no finished round yet")
     complete = rules == refine.RULES and not len(refine.next_cells(
         design(sweep), results.logs, results.seeds_run))
-    return _dataset(sweep, manifest, results, complete, rules)
+    return _dataset(sweep, manifest, results, complete, rules,
+                    stored_time_steps(plans, sweep))
 
 
-def _dataset(sweep, manifest, results, complete, rules):
+def _dataset(sweep, manifest, results, complete, rules, time_steps):
     import xarray as xr
 
     chosen = options(sweep)
@@ -226,7 +233,6 @@ def _dataset(sweep, manifest, results, complete, rules):
     cells = cells.reindex(cell=np.arange(sweep.cells), fill_value={"ran": 0, "round": -1})
     cells["ran"].attrs.update(units="1", long_name="the cell ran (adaptive sweep)")
     cells["round"].attrs.update(units="1", long_name="the round the cell ran in (-1: not run)")
-    time_steps = np.where(results.seeds_run > 0, sweep.point_time_steps(), np.nan)
     data = grid_dataset(sweep, manifest, cells, time_steps, cells_run)
     names = [axis.name for axis in sweep.axes]
     data["seeds_run"] = (names, results.seeds_run.reshape(sweep.shape).astype(np.int32),

@@ -98,7 +98,7 @@ def open_store(sweep: Sweep, out: str | Path) -> dict:
                 + _differences(manifest.get("identity", {}), sweep.identity()) + ". "
                 + _not_resumed_advice(out))
         if "plan" in manifest:
-            _check_planned_time_steps(manifest["plan"], sweep, out)
+            check_planned_time_steps(manifest["plan"], sweep.point_time_steps(), out)
         return manifest
     (out / "chunks").mkdir(parents=True, exist_ok=True)
     manifest = {"format": STORE_FORMAT, "sweep_hash": sweep.digest(), "scene_text": sweep.text,
@@ -124,18 +124,21 @@ def plan_runs_time_steps(plan: dict, time_steps: np.ndarray) -> bool:
                            and bool(np.allclose(planned, given, rtol=1e-9, atol=0)))
 
 
-def _check_planned_time_steps(plan: dict, sweep: Sweep, out: Path) -> None:
-    """Refuse a store whose planned time steps are not those the current dt rule gives the
-    sweep's points. Over a shear-rate axis the sweep's hash holds only the base scene's dt (the
-    smallest), so a rule that moves only the others (a new cap) would otherwise resume the store
-    at its old dt under the new rule's name. Raises: `StoreMismatch` naming both sets of dt."""
-    today = sweep.point_time_steps()
-    if not plan_runs_time_steps(plan, today):
+def check_planned_time_steps(plan: dict, time_steps: np.ndarray, out: Path,
+                             folder: Path | None = None) -> None:
+    """Refuse the store `out` if the `plan` of its manifest (or of its adaptive round in
+    `folder`) does not run the time steps today's dt rule gives its points, `time_steps` (s,
+    one per point or cell). Over a shear-rate axis the sweep's hash holds only the base scene's
+    dt (the smallest), so a rule that moves only the others (a new cap) would otherwise resume
+    the store at its old dt under the new rule's name.
+    Raises: `StoreMismatch` naming both sets of dt."""
+    if not plan_runs_time_steps(plan, time_steps):
         shown = lambda values: [float(f"{v:.6g}") for v in values]  # noqa: E731
+        today = sorted(set(np.asarray(time_steps).tolist()))
         raise StoreMismatch(
-            f"{out} was planned with dt_s {shown(planned_time_steps(plan))} s, and today's dt "
-            f"rule gives its points {shown(sorted(set(today.tolist())))} s, so it cannot be "
-            "resumed. " + _not_resumed_advice(out))
+            f"{folder or out} was planned with dt_s {shown(planned_time_steps(plan))} s, and "
+            f"today's dt rule gives its points {shown(today)} s, so it cannot be resumed. "
+            + _not_resumed_advice(out))
 
 
 def _not_resumed_advice(out: Path) -> str:
