@@ -5,12 +5,12 @@ at the defaults (docs/design/overview.md).
 Writes `e6_shear_rate.png` (the boundaries of the six families overlaid, 68% bootstrap bands over
 seeds) and `e6_shear_rate.nc`, and prints each boundary with its band.
 `--quick`: a 3 × 4 density grid, 2 seeds × 0.2 s; full: 0 and 1–100 /µm² (15 log points).
-dt in full mode: the measured 2% rule at each shear rate, 5e-5, 1.25e-5 and 5e-6 s (`jaxad.sweep`,
-"Time step"; 0.5 of the steps at 5e-6 s throughout); `--quick` keeps 1e-5 s
-(`studies.QUICK_DT_S`).
+dt in full mode: the measured 2% rule at each shear rate (`jaxad.sweep`, "Time step"), 5e-5,
+1.25e-5 and 5e-6 s with implicit Euler, 5e-5, 3.75e-5 and 1.5e-5 s with `--integrator pade` (the
+run in docs/results/studies.md); `--quick` keeps 1e-5 s (`studies.QUICK_DT_S`).
 
-    python experiments/e6_shear_rate.py [--quick] [--seeds 4] [--duration 10] [--out DIR]
-        [--from-store | --partial]
+    python experiments/e6_shear_rate.py [--quick] [--seeds 4] [--duration 10]
+        [--integrator pade] [--out DIR] [--from-store | --partial]
 """
 
 import sys

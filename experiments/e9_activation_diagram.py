@@ -6,13 +6,12 @@ Writes `e9_activation_diagram.png` (the V/V_H = 0.02 and 0.5 boundaries along th
 density for each k_f0,int, one curve per (G, γ_int), 68% bootstrap bands over seeds) and
 `e9_activation_diagram.nc`, and prints each boundary with its band. `--quick`: 3 on rates × 4
 densities, 2 seeds × 0.2 s; full: k_f0,int 10–1000 (9 log points) × 0 and 1–100 /µm².
-dt in full mode: the measured 2% rule at each shear rate, 5e-5 s at 100 and 5e-6 s at 1000 1/s
-(`jaxad.sweep`, "Time step"; 0.55 of the steps at 5e-6 s throughout; the run in
-docs/results/studies.md used an earlier rule, 3e-5 and 3e-6 s); `--quick` keeps 1e-5 s
-(`studies.QUICK_DT_S`).
+dt in full mode: the measured 2% rule at each shear rate (`jaxad.sweep`, "Time step"), 5e-5 s at
+100 and 5e-6 s at 1000 1/s with implicit Euler, 5e-5 and 1.5e-5 s with `--integrator pade`
+(the run in docs/results/studies.md); `--quick` keeps 1e-5 s (`studies.QUICK_DT_S`).
 
     python experiments/e9_activation_diagram.py [--quick] [--seeds 4] [--duration 10]
-        [--out DIR] [--from-store | --partial]
+        [--integrator pade] [--out DIR] [--from-store | --partial]
 """
 
 import sys
