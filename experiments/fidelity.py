@@ -58,6 +58,7 @@ import tomllib
 
 from jaxad import sweep
 from jaxad.analysis import FIRM_ADHESION_RATIO, NO_ADHESION_RATIO, classify, mean_pause_s
+from jaxad.step import error_flags
 
 READING_TOLERANCE = 0.05
 """Paused shares read off the source's figure are matched to ±0.05 (its curves' line width and
@@ -178,7 +179,8 @@ def statistics(dataset):
     (select the other axes first): {point: dict of (seeds,) arrays}."""
     pauses = mean_pause_s(dataset)
     ratio, paused = dataset["velocity_ratio"], dataset["paused_fraction"]
-    valid = (dataset["flags"] == 0) & (dataset["overflow"] == 0) & np.isfinite(ratio)
+    valid = ((error_flags(dataset["flags"]) == 0) & (dataset["overflow"] == 0)
+             & np.isfinite(ratio))
     stats = {}
     for case in range(dataset.sizes["case"]):
         at = {"case": case}

@@ -213,10 +213,12 @@ def trajectory_study(data, axis, fixed, out, study, title):
 
 def _point_states(member):
     """'12 no adhesion, 40 rolling, 204 firm adhesion points; of 1024 cells 0 flagged, 0
-    overflowed': the points of `member` by `point_state` (the state of the geometric-mean V/V_H
-    over seeds, whose level sets are the boundaries), and its cells with any `jaxad.step` flag
-    or an unresolved capacity overflow."""
+    overflowed, 3 with a formation delayed one step': the points of `member` by `point_state`
+    (the state of the geometric-mean V/V_H over seeds, whose level sets are the boundaries),
+    its cells with a `jaxad.step` error flag (`error_flags`) or an unresolved capacity
+    overflow, and those with `FLAG_FORMATION_DELAYED` (informational: results valid)."""
     from jaxad.analysis import INVALID, state_counts
+    from jaxad.step import FLAG_FORMATION_DELAYED, error_flags
 
     by_state = state_counts(member["point_state"].values)
     invalid = by_state.pop(INVALID)
@@ -225,8 +227,10 @@ def _point_states(member):
     flags, overflow = member["flags"].values[ran], member["overflow"].values[ran]
     run = (f" ({int((member['seeds_run'].values > 0).sum())} run, the others interpolated)"
            if "seeds_run" in member else "")
-    return (f"{counts} points{run}; of {flags.size} cells {np.sum(flags != 0)} flagged, "
-            f"{np.sum(overflow != 0)} overflowed"
+    delayed = np.sum(flags & FLAG_FORMATION_DELAYED != 0)
+    return (f"{counts} points{run}; of {flags.size} cells {np.sum(error_flags(flags) != 0)} "
+            f"flagged, {np.sum(overflow != 0)} overflowed, {delayed} with a formation delayed "
+            "one step"
             + (f"; {invalid} points with no valid seed" if invalid else ""))
 
 

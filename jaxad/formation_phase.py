@@ -27,8 +27,9 @@ from .state import SPECIES, BondArrays, FormationClock
 FLAG_FORMATION_DELAYED = 1 << 4
 """More formation events were due in one step than `max_formations_per_step`; the surplus
 formed in the next step (no event is lost: its hazard carries over). A shift of one dt, the
-scheme's own time resolution; informational. `jaxad.simulate` sizes the limit so that this is
-rare (per-step Poisson tail below 1e-6)."""
+scheme's own time resolution; informational (`jaxad.step.INFORMATIONAL_FLAGS`).
+`jaxad.simulate` sizes the limit so that this is rare per step (Poisson tail below 1e-6); a
+run of 10⁵–10⁶ steps can still meet it (docs/design/stability.md, "Runtime guards")."""
 FLAG_EVENTS_EXHAUSTED = 1 << 5
 """A chunk used all `events_per_chunk` pre-drawn events; formation paused. The host repeats the
 chunk with more."""

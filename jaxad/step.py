@@ -58,6 +58,18 @@ FLAG_GAP_GUARD = 1 << 7
 `GAP_GUARD_FRACTION` of it (dt beyond explicit stability), or the implicit step's change of
 ln ε exceeded `MAX_LOG_GAP_CHANGE` (never seen in valid scenes, docs/design/stability.md)."""
 
+INFORMATIONAL_FLAGS = FLAG_FORMATION_DELAYED
+"""The flag bits that mark no error: a cell with only these set ran as the model says and its
+results are valid. `FLAG_FORMATION_DELAYED` shifts one formation by one dt and loses no event
+(docs/design/stability.md, "Runtime guards")."""
+
+
+def error_flags(flags):
+    """The bits of `flags` (an int array of `CellState.flags`) that say something went wrong:
+    all but `INFORMATIONAL_FLAGS`."""
+    return flags & ~INFORMATIONAL_FLAGS
+
+
 MAX_HAZARD_INCREMENT = 1e6
 """Cap on k_r dt in one step: enough to break any bond, finite so that no Inf or NaN appears."""
 

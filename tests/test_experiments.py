@@ -18,6 +18,7 @@ from jaxad.analysis import (
     boundary,
     seed_band,
 )
+from jaxad.step import FLAG_FORMATION_DELAYED
 
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 
@@ -199,16 +200,19 @@ def test_boundary_studies_quick(name, families, x, y, tmp_path, capsys, saved_fi
     printed = capsys.readouterr().out.splitlines()
     # one line per family: its points by state, summing over the families to the dataset's
     summary = re.compile(r": (\d+) no adhesion, (\d+) rolling, (\d+) firm adhesion points; "
-                         r"of (\d+) cells (\d+) flagged, (\d+) overflowed$")
+                         r"of (\d+) cells (\d+) flagged, (\d+) overflowed, (\d+) with a "
+                         r"formation delayed one step$")
     counts = np.array([[int(g) for g in m.groups()] for m in map(summary.search, printed) if m])
-    assert counts.shape == (6, 6)
+    assert counts.shape == (6, 7)
     with xr.open_dataset(tmp_path / f"{name}.nc") as data:
         data = data.load()
         states = data["point_state"].values
         assert list(counts[:, :3].sum(axis=0)) == [np.sum(states == k) for k in range(3)]
         assert counts[:, 3].sum() == data["flags"].size
-        assert counts[:, 4].sum() == np.sum(data["flags"].values != 0)
+        flags = data["flags"].values
+        assert counts[:, 4].sum() == np.sum(flags & ~FLAG_FORMATION_DELAYED != 0)
         assert counts[:, 5].sum() == np.sum(data["overflow"].values != 0)
+        assert counts[:, 6].sum() == np.sum(flags & FLAG_FORMATION_DELAYED != 0)
     # the figure: each family's two boundaries as computed from the dataset, and printed
     _check_boundary_panels(saved_figures[f"{name}.png"][1], data, list(families), x, y, printed)
 
