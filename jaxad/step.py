@@ -234,12 +234,15 @@ def _break_bonds(static, kinetics_mode, bonds, bond_forces, motion, species, p):
         tether_length = forces.tether_extension(
             tether_length, tension, species.bond_spring_constant, p.tether_crossover_force_pn,
             p.tether_viscosity_pn_s_per_um, static.dt_s)
+    # a free slot stays where its bond left it: moving it on would let its stale anchors drift
+    # without bound, and their tangents with them (docs/results/gradients.md, "The NaN gradient")
+    carried = lambda value, change: jnp.where(bonds.active, value + change, value)  # noqa: E731
     moved = dataclasses.replace(
         bonds,
-        wall_anchor_x=bonds.wall_anchor_x - shift_x,
-        wall_anchor_y=bonds.wall_anchor_y - shift_y,
-        extension_x=bonds.extension_x + shift_x + turn_x,
-        extension_y=bonds.extension_y + shift_y + turn_y,
+        wall_anchor_x=carried(bonds.wall_anchor_x, -shift_x),
+        wall_anchor_y=carried(bonds.wall_anchor_y, -shift_y),
+        extension_x=carried(bonds.extension_x, shift_x + turn_x),
+        extension_y=carried(bonds.extension_y, shift_y + turn_y),
         hazard=hazard, hazard_compensation=hazard_compensation, age_steps=age,
         active=bonds.active & ~broken, tether_length_um=tether_length,
     )

@@ -104,6 +104,59 @@ def test_slip_factor_at_rest_has_finite_gradient():
     assert float(value) > 0.0 and np.isfinite(float(gradient))
 
 
+def test_freed_slot_stays_put_and_its_tangent_with_it():
+    """A freed slot keeps the anchors and extension its bond left, value and tangent, while the
+    sphere rolls on (a hundred smoothed steps at G = 100 1/s). Moved with the sphere, a stale
+    slot drifted tens of µm and its forward-mode tangent grew by −1.38× a step to float32's
+    overflow: seed 44 of the gradient validation's 2-s runs gave a NaN gradient at step 30 448
+    (test_two_second_selectin_gradient_is_finite)."""
+    scene = parse_scene("[scene]\nkinetics = 'smoothed'\n[species.selectin]\n"
+                        "wall_density_per_um2 = 0.0\n")
+    static = dataclasses.replace(scene.static, events_per_chunk=4, capacity=4)
+    base = scene.parameters()
+    state = simulate_module.initial_state(static, base)
+    stale = dataclasses.replace(
+        state.bonds["selectin"],
+        wall_anchor_x=state.bonds["selectin"].wall_anchor_x.at[0].set(STALE_WALL_ANCHOR_UM[0]),
+        extension_x=state.bonds["selectin"].extension_x.at[0].set(STALE_EXTENSION_UM[0]))
+    state = dataclasses.replace(state, bonds={"selectin": stale})
+    hydrodynamic_velocity = base.hydrodynamic_velocity_um_per_s()
+
+    def slot_and_distance(shear_rate):
+        parameters = eqx.tree_at(lambda p: p.shear_rate_per_s, base, shear_rate)
+        final, _ = simulate_module.advance_chunk(static, 100, state, parameters, jnp.uint32(0),
+                                                 hydrodynamic_velocity)
+        bonds = final.bonds["selectin"]
+        return (bonds.wall_anchor_x[0], bonds.extension_x[0], final.distance_um)
+
+    values, tangents = jax.jit(lambda g: jax.jvp(slot_and_distance, (g,), (jnp.ones_like(g),)))(
+        base.shear_rate_per_s)
+    assert float(values[2]) > 0.1 and float(tangents[2]) > 0.0  # the sphere rolled on
+    assert float(values[0]) == np.float32(STALE_WALL_ANCHOR_UM[0])
+    assert float(values[1]) == np.float32(STALE_EXTENSION_UM[0])
+    assert float(tangents[0]) == 0.0 and float(tangents[1]) == 0.0
+
+
+@pytest.mark.slow
+def test_two_second_selectin_gradient_is_finite():
+    """The gradient validation's scene (selectin 10 /µm², 2 s, T = 0.1), seed 44: its
+    forward-mode d(V/V_H)/d ln k_f0 was NaN when freed slots moved with the sphere (about
+    45 s)."""
+    scene = parse_scene("[scene]\nduration_s = 2.0\n[species.selectin]\n"
+                        "wall_density_per_um2 = 10.0\n")
+    run_plan = differentiable.plan(scene, headroom=3.0)
+    base = scene.parameters()
+
+    def velocity(log_kf0):
+        parameters = eqx.tree_at(lambda p: p.species["selectin"].unstressed_on_rate_per_s,
+                                 base, jnp.exp(log_kf0))
+        return differentiable.run_cells(run_plan, parameters, [44]).velocity_ratio[0]
+
+    log_kf0 = jnp.log(base.species["selectin"].unstressed_on_rate_per_s)
+    value, gradient = jax.jit(lambda v: jax.jvp(velocity, (v,), (jnp.ones_like(v),)))(log_kf0)
+    assert np.isfinite(float(value)) and np.isfinite(float(gradient))
+
+
 @pytest.mark.slow
 def test_long_two_receptor_gradient_is_finite():
     """dV/dk_f0 of the two-receptor scene over 1e5 steps (1 s), seed 6: NaN before the fix

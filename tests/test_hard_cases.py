@@ -24,6 +24,7 @@ from jaxad.step import (
     FLAG_GAP_GUARD,
     FLAG_NONFINITE,
     MAX_BELL_EXPONENT,
+    error_flags,
     make_step,
 )
 
@@ -233,6 +234,38 @@ kf0_per_s = 10000.0
         bound_at_end = result.trajectory[f"bonds_{name}"][:, -1]
         assert np.all(result.formations[name] - result.breakages[name] == bound_at_end)
         assert np.all(result.formations[name] > 8)
+
+
+def test_a_delayed_formation_is_informational_and_loses_no_bond():
+    """Fast selectin allowed one formation per step, where the sizing allows 5: the surplus
+    waits a step (`FLAG_FORMATION_DELAYED`), the only flag set; `error_flags` clears it, the
+    cells stay valid and every bond formed is accounted for. Each delay shifts a bond by one
+    dt (5e-5 s), so the formations match the sized run's but for one a delay may push past
+    the run's end, and V/V_H within 0.01 (measured: equal counts, V/V_H within 0.002)."""
+    scene = parse_scene("""
+[scene]
+duration_s = 0.004
+effects = ["gravity", "repulsion", "trajectory"]
+trajectory_interval_s = 0.001
+[species.selectin]
+wall_density_per_um2 = 30.0
+kf0_per_s = 10000.0
+""")
+    sized = simulate_module.sized_static(scene, scene.parameters())
+    assert sized.max_formations_per_step > 1, "the premise: several formations due per step"
+    one = scene.with_static(max_formations_per_step=1, capacity=sized.capacity,
+                            events_per_chunk=sized.events_per_chunk,
+                            species_capacities=sized.species_capacities)
+    delayed = simulate(one, seeds=[0, 1, 2, 3], fixed_sizes=True)
+    reference = simulate(scene, seeds=[0, 1, 2, 3])
+    assert np.any(delayed.flags & FLAG_FORMATION_DELAYED != 0)
+    assert np.all(error_flags(delayed.flags) == 0) and np.all(delayed.valid)
+    bound_at_end = delayed.trajectory["bonds_selectin"][:, -1]
+    assert np.all(delayed.formations["selectin"] - delayed.breakages["selectin"]
+                  == bound_at_end)
+    assert np.all(np.abs(delayed.formations["selectin"] - reference.formations["selectin"])
+                  <= 1)
+    np.testing.assert_allclose(delayed.velocity_ratio, reference.velocity_ratio, atol=0.01)
 
 
 def test_dense_overflow_storm_equals_a_large_capacity_run():
