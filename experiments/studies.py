@@ -225,6 +225,7 @@ def _point_states(member):
     counts = ", ".join(f"{count} {state.replace('_', ' ')}" for state, count in by_state.items())
     ran = member["ran"].values == 1 if "ran" in member else np.ones(member["flags"].shape, bool)
     flags, overflow = member["flags"].values[ran], member["overflow"].values[ran]
+    flags = np.nan_to_num(flags).astype(np.int64)  # float with NaN in a partial store's read
     run = (f" ({int((member['seeds_run'].values > 0).sum())} run, the others interpolated)"
            if "seeds_run" in member else "")
     delayed = np.sum(flags & FLAG_FORMATION_DELAYED != 0)
