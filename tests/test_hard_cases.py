@@ -211,22 +211,20 @@ def test_large_compliance_and_ten_times_rest_length(precision, float64):
 # --- k_f0 = 1e4 1/s, and the bookkeeping of many formations per step ---------------------------
 
 
+def fast_scene(*species):
+    """4 ms with the trajectory, each of `species` at 30 /µm² with k_f0 = 1e4 1/s."""
+    return parse_scene(
+        '[scene]\nduration_s = 0.004\neffects = ["gravity", "repulsion", "trajectory"]\n'
+        "trajectory_interval_s = 0.001\n" + "".join(
+            f"[species.{name}]\nwall_density_per_um2 = 30.0\nkf0_per_s = 10000.0\n"
+            for name in species))
+
+
 def test_fast_on_rate_keeps_every_bond_accounted_for():
     """k_f0 = 1e4 1/s for both species at 30 /µm²: several formations per step; every bond
     formed is either still bound at the end or counted as broken, none is lost, nothing is
     flagged but (at most) a one-step formation delay."""
-    scene = parse_scene("""
-[scene]
-duration_s = 0.004
-effects = ["gravity", "repulsion", "trajectory"]
-trajectory_interval_s = 0.001
-[species.selectin]
-wall_density_per_um2 = 30.0
-kf0_per_s = 10000.0
-[species.integrin]
-wall_density_per_um2 = 30.0
-kf0_per_s = 10000.0
-""")
+    scene = fast_scene("selectin", "integrin")
     result = simulate(scene, seeds=[0, 1])
     assert np.all(result.valid) and not np.any(result.overflow)
     assert np.all((result.flags & ~FLAG_FORMATION_DELAYED) == 0)
@@ -242,15 +240,7 @@ def test_a_delayed_formation_is_informational_and_loses_no_bond():
     cells stay valid and every bond formed is accounted for. Each delay shifts a bond by one
     dt (5e-5 s), so the formations match the sized run's but for one a delay may push past
     the run's end, and V/V_H within 0.01 (measured: equal counts, V/V_H within 0.002)."""
-    scene = parse_scene("""
-[scene]
-duration_s = 0.004
-effects = ["gravity", "repulsion", "trajectory"]
-trajectory_interval_s = 0.001
-[species.selectin]
-wall_density_per_um2 = 30.0
-kf0_per_s = 10000.0
-""")
+    scene = fast_scene("selectin")
     sized = simulate_module.sized_static(scene, scene.parameters())
     assert sized.max_formations_per_step > 1, "the premise: several formations due per step"
     one = scene.with_static(max_formations_per_step=1, capacity=sized.capacity,
