@@ -79,6 +79,7 @@ nav:
           - jaxad.sweep: reference/api/sweep.md
           - jaxad.adaptive: reference/api/adaptive.md
           - jaxad.analysis.refine: reference/api/analysis.refine.md
+          - jaxad.analysis.partial_lattice: reference/api/analysis.partial_lattice.md
           - jaxad.analysis: reference/api/analysis.md
           - jaxad.plot: reference/api/plot.md
           - jaxad.fit_plots: reference/api/fit_plots.md

@@ -1,4 +1,4 @@
-"""Adaptive boundary mapping (jaxad/analysis/refine.py, jaxad/analysis/lattice.py,
+"""Adaptive boundary mapping (jaxad/analysis/refine.py, partial_lattice.py, lattice.py,
 jaxad/sweep/rounds.py, gathered in jaxad/adaptive.py): the decisions on fields whose
 boundaries are known, the stated error rate of the sequential test, the partly run lattice's
 boundaries against a full grid's, and the store (rounds, resuming, reproducibility) with a
@@ -13,7 +13,7 @@ import pytest
 import xarray as xr
 
 from jaxad import adaptive, analysis, sweep, timestep
-from jaxad.analysis import refine
+from jaxad.analysis import partial_lattice, refine
 from jaxad.scene import SceneError
 
 X, Y = "selectin_wall_density_per_um2", "integrin_wall_density_per_um2"
@@ -77,7 +77,8 @@ def test_the_adaptive_map_finds_the_full_grids_boundaries_at_a_fraction_of_its_c
     grid = grid_dataset(values, logs)
     known = np.where(np.arange(design.seeds) < seeds_run[:, None], logs, np.nan)
     for level in refine.LEVELS:
-        estimate, lower, upper, _ = refine.boundary_along_y(design, known, seeds_run, level)
+        estimate, lower, upper, _ = partial_lattice.boundary_along_y(design, known, seeds_run,
+                                                                     level)
         full = analysis.boundary(grid, level, X, Y)
         position, low, high = (full[name].values for name in ("position", "lower", "upper"))
         assert np.isfinite(position).sum() >= 4, "the field crosses the level"
@@ -143,7 +144,7 @@ def test_the_interpolated_field_is_exact_where_run_and_never_crosses_between_run
     run = (seeds_run > 0).reshape(16, 16)
     mean = refine.point_statistics(np.where(np.arange(4) < seeds_run[:, None], logs, np.nan),
                                    design)["mean"]
-    filled = refine.lattice_field(mean, run, design)
+    filled = partial_lattice.lattice_field(mean, run, design)
     np.testing.assert_array_equal(filled[run], mean.reshape(16, 16)[run])
     assert np.isfinite(filled).all()
     with_points = [i for i in range(16) if run[i].any()]
@@ -187,7 +188,8 @@ def grid_and_adaptive_crossings(design, values, logs):
     known = np.where(np.arange(design.seeds) < seeds_run[:, None], logs, np.nan)
     grid = grid_dataset(values, logs)
     found = {level: (analysis.boundary(grid, level, X, Y, resamples=2)["position"].values,
-                     refine.boundary_along_y(design, known, seeds_run, level, resamples=2)[0][0])
+                     partial_lattice.boundary_along_y(design, known, seeds_run, level,
+                                                      resamples=2)[0][0])
              for level in refine.LEVELS}
     return found, seeds_run
 
@@ -257,7 +259,7 @@ def test_what_a_field_that_turns_back_hides_from_the_envelopes():
 def test_on_a_full_lattice_the_boundary_is_the_grids():
     design, values = e2_like_design()
     logs = lattice_logs(design, values, 4)
-    estimate, lower, upper, crossed = refine.boundary_along_y(
+    estimate, lower, upper, crossed = partial_lattice.boundary_along_y(
         design, logs, np.full(256, 4), 0.02, resamples=2000)
     full = analysis.boundary(grid_dataset(values, logs), 0.02, X, Y, resamples=2000)
     np.testing.assert_allclose(estimate[0], full["position"], atol=1e-12)

@@ -122,6 +122,7 @@ def test_the_graph_holds_the_imports_that_are_known_to_be_there():
         ("jaxad.sweep.spec", "jaxad.sweep.adaptive_options"),  # from .adaptive_options
         ("jaxad.sweep.spec", "jaxad"),  # from .. import __version__
         ("jaxad.analysis.lattice", "jaxad.analysis.refine"),
+        ("jaxad.analysis.partial_lattice", "jaxad.analysis.refine"),
         ("jaxad.analysis", "jaxad.analysis.lattice"),
         ("jaxad.adaptive", "jaxad.sweep.rounds"),
         ("jaxad.cli", "jaxad.analysis"),  # inside a function

@@ -8,8 +8,9 @@ to `jaxad.analysis.lattice`'s `label` and `boundary`.
 Modules: `states` (the state thresholds and codes, valid-seed means, log10(V/V_H), axis
 positions and crossings, one cell's summary), `grid` (a grid sweep's labels, boundaries, seed
 bands, pauses and velocity distributions), `paired` (a setting against a reference on the same
-seeds), `refine` (the adaptive map's decisions, pure NumPy) and `lattice` (an adaptive sweep's
-labels, boundaries and comparison with the full grid). Every public name of `states`, `grid`
+seeds), `refine` (the adaptive map's decisions, pure NumPy), `partial_lattice` (the field and
+boundaries of a partly run lattice, pure NumPy) and `lattice` (an adaptive sweep's labels,
+boundaries and comparison with the full grid). Every public name of `states`, `grid`
 and `paired` is importable from here; `lattice`'s are `jaxad.adaptive`'s.
 """
 

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..parameters import Key
-from . import refine
+from . import partial_lattice, refine
 from .grid import boundary_dataset, grid_boundary, label_grid
 from .states import STATES, axis_positions, log_velocity_ratio, state_attrs
 
@@ -66,7 +66,7 @@ def label(data: "xr.Dataset") -> "xr.Dataset":
     that ran, and per point `seeds_run`, `decided` and `uncertain` (int8: the t interval of
     `jaxad.analysis.refine.point_statistics` inside one state; undecided at the cap),
     `log_velocity_ratio_ci_lower`/`_upper` (that interval), `log_velocity_ratio_field` (the
-    seed mean where run, interpolated elsewhere: `jaxad.analysis.refine.lattice_field`),
+    seed mean where run, interpolated elsewhere: `jaxad.analysis.partial_lattice.lattice_field`),
     `interpolated` (int8: not run) and `point_state`, the state of that field."""
     labelled = label_grid(data)
     dims = [d for d in data["velocity_ratio"].dims if d != "seed"]
@@ -76,7 +76,7 @@ def label(data: "xr.Dataset") -> "xr.Dataset":
     run = seeds_run > 0
     field = layout.family_view(np.where(run, stats["mean"], np.nan))
     runs = layout.family_view(run)
-    filled = np.stack([refine.lattice_field(field[f].ravel(), runs[f], layout)
+    filled = np.stack([partial_lattice.lattice_field(field[f].ravel(), runs[f], layout)
                        for f in range(layout.families)])
     shape = tuple(data.sizes[d] for d in dims)
     as_grid = lambda flat: layout.flat(flat).reshape(shape)  # noqa: E731
@@ -112,15 +112,16 @@ def boundary(dataset: "xr.Dataset", level: float, x: str, y: str, resamples: int
              seed: int = 0) -> "xr.Dataset":
     """`jaxad.analysis.boundary` of an adaptive dataset with exactly the dimensions `x`, `y`,
     `seed` (one family selected): the first crossing of log10(`level`) along `y` per `x`
-    value on the lattice (`jaxad.analysis.refine.boundary_along_y`), with its 68% band over seeds.
+    value on the lattice (`jaxad.analysis.partial_lattice.boundary_along_y`), with its 68%
+    band over seeds.
     `x` and `y` must be the map's axes (attrs `adaptive_x`, `adaptive_y`)."""
     if (x, y) != (dataset.attrs["adaptive_x"], dataset.attrs["adaptive_y"]):
         raise ValueError(f"this adaptive map finds boundaries along {dataset.attrs['adaptive_y']}"
                          f" per {dataset.attrs['adaptive_x']} value, not along {y} per {x}")
     layout = _data_design(dataset, [x, y])
     logs, seeds_run = _run_logs(dataset, [x, y])
-    estimate, lower, upper, crossed = refine.boundary_along_y(layout, logs, seeds_run, level,
-                                                              resamples, seed)
+    estimate, lower, upper, crossed = partial_lattice.boundary_along_y(
+        layout, logs, seeds_run, level, resamples, seed)
     return boundary_dataset(dataset, level, x, y, estimate[0], (lower[0], upper[0]), crossed[0])
 
 
