@@ -235,7 +235,8 @@ def _break_bonds(static, kinetics_mode, bonds, bond_forces, motion, species, p):
             tether_length, tension, species.bond_spring_constant, p.tether_crossover_force_pn,
             p.tether_viscosity_pn_s_per_um, static.dt_s)
     # a free slot stays where its bond left it: moving it on would let its stale anchors drift
-    # without bound, and their tangents with them (docs/results/gradients.md, "The NaN gradient")
+    # without bound, and their tangents with them (docs/results/gradients.md, "Gradient
+    # validation": "A NaN this study found")
     carried = lambda value, change: jnp.where(bonds.active, value + change, value)  # noqa: E731
     moved = dataclasses.replace(
         bonds,

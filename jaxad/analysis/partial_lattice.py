@@ -1,8 +1,8 @@
 """The field and boundaries of a partly run lattice (an adaptive sweep's, decided by
 `jaxad.analysis.refine`): the points not run interpolated from those that ran, the seed means
 resampled jointly over seeds, and each family's first crossing of a level along y with its
-bootstrap band. Pure
-NumPy on arrays; `jaxad.analysis.lattice` applies it to an adaptive sweep's dataset.
+bootstrap band. Pure NumPy on arrays; `jaxad.analysis.lattice` applies it to an adaptive
+sweep's dataset.
 
 A point not run is interpolated (`lattice_field`): linearly in y between the run points of
 its column either side (the nearest beyond the last), or, in a column with none, linearly

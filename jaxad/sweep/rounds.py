@@ -108,12 +108,12 @@ def _rules(manifest):
     return manifest.get("rules", 1)
 
 
-def _read_round(out, number):
-    """The cells of round `number` as a dataset over `cell`, or None if a chunk is missing."""
+def _read_round(out, number, manifest):
+    """The cells of round `number` (its `manifest`, with the plan) as a dataset over `cell`,
+    or None if a chunk is missing."""
     import xarray as xr
 
     folder = round_path(out, number)
-    manifest = json.loads((folder / "manifest.json").read_text())
     parts = []
     for index in range(len(manifest["plan"]["chunks"])):
         if not chunk_done(folder, index, delete_incomplete=False):
@@ -175,7 +175,7 @@ def run(sweep: Sweep, out: str | Path, progress: bool = True, scheduler: object 
         header = _round_header(sweep, number, cells, results)
         run_chunks(sweep, round_path(out, number), manifest["plan"], progress, scheduler,
                         stream, header)
-        return _read_round(out, number)
+        return _read_round(out, number, manifest)
 
     for number, cells, results in _replay(sweep, out, run_round):
         if not len(cells) and progress:
@@ -210,7 +210,7 @@ def assemble(out: str | Path) -> "xr.Dataset":
         round_manifest = json.loads(path.read_text())
         if number == 0:
             rules = _rules(round_manifest)
-        cells = _read_round(out, number)
+        cells = _read_round(out, number, round_manifest)
         if cells is None:
             break
         results.add(cells)

@@ -116,10 +116,15 @@ def planned_time_steps(plan: dict) -> list[float]:
     return sorted({float(bucket["dt_s"]) for bucket in plan.get("buckets", ())})
 
 
+def _distinct(time_steps: np.ndarray) -> list[float]:
+    """The distinct values of `time_steps` (s), ascending."""
+    return sorted(set(np.asarray(time_steps).tolist()))
+
+
 def plan_runs_time_steps(plan: dict, time_steps: np.ndarray) -> bool:
     """Whether `plan` runs exactly the distinct time steps of `time_steps` (s, one per point,
     as `Sweep.point_time_steps`); True for a plan without buckets."""
-    planned, given = planned_time_steps(plan), sorted(set(np.asarray(time_steps).tolist()))
+    planned, given = planned_time_steps(plan), _distinct(time_steps)
     return not planned or (len(planned) == len(given)
                            and bool(np.allclose(planned, given, rtol=1e-9, atol=0)))
 
@@ -134,10 +139,10 @@ def check_planned_time_steps(plan: dict, time_steps: np.ndarray, out: Path,
     Raises: `StoreMismatch` naming both sets of dt."""
     if not plan_runs_time_steps(plan, time_steps):
         shown = lambda values: [float(f"{v:.6g}") for v in values]  # noqa: E731
-        today = sorted(set(np.asarray(time_steps).tolist()))
         raise StoreMismatch(
             f"{folder or out} was planned with dt_s {shown(planned_time_steps(plan))} s, and "
-            f"today's dt rule gives its points {shown(today)} s, so it cannot be resumed. "
+            f"today's dt rule gives its points {shown(_distinct(time_steps))} s, so it cannot be "
+            "resumed. "
             + _not_resumed_advice(out))
 
 
